@@ -171,40 +171,104 @@ def drift(fm: FastModel, e, y_fd, gamma_d_dddot: float = 0.0) -> float:
     return drift_and_gradient(fm, e, y_fd, gamma_d_dddot)[0]
 
 
-def drift_and_gradient(fm: FastModel, e, y_fd, gamma_d_dddot: float = 0.0):
+def drift_and_gradient(fm: FastModel, e: tuple[float, float, float],
+                       y_fd: tuple[float, float, float],
+                       gamma_d_dddot: float = 0.0) -> tuple[float, float, float, float]:
     """a(e) of eq. (12) and its gradient da/de, in closed form.
 
     The linearization of (12) at an operating point e_i (eq. (13)) is
     ``e_dot = A_i e + B_i u + d_i`` with ``A_i = [[0,1,0],[0,0,1], grad a(e_i)]``,
     ``B_i = [0, 0, b]`` and ``d_i = [0, 0, a(e_i) - grad a(e_i) . e_i]``.
+    It is :func:`weighted_drift_and_gradient` at the one point e with weight
+    1 (exact: 0 + 1 x is x).
 
     Returns
     -------
     (a [rad/s^3], da/de1 [1/s^3], da/de2 [1/s^2], da/de3 [1/s])
     """
+    a, g1, g2, g3, _ = weighted_drift_and_gradient(fm, (e[0],), (1.0,), (e[1],), (1.0,), e[2],
+                                                   y_fd, gamma_d_dddot)
+    return a, g1, g2, g3
+
+
+def weighted_drift_and_gradient(fm: FastModel, e1_points: tuple[float, ...],
+                                e1_weights: tuple[float, ...], e2_points: tuple[float, ...],
+                                e2_weights: tuple[float, ...], e3: float,
+                                y_fd: tuple[float, float, float],
+                                gamma_d_dddot: float = 0.0
+                                ) -> tuple[float, float, float, float, float]:
+    """Weighted sums of a(e), grad a(e) and d3 = a - grad a . e over a grid of points.
+
+    The one definition of a(e) of eq. (12) and of its gradient (the chain
+    rule through phi1^-1, eq. (11)), evaluated at the points
+    e = (e1_points[j], e2_points[k], e3) with weights
+    e1_weights[j] * e2_weights[k]: the 9 local models that a T-S model
+    (13)-(14) blends at one e3 level (:func:`controllers.ts_fuzzy.ts_model`),
+    or one point (:func:`drift_and_gradient`).  What depends on e1 alone
+    (gamma, its sine and cosine) is computed once per e1 point; every other
+    value is the expression of one point, the same operations in the same
+    order, so the sums equal those of a loop over single points bit for bit
+    (issue 11: the loop's calls and tuples were a third of the T-S model's
+    time).  Summation order: e1 fastest.
+
+    Parameters
+    ----------
+    fm : FastModel
+    e1_points, e1_weights : tuples of floats
+        e1 values [rad] and their weights.
+    e2_points, e2_weights : tuples of floats
+        e2 values [rad/s] and their weights.
+    e3 : float
+        e3 [rad/s^2], the same at every point.
+    y_fd : (gamma_d [rad], gamma_d_dot [rad/s], gamma_d_ddot [rad/s^2])
+    gamma_d_dddot : float
+        gamma_d''' [rad/s^3] (0 when neglected).
+
+    Returns
+    -------
+    (sum w a [rad/s^3], sum w da/de1 [1/s^3], sum w da/de2 [1/s^2],
+    sum w da/de3 [1/s], sum w d3 [rad/s^3])
+    """
     p = fm.params
     kl, g, km, kd = fm.k_lift, fm.gravity, fm.k_moment, fm.k_damping
-    gamma = e[0] + y_fd[0]
-    sg, cg = math.sin(gamma), math.cos(gamma)
-    f1 = e[1] + y_fd[1]                     # gamma_dot
-    gamma_ddot = e[2] + y_fd[2]
-    pp = g * sg - kl                        # P = G sin(gamma) - K_L
-    alpha = (f1 + g * cg) / kl              # phi1^-1, alpha from e2
-    q = (gamma_ddot - f1 * pp) / kl         # phi1^-1, q from e3
-    # q_dot at zero elevator: K_M [C_M(alpha) - ce alpha + (cbar/2V) q C_Mq(alpha)]
-    damping = kd * model.pitch_damping_polynomial(alpha)
-    cm = model.moment_coefficient_alpha(alpha, p) - p.ce * alpha + damping * q
-    a = kl * km * cm + gamma_ddot * pp + g * cg * f1 * f1 - gamma_d_dddot
-    # Chain rule through phi1^-1.
-    cm_alpha = (2.0 * p.cm_alpha2 * alpha + CM_ALPHA - p.ce
-                + kd * q * (2.0 * CMQ_ALPHA2 * alpha + CMQ_ALPHA))
-    dalpha_de1 = -g * sg / kl
-    dq_de1 = -f1 * g * cg / kl
-    da_de1 = (kl * km * (cm_alpha * dalpha_de1 + damping * dq_de1)
-              + gamma_ddot * g * cg - g * sg * f1 * f1)
-    da_de2 = km * (cm_alpha - damping * pp) + 2.0 * g * cg * f1
-    da_de3 = km * damping + pp
-    return a, da_de1, da_de2, da_de3
+    ce, two_cm2, two_cmq2 = p.ce, 2.0 * p.cm_alpha2, 2.0 * CMQ_ALPHA2
+    klkm = kl * km
+    gamma_ddot = e3 + y_fd[2]
+    # per e1 point: gamma = e1 + gamma_d and what depends on it alone
+    rows: list[tuple[float, float, float, float, float, float, float, float, float]] = []
+    for e1 in e1_points:
+        gamma = e1 + y_fd[0]
+        sg, cg = math.sin(gamma), math.cos(gamma)
+        gsg, gcg = g * sg, g * cg
+        pp = gsg - kl                                   # P = G sin(gamma) - K_L
+        rows.append((e1, cg, gsg, gcg, pp,
+                     -g * sg / kl,                      # d alpha / d e1
+                     gamma_ddot * pp, gamma_ddot * g * cg, 2.0 * g * cg))
+    s_a = s1 = s2 = s3 = sd = 0.0
+    for e2, wk in zip(e2_points, e2_weights):
+        f1 = e2 + y_fd[1]                               # gamma_dot
+        minus_f1_g = -f1 * g
+        for (e1, cg, gsg, gcg, pp, dalpha_de1, gdd_pp, gdd_gcg, two_gcg), wj in zip(rows,
+                                                                                     e1_weights):
+            alpha = (f1 + gcg) / kl                     # phi1^-1, alpha from e2
+            q = (gamma_ddot - f1 * pp) / kl             # phi1^-1, q from e3
+            # q_dot at zero elevator: K_M [C_M(alpha) - ce alpha + (cbar/2V) q C_Mq(alpha)]
+            damping = kd * model.pitch_damping_polynomial(alpha)
+            cm = model.moment_coefficient_alpha(alpha, p) - ce * alpha + damping * q
+            a = klkm * cm + gdd_pp + gcg * f1 * f1 - gamma_d_dddot
+            # the chain rule through phi1^-1
+            cm_alpha = two_cm2 * alpha + CM_ALPHA - ce + kd * q * (two_cmq2 * alpha + CMQ_ALPHA)
+            dq_de1 = minus_f1_g * cg / kl
+            da_de1 = klkm * (cm_alpha * dalpha_de1 + damping * dq_de1) + gdd_gcg - gsg * f1 * f1
+            da_de2 = km * (cm_alpha - damping * pp) + two_gcg * f1
+            da_de3 = km * damping + pp
+            w = wj * wk
+            s_a += w * a
+            s1 += w * da_de1
+            s2 += w * da_de2
+            s3 += w * da_de3
+            sd += w * (a - da_de1 * e1 - da_de2 * e2 - da_de3 * e3)
+    return s_a, s1, s2, s3, sd
 
 
 def control_gain(fm: FastModel) -> float:

@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controllers.regular_form import FastModel, drift_and_gradient
+from controllers.regular_form import FastModel, drift_and_gradient, weighted_drift_and_gradient
 
 LEVELS = (-1.0, 0.0, 1.0)
 
@@ -139,6 +139,12 @@ def rule_weights(e, memberships, names=("e1", "e2", "e3")) -> list[float]:
     return [a * b * c for c in w3 for b in w2 for a in w1]
 
 
+def levels(grid: float) -> tuple[float, float, float]:
+    """The rule levels of one variable: -grid, 0, +grid (:data:`LEVELS` times ``grid``)."""
+    low, zero, high = LEVELS
+    return low * grid, zero * grid, high * grid
+
+
 def operating_points(memberships) -> list[tuple[float, float, float]]:
     """The 27 operating points e_i (rule order of this module)."""
     g1, g2, g3 = (m.grid for m in memberships)
@@ -218,27 +224,17 @@ def ts_model(fm: FastModel, e, y_fd, memberships, gamma_d_dddot: float = 0.0) ->
     (grad a(e_i), d_i) is affine in the rule's e3 level; the weights
     factorize, mu_i = w1[l1] w2[l2] w3[l3] with sum(w3) = 1, so the sum over
     the three e3 levels equals the local model built at the weighted mean
-    level sum(w3[l] e3_l).  That leaves 9 evaluations of :func:`local_model`
-    instead of 27.  (:func:`local_model` is written out in the loop, the same
-    operations in the same order: its call and tuples cost about a tenth of
-    this function, issue 11.)
+    level sum(w3[l] e3_l).  That leaves 9 local models instead of 27, all
+    summed in one call of
+    :func:`controllers.regular_form.weighted_drift_and_gradient` (the same
+    operations in the same order as 9 calls of :func:`local_model`, without
+    their calls and tuples: issue 11).
     """
     m1, m2, m3 = memberships
     w1 = normalized_grades(e[0], m1, "e1")
     w2 = normalized_grades(e[1], m2, "e2")
     w3 = normalized_grades(e[2], m3, "e3")
     e3_mean = (w3[2] - w3[0]) * m3.grid
-    s1 = s2 = s3 = sd = 0.0
-    for wk, l2 in zip(w2, LEVELS):
-        e2_level = l2 * m2.grid
-        for wj, l1 in zip(w1, LEVELS):
-            w = wj * wk
-            e1_level = l1 * m1.grid
-            a, g1, g2, g3 = drift_and_gradient(fm, (e1_level, e2_level, e3_mean), y_fd,
-                                               gamma_d_dddot)
-            d3 = a - g1 * e1_level - g2 * e2_level - g3 * e3_mean    # local_model's d3
-            s1 += w * g1
-            s2 += w * g2
-            s3 += w * g3
-            sd += w * d3
+    _, s1, s2, s3, sd = weighted_drift_and_gradient(
+        fm, levels(m1.grid), w1, levels(m2.grid), w2, e3_mean, y_fd, gamma_d_dddot)
     return BlendedModel((s1, s2, s3), sd, fm.b)
