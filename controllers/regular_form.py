@@ -104,7 +104,7 @@ def fast_model(V: float, h: float, p: VehicleParameters) -> FastModel:
                      b=k_lift * k_moment * p.ce, params=p)
 
 
-def flight_path_derivatives(fm: FastModel, gamma: float, alpha: float, q: float):
+def flight_path_derivatives(fm: FastModel, gamma: float, alpha: float, q: float) -> tuple[float, float]:
     """Nominal gamma_dot and gamma_ddot (eq. (3) without thrust, eq. (4)).
 
     Returns
@@ -116,7 +116,8 @@ def flight_path_derivatives(fm: FastModel, gamma: float, alpha: float, q: float)
     return f1, fm.k_lift * q + f1 * (g * math.sin(gamma) - fm.k_lift)
 
 
-def errors(fm: FastModel, gamma: float, alpha: float, q: float, y_fd) -> tuple[float, float, float]:
+def errors(fm: FastModel, gamma: float, alpha: float, q: float, y_fd: tuple[float, float, float]
+           ) -> tuple[float, float, float]:
     """phi1 of eq. (11): tracking errors e = (e1, e2, e3) from the states.
 
     Parameters
@@ -155,7 +156,8 @@ def states(fm: FastModel, e, y_fd) -> tuple[float, float, float]:
     return gamma, alpha, q
 
 
-def drift(fm: FastModel, e, y_fd, gamma_d_dddot: float = 0.0) -> float:
+def drift(fm: FastModel, e: tuple[float, float, float], y_fd: tuple[float, float, float],
+          gamma_d_dddot: float = 0.0) -> float:
     """a(e) of eq. (12) [rad/s^3]: e3_dot at zero elevator.
 
     Parameters

@@ -148,7 +148,8 @@ class SlidingModeControl:
     condition_holds: bool
 
 
-def sliding_mode_control(gains: SlidingModeGains, ts: BlendedModel, e) -> SlidingModeControl:
+def sliding_mode_control(gains: SlidingModeGains, ts: BlendedModel,
+                         e: tuple[float, float, float]) -> SlidingModeControl:
     """u = u_eq + u_s of eqs. (19)-(20) for the T-S model ``ts`` at errors ``e``.
 
     Parameters

@@ -193,7 +193,7 @@ class BlendedModel:
     d3: float
     b: float
 
-    def drift(self, e) -> float:
+    def drift(self, e: tuple[float, float, float]) -> float:
         """The T-S model's a(e): the third row of A e + d [rad/s^3]."""
         g = self.grad
         return g[0] * e[0] + g[1] * e[1] + g[2] * e[2] + self.d3
@@ -215,7 +215,9 @@ def blend(weights, rules, b: float) -> BlendedModel:
     return BlendedModel((s1, s2, s3), sd, b)
 
 
-def ts_model(fm: FastModel, e, y_fd, memberships, gamma_d_dddot: float = 0.0) -> BlendedModel:
+def ts_model(fm: FastModel, e: tuple[float, float, float], y_fd: tuple[float, float, float],
+             memberships: tuple[Membership, Membership, Membership],
+             gamma_d_dddot: float = 0.0) -> BlendedModel:
     """The T-S fuzzy model (14) at errors e: the 27 rules, rebuilt and blended.
 
     Equal to ``blend(rule_weights(e, ...), local_models(...), b)`` (tested),
