@@ -255,8 +255,10 @@ def weighted_drift_and_gradient(fm: FastModel, e1_points: tuple[float, ...],
             alpha = (f1 + gcg) / kl                     # phi1^-1, alpha from e2
             q = (gamma_ddot - f1 * pp) / kl             # phi1^-1, q from e3
             # q_dot at zero elevator: K_M [C_M(alpha) - ce alpha + (cbar/2V) q C_Mq(alpha)]
-            damping = kd * model.pitch_damping_polynomial(alpha)
-            cm = model.moment_coefficient_alpha(alpha, p) - ce * alpha + damping * q
+            # (the coefficient polynomials also take arrays, so they are not
+            # annotated; these two annotations keep the rest unboxed under mypyc)
+            damping: float = kd * model.pitch_damping_polynomial(alpha)
+            cm: float = model.moment_coefficient_alpha(alpha, p) - ce * alpha + damping * q
             a = klkm * cm + gdd_pp + gcg * f1 * f1 - gamma_d_dddot
             # the chain rule through phi1^-1
             cm_alpha = two_cm2 * alpha + CM_ALPHA - ce + kd * q * (two_cmq2 * alpha + CMQ_ALPHA)
