@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Final
 
 from controllers import regular_form, smc, ts_fuzzy
 from controllers.smc import SlidingModeGains
@@ -50,7 +51,7 @@ VEHICLE_PARAMETERS = ("m", "Iyy", "S", "cbar", "ce", "mu", "Re", "rho0", "h_atm"
 # Largest |t - t_c| the Taylor extrapolation of the command accepts by default:
 # 50 outer-loop steps at the system's default 0.02 s (and still 20 at a slow
 # 0.05 s outer loop), so a command older than 1 s is stale or unconnected.
-DEFAULT_MAX_COMMAND_AGE = 1.0
+DEFAULT_MAX_COMMAND_AGE: Final = 1.0
 
 # The start value of gamma_d_time: no outer loop has set the command.  The
 # command inputs are then used as they are held (no extrapolation, no
@@ -59,7 +60,7 @@ DEFAULT_MAX_COMMAND_AGE = 1.0
 # produces this time (its gamma_d_time is the time of its sample, updated
 # every outer step), so a connected command that stops updating is still
 # refused as stale (:func:`command_at`).
-COMMAND_NOT_CONNECTED = -1.0e300
+COMMAND_NOT_CONNECTED: Final = -1.0e300
 
 
 # The controller's own parameters (the vehicle's are plant.model.PARAMETER_INFO).

@@ -234,6 +234,7 @@ def weighted_drift_and_gradient(fm: FastModel, e1_points: tuple[float, ...],
     p = fm.params
     kl, g, km, kd = fm.k_lift, fm.gravity, fm.k_moment, fm.k_damping
     ce, two_cm2, two_cmq2 = p.ce, 2.0 * p.cm_alpha2, 2.0 * CMQ_ALPHA2
+    cm_alpha_1, cmq_alpha_1 = CM_ALPHA, CMQ_ALPHA      # module constants as locals
     klkm = kl * km
     gamma_ddot = e3 + y_fd[2]
     # per e1 point: gamma = e1 + gamma_d and what depends on it alone
@@ -261,7 +262,8 @@ def weighted_drift_and_gradient(fm: FastModel, e1_points: tuple[float, ...],
             cm: float = model.moment_coefficient_alpha(alpha, p) - ce * alpha + damping * q
             a = klkm * cm + gdd_pp + gcg * f1 * f1 - gamma_d_dddot
             # the chain rule through phi1^-1
-            cm_alpha = two_cm2 * alpha + CM_ALPHA - ce + kd * q * (two_cmq2 * alpha + CMQ_ALPHA)
+            cm_alpha = (two_cm2 * alpha + cm_alpha_1 - ce
+                        + kd * q * (two_cmq2 * alpha + cmq_alpha_1))
             dq_de1 = minus_f1_g * cg / kl
             da_de1 = klkm * (cm_alpha * dalpha_de1 + damping * dq_de1) + gdd_gcg - gsg * f1 * f1
             da_de2 = km * (cm_alpha - damping * pp) + two_gcg * f1

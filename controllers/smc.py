@@ -33,10 +33,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Final
 
 from controllers.ts_fuzzy import BlendedModel
 
-POLICY_ZERO, POLICY_PRINTED, POLICY_FAIL = 0, 1, 2
+# (Final: constants that compiled code (mypyc) inlines)
+POLICY_ZERO: Final = 0
+POLICY_PRINTED: Final = 1
+POLICY_FAIL: Final = 2
 POLICY_NAMES = {POLICY_ZERO: "zero", POLICY_PRINTED: "printed", POLICY_FAIL: "fail"}
 
 

@@ -31,13 +31,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Final
 
 from controllers.regular_form import FastModel, drift_and_gradient, weighted_drift_and_gradient
 
 LEVELS = (-1.0, 0.0, 1.0)
 
 # math.exp overflows above ~709.78; 1 / (1 + exp(x)) is 0.0 in double there anyway.
-_EXP_LIMIT = 700.0
+_EXP_LIMIT: Final = 700.0
 
 
 @dataclass(frozen=True)
