@@ -17,7 +17,6 @@ the derivatives and documents the saturation handling and anti-windup.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, fields, replace
 
@@ -180,10 +179,16 @@ def _check_inputs(meas: Measurement, ref: Reference, integ: Integrators) -> None
                 raise ValueError(f"{name} = {value!r} is not finite")
 
 
-@functools.cache
-def _field_names(cls) -> tuple[str, ...]:
-    # dataclasses.fields once per class, not twice per evaluation (issue 11)
-    return tuple(f.name for f in fields(cls))
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def _field_names(cls: type) -> tuple[str, ...]:
+    # dataclasses.fields once per class, not twice per evaluation (issue 11);
+    # a dict, not functools.cache: mypyc compiles this module (tooling/compiled.py)
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in fields(cls))
+    return names
 
 
 def evaluate(meas: Measurement, ref: Reference, integ: Integrators, gains: OuterLoopGains,

@@ -107,6 +107,17 @@ def _bundled(fmu: Path) -> dict[str, bytes]:
                 if name.startswith("resources/") and name.endswith(".py")}
 
 
+def _bundled_extensions(fmu: Path) -> set[str]:
+    """Top-level names of the extension modules under ``resources/`` (the compiled
+    runtime's, ``docs/compiled-runtime.md``: its shared library is a top-level module)."""
+    import sysconfig
+
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    with zipfile.ZipFile(fmu) as zf:
+        return {name[len("resources/"):].split("/")[0].removesuffix(suffix)
+                for name in zf.namelist() if name.startswith("resources/") and name.endswith(suffix)}
+
+
 def _module_name(fmu: Path) -> str:
     with zipfile.ZipFile(fmu) as zf:
         return zf.read("resources/slavemodule.txt").decode().strip()
@@ -218,7 +229,7 @@ def import_problems(fmu: Path) -> list[str]:
     """Imports that ``requirements.txt`` does not cover, and any scipy."""
     fmu = Path(fmu)
     required = set(requirements(fmu))
-    bundled = {p.split("/")[0].removesuffix(".py") for p in _bundled(fmu)}
+    bundled = {p.split("/")[0].removesuffix(".py") for p in _bundled(fmu)} | _bundled_extensions(fmu)
     problems = []
     try:
         ok, modules = runtime_imports(fmu)

@@ -420,7 +420,8 @@ def derivatives(x, u, p: VehicleParameters) -> np.ndarray:
         dx/dt in the units of ``x`` per second; the equations are those of
         :func:`rates`.
     """
-    return np.array(rates(*(float(c) for c in x), float(u[0]), float(u[1]), p))
+    v, h, gamma, alpha, q, beta, beta_dot = (float(c) for c in x)
+    return np.array(rates(v, h, gamma, alpha, q, beta, beta_dot, float(u[0]), float(u[1]), p))
 
 
 def jacobian(x, u, p: VehicleParameters) -> tuple[np.ndarray, np.ndarray]:

@@ -5,8 +5,16 @@ binary in every FMU is the project's own (``tooling/native.py``,
 ``fmu_common/native/fmi2_python.c``) unless ``binary="pythonfmu"`` keeps
 pythonfmu 0.7.0's prebuilt one (for comparison).
 
-Idempotent: an FMU is rebuilt only when a source it bundles, the C source or
-the binary choice changed (a hash is kept in ``fmus/.build-hashes.json``).
+The runtime (``runtime="compiled"``, the default) bundles, beside the
+sources in each FMU's ``resources/``, the extension modules that mypyc
+compiled from them (:mod:`tooling.compiled`, ``docs/compiled-runtime.md``):
+the same mathematics, bit for bit, faster.  Without mypy or a C compiler, or
+when the compile fails, the build says why in one line and builds the
+pure-Python FMUs (``runtime="python"``), which compute the same results.
+
+Idempotent: an FMU is rebuilt only when a source it bundles, the C source,
+the binary choice or the runtime (compiled or not, and then mypy's version
+and the compiler flags) changed (a hash is kept in ``fmus/.build-hashes.json``).
 """
 
 from __future__ import annotations
@@ -108,7 +116,27 @@ def _load_hashes() -> dict:
         return {}
 
 
-def build_fmu(source: FmuSource, binary: str = "native") -> Path:
+class BuildError(RuntimeError):
+    """The FMUs cannot be built from this source tree (the message names the file)."""
+
+
+def check_source_tree() -> None:
+    """Refuse a source tree with extension modules inside the run-time packages.
+
+    pythonfmu copies the package folders whole, and an extension module
+    beside a ``.py`` (``mypyc`` run in place) is imported instead of it: the
+    FMUs would run stale compiled code, not the edited sources.
+    """
+    from tooling import compiled
+
+    stale = compiled.stale_extensions(ROOT)
+    if stale:
+        raise BuildError(f"{stale[0].relative_to(ROOT)} lies in the source tree: an extension "
+                         "module shadows the .py beside it (a compile in place?); delete it "
+                         "(the build compiles into fmus/.compiled/, docs/compiled-runtime.md)")
+
+
+def build_fmu(source: FmuSource, binary: str = "native", compiled_tree: Path | None = None) -> Path:
     """Build one FMU into ``fmus/`` and return its path.
 
     Parameters
@@ -116,12 +144,17 @@ def build_fmu(source: FmuSource, binary: str = "native") -> Path:
     binary : {"native", "pythonfmu"}
         The FMU's binary: the project's own (compiled once per build,
         :func:`tooling.native.compile_binary`) or pythonfmu's.
+    compiled_tree : Path, optional
+        A compiled runtime tree of these sources (:func:`tooling.compiled.compiled_tree`):
+        its extension modules go into ``resources/`` beside the sources.
+        None: the pure-Python FMU.
     """
     from pythonfmu.builder import FmuBuilder
     from tooling import native
 
     if binary not in native.BINARY_CHOICES:
         raise ValueError(f"binary {binary!r}: expected one of {', '.join(native.BINARY_CHOICES)}")
+    check_source_tree()
     compiled = native.compile_binary() if binary == "native" else None
 
     if str(ROOT) not in sys.path:
@@ -142,9 +175,39 @@ def build_fmu(source: FmuSource, binary: str = "native") -> Path:
     with zipfile.ZipFile(built, "a", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("resources/requirements.txt", runtime_requirements())
         zf.writestr(f"resources/{bundle.MANIFEST}", bundle.manifest(ROOT, source.packages))
+        if compiled_tree is not None:
+            _add_extensions(zf, Path(compiled_tree), source.packages)
     if compiled is not None:
         native.install(Path(built), compiled)
     return Path(built)
+
+
+COMPILED_RECORD = "compiled_runtime.json"
+
+
+def _add_extensions(zf: zipfile.ZipFile, tree: Path, packages) -> None:
+    """Put a compiled tree's extension modules into ``resources/`` beside the sources.
+
+    The tree must hold exactly the bundled sources (its fingerprint covers
+    them; checked again here, package by package), so each extension is the
+    compiled form of the ``.py`` next to it in the FMU.
+    """
+    from tooling import compiled
+
+    for package in packages:
+        if bundle.package_hash(tree / package) != bundle.package_hash(ROOT / package):
+            raise BuildError(f"compiled runtime {tree} holds other sources of package "
+                             f"'{package}' than {ROOT / package}")
+    for relative in compiled.extension_files(tree):
+        if len(relative.parts) == 1 or relative.parts[0] in packages:
+            zf.write(tree / relative, f"resources/{relative.as_posix()}")
+    zf.write(tree / "BUILD.json", f"resources/{COMPILED_RECORD}")
+
+
+def runtime_kind(fmu: Path) -> str:
+    """``compiled`` when ``fmu`` bundles the compiled runtime's extension modules, else ``python``."""
+    with zipfile.ZipFile(fmu) as zf:
+        return "compiled" if f"resources/{COMPILED_RECORD}" in zf.namelist() else "python"
 
 
 def _import_script(source: FmuSource):
@@ -157,38 +220,86 @@ def _import_script(source: FmuSource):
     return importlib.import_module(source.script_path.stem)
 
 
-def build_hash(source: FmuSource, binary: str = "native") -> str:
+def build_hash(source: FmuSource, binary: str = "native", runtime: str = "python") -> str:
     """What an FMU is rebuilt for: its bundled sources, the binary choice and,
-    for the project's binary, its C source, flags and interpreter."""
-    from tooling import native
+    for the project's binary, its C source, flags and interpreter; the
+    runtime and, compiled, :func:`tooling.compiled.fingerprint` (mypy's
+    version, the compiler, every flag, the compiled modules)."""
+    from tooling import compiled, native
 
+    if runtime not in compiled.RUNTIME_CHOICES:
+        raise ValueError(f"runtime {runtime!r}: expected one of "
+                         f"{', '.join(compiled.RUNTIME_CHOICES)}")
     extra = native.fingerprint() if binary == "native" else ""
+    if runtime == "compiled":
+        extra += "compiled" + compiled.fingerprint()
     return hashlib.sha256((source.source_hash() + binary + extra).encode()).hexdigest()
 
 
-def build_all(force: bool = False, log=print, binary: str = "native") -> list[Path]:
+def _shown(path: Path) -> Path:
+    try:
+        return path.relative_to(ROOT)
+    except ValueError:      # a build into another folder
+        return path
+
+
+def _warn(message: str) -> None:
+    print(message, file=sys.stderr)
+
+
+def resolve_runtime(runtime: str, log=print, warn=_warn) -> tuple[str, Path | None]:
+    """The runtime a build gets and its compiled tree: ``("compiled", tree)``,
+    or ``("python", None)`` when asked for, or (with one ``warn`` line saying
+    why) when the runtime cannot be compiled here."""
+    from tooling import compiled
+
+    if runtime not in compiled.RUNTIME_CHOICES:
+        raise ValueError(f"runtime {runtime!r}: expected one of "
+                         f"{', '.join(compiled.RUNTIME_CHOICES)}")
+    if runtime == "python":
+        return "python", None
+    try:
+        return "compiled", compiled.compiled_tree(log=log)
+    except compiled.CompileUnavailable as exc:
+        warn(f"warning: compiled runtime unavailable, building the pure-Python FMUs (same "
+             f"results, slower): {exc}")
+        return "python", None
+
+
+def build_all(force: bool = False, log=print, binary: str = "native",
+              runtime: str = "compiled", warn=_warn) -> list[Path]:
     """Build every FMU whose sources changed (or all, with ``force``).
 
-    ``binary`` as in :func:`build_fmu`; it is part of the build hash, so
-    switching rebuilds.
+    ``binary`` as in :func:`build_fmu`; ``runtime`` ``"compiled"`` (the
+    math modules compiled with mypyc, :mod:`tooling.compiled`) or
+    ``"python"``; both are part of the build hash, so switching rebuilds.
+    A compiled runtime that cannot be built here (no mypy, no compiler, a
+    compile error) gives the pure-Python FMUs and one line to ``warn``
+    (default: stderr, also when ``log`` is silenced): they compute the same
+    results, so every command that builds on the way (``run``, ``check``)
+    still works; ``tests/test_compiled_runtime.py`` fails instead.
 
     Raises
     ------
     tooling.native.NativeBuildError
         The project's binary cannot be compiled here (one line naming what
         is missing: compiler, Python headers, shared libpython).
+    BuildError
+        An extension module inside the source tree's packages (:func:`check_source_tree`).
     """
+    check_source_tree()
+    runtime, tree = resolve_runtime(runtime, log=log, warn=warn)
     hashes = _load_hashes()
     paths = []
     for source in available_sources():
-        digest = build_hash(source, binary)
+        digest = build_hash(source, binary, runtime)
         if not force and source.fmu_path.exists() and hashes.get(source.name) == digest:
-            log(f"{source.name}: up to date ({source.fmu_path.relative_to(ROOT)})")
+            log(f"{source.name}: up to date ({_shown(source.fmu_path)}, {runtime} runtime)")
         else:
-            build_fmu(source, binary)
+            build_fmu(source, binary, tree)
             hashes[source.name] = digest
             HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
-            log(f"{source.name}: built {source.fmu_path.relative_to(ROOT)}")
+            log(f"{source.name}: built {_shown(source.fmu_path)} ({runtime} runtime)")
         paths.append(source.fmu_path)
     write_system_ssp(log=log)
     return paths

@@ -51,13 +51,19 @@ def add_build_parser(sub) -> None:
                         "machine's C compiler (default), or pythonfmu 0.7.0's prebuilt one "
                         "(for comparison; non-Python hosts then need LD_PRELOAD of libpython and "
                         "PYTHONPATH to numpy: interop.hosts.pythonfmu_environment)")
+    p.add_argument("--runtime", choices=("compiled", "python"), default="compiled",
+                   help="the FMUs' mathematics: compiled with mypyc from the same Python sources "
+                        "and bundled beside them (default; bit-identical results, faster; "
+                        "docs/compiled-runtime.md), or the sources interpreted.  Without mypy "
+                        "or a C compiler, or when the compile fails, the build says why in one "
+                        "line and builds the pure-Python FMUs (exit code 0: they are correct)")
     p.set_defaults(func=cmd_build)
 
 
 def cmd_build(args) -> int:
     from tooling.build import build_all
 
-    build_all(force=args.force, binary=args.binary)
+    build_all(force=args.force, binary=args.binary, runtime=args.runtime)
     return EXIT_OK
 
 
@@ -510,6 +516,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``) and run the verb; its exit code."""
+    from tooling.build import BuildError
     from tooling.native import NativeBuildError
 
     args = make_parser().parse_args(argv)
@@ -521,6 +528,6 @@ def main(argv=None) -> int:
     except BrokenPipeError:   # the reader went away (`build.py list | head`): no traceback
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_FAILED
-    except NativeBuildError as exc:  # every verb that builds: no compiler, no Python headers
-        print(f"{args.command}: {exc}", file=sys.stderr)
+    except (NativeBuildError, BuildError) as exc:  # every verb that builds: no compiler,
+        print(f"{args.command}: {exc}", file=sys.stderr)  # no Python headers, a stale .so
         return EXIT_USAGE

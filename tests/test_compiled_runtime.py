@@ -1,0 +1,231 @@
+"""The compiled runtime (``tooling/compiled.py``, ``docs/compiled-runtime.md``).
+
+The FMUs bundle the mypyc-compiled extension modules beside their sources
+and load them; the compiled code computes exactly what the interpreted
+sources do; a machine that cannot compile gets the pure-Python FMUs and
+one line saying why.
+
+This test process imports the source tree's packages first (``conftest.py``),
+so every FMU loaded *here* runs on the interpreted sources: what the FMUs
+load on their own, and what the compiled code computes, is observed in
+child processes that import no runtime package before the FMUs (or the
+compiled tree) supply it.
+"""
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.direct import COLUMNS, run_direct
+from cosim.scenario import load_scenario
+from tooling import build, compiled
+
+ROOT = Path(__file__).resolve().parent.parent
+SUFFIX = compiled.EXTENSION_SUFFIX
+
+
+def _extension(module_path: str) -> str:
+    return module_path[:-3] + SUFFIX
+
+
+def _child(code: str, *args: str, cwd: Path) -> dict:
+    """Run ``code`` in a fresh interpreter (no PYTHONPATH); its last stdout line as JSON."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_every_fmu_bundles_each_compiled_module_beside_its_source(built_fmus):
+    for name, path in built_fmus.items():
+        assert build.runtime_kind(path) == "compiled", name
+        with zipfile.ZipFile(path) as zf:
+            names = set(zf.namelist())
+            record = json.loads(zf.read(f"resources/{build.COMPILED_RECORD}"))
+        for module in compiled.COMPILED_MODULES:
+            assert f"resources/{module}" in names, (name, module)
+            assert f"resources/{_extension(module)}" in names, (name, module)
+        shared = f"resources/{record['shared_library']}{SUFFIX}"
+        assert shared in names, name
+        assert record["mypy"] == compiled.mypy_version()
+        assert "-ffp-contract=off" in record["flags"] and "-ffast-math" not in record["flags"]
+        # the FMU adapters and FmuBase stay interpreted
+        assert not any(n.endswith(SUFFIX) for n in names
+                       if n.startswith("resources/fmu_common/") or "_fmu" in n), name
+
+
+_MASTER = r"""
+import dataclasses, json, sys
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from cosim.runner import prepare, run
+from cosim.scenario import load_scenario
+RUNTIME = ("fmu_common", "plant", "controllers")
+preloaded = sorted(m for m in sys.modules if m.split(".")[0] in RUNTIME)
+scenario = dataclasses.replace(load_scenario(sys.argv[2]), stop_time=float(sys.argv[3]))
+result = run(prepare(scenario))
+np.save(sys.argv[4], result.data)
+files = {m: sys.modules[m].__file__ for m in sys.argv[5:]}
+print(json.dumps({"complete": result.complete, "error": str(result.error), "files": files,
+                  "preloaded": preloaded}))
+"""
+
+
+@pytest.mark.parametrize("name, stop", [("paper_square_wave", 10.0), ("literature_cm_sign", 5.0)])
+def test_master_on_compiled_fmus_equals_the_interpreted_direct_loop(built_fmus, tmp_path, name,
+                                                                     stop):
+    """The FMUs supply their own runtime in a fresh process: the compiled modules from
+    their extraction folders; the run equals the interpreted direct loop bit for bit."""
+    modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
+    out = tmp_path / "master.npy"
+    child = _child(_MASTER, str(ROOT), name, str(stop), str(out), *modules, cwd=tmp_path)
+    assert child["complete"], child["error"]
+    assert child["preloaded"] == []        # nothing of the runtime came from the source tree
+    for module, file in child["files"].items():
+        assert file.endswith(SUFFIX), (module, file)
+        assert "/resources/" in file and str(ROOT) not in file, (module, file)
+    fmi = np.load(out)
+    scenario = dataclasses.replace(load_scenario(name), stop_time=stop)
+    direct, _ = run_direct(scenario)
+    import plant.model
+    assert compiled.runtime_of(plant.model) == "python"     # this process: the sources
+    assert len(fmi) == len(direct)
+    for column in ("time",) + COLUMNS:
+        np.testing.assert_array_equal(fmi[column], direct[column], err_msg=column)
+
+
+_TREE_DIRECT = r"""
+import dataclasses, json, sys
+sys.path.insert(0, sys.argv[1])
+sys.path.insert(0, sys.argv[2])            # the compiled tree first
+import numpy as np
+import controllers, plant
+from cosim.direct import run_direct
+from cosim.scenario import load_scenario
+scenario = load_scenario(sys.argv[3])
+scenario = dataclasses.replace(scenario, stop_time=float(sys.argv[4]))
+data, _ = run_direct(scenario)
+np.save(sys.argv[5], data)
+print(json.dumps({m: sys.modules[m].__file__ for m in sys.argv[6:]}))
+"""
+
+
+@pytest.mark.parametrize("name, stop", [("paper_square_wave", 60.0), ("velocity_step", 20.0),
+                                        ("density_step", 20.0)])
+def test_compiled_tree_direct_loop_equals_the_interpreted_one(built_fmus, tmp_path, name, stop):
+    tree = compiled.compiled_tree(log=lambda *_: None)     # the built FMUs' own (cached)
+    modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
+    out = tmp_path / "tree.npy"
+    files = _child(_TREE_DIRECT, str(ROOT), str(tree), name, str(stop), str(out), *modules,
+                   cwd=tmp_path)
+    for module, file in files.items():
+        assert file == str(tree / _extension(module.replace(".", "/") + ".py")), module
+    fast = np.load(out)
+    direct, _ = run_direct(dataclasses.replace(load_scenario(name), stop_time=stop))
+    for column in ("time",) + COLUMNS:
+        np.testing.assert_array_equal(fast[column], direct[column], err_msg=column)
+
+
+def test_tree_holds_the_sources_extensions_and_its_record(built_fmus):
+    tree = compiled.compiled_tree(log=lambda *_: None)
+    assert tree.parent == compiled.TREE_DIR
+    record = json.loads((tree / "BUILD.json").read_text())
+    assert record["modules"] == list(compiled.COMPILED_MODULES)
+    for package in compiled.PACKAGES:
+        from fmu_common import bundle
+        assert bundle.package_hash(tree / package) == bundle.package_hash(ROOT / package)
+    extensions = {str(p) for p in compiled.extension_files(tree)}
+    assert extensions == {_extension(m) for m in compiled.COMPILED_MODULES} \
+        | {record["shared_library"] + SUFFIX}
+
+
+@pytest.fixture
+def scratch_build(tmp_path, monkeypatch):
+    """tooling.build writing into tmp_path, for one FMU (fmus/ stays the session's)."""
+    monkeypatch.setattr(build, "FMU_DIR", tmp_path / "fmus")
+    monkeypatch.setattr(build, "HASH_FILE", tmp_path / "fmus" / ".build-hashes.json")
+    monkeypatch.setattr(build, "available_sources", lambda: [build.FMU_SOURCES[1]])
+    return tmp_path / "fmus" / f"{build.FMU_SOURCES[1].name}.fmu"
+
+
+def test_build_without_mypy_gives_pure_fmus_and_one_line(scratch_build, monkeypatch, capsys):
+    from tooling import cli
+
+    monkeypatch.setattr(compiled, "mypy_version", lambda: None)
+    assert cli.main(["build", "--runtime", "compiled"]) == cli.EXIT_OK
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["warning: compiled runtime unavailable, building the pure-Python FMUs (same "
+                   "results, slower): mypy is not installed (python -m pip install -r "
+                   "requirements.txt installs the pinned mypy, whose mypyc compiles the runtime)"]
+    assert build.runtime_kind(scratch_build) == "python"
+    with zipfile.ZipFile(scratch_build) as zf:
+        assert not any(n.endswith(".so") for n in zf.namelist() if n.startswith("resources/"))
+        assert "resources/controllers/command.py" in zf.namelist()
+
+
+def test_no_compiler_is_one_line_and_gives_the_pure_runtime(monkeypatch, tmp_path):
+    monkeypatch.setattr(compiled, "TREE_DIR", tmp_path / "trees")   # nothing cached
+    monkeypatch.setenv("CC", "no-such-cc")
+    lines = []
+    runtime, tree = build.resolve_runtime("compiled", log=lambda *_: None, warn=lines.append)
+    assert (runtime, tree) == ("python", None)
+    assert lines == ["warning: compiled runtime unavailable, building the pure-Python FMUs "
+                     "(same results, slower): no C compiler: 'no-such-cc' is not on the PATH "
+                     "(install gcc, or set CC)"]
+
+
+def test_python_runtime_is_pure_and_switching_rebuilds(scratch_build):
+    logged = []
+    build.build_all(log=logged.append, runtime="python")
+    assert build.runtime_kind(scratch_build) == "python"
+    build.build_all(log=logged.append, runtime="python")
+    build.build_all(log=logged.append, runtime="compiled")
+    assert build.runtime_kind(scratch_build) == "compiled"
+    mine = [line for line in logged if line.startswith(build.FMU_SOURCES[1].name)]
+    assert [line.split(":")[1].split()[0] for line in mine] == ["built", "up", "built"]
+    assert mine[-1].endswith("(compiled runtime)")
+
+
+def test_build_hash_covers_the_runtime_mypy_version_and_flags(monkeypatch):
+    source = build.FMU_SOURCES[0]
+    pure, fast = build.build_hash(source, "native", "python"), build.build_hash(source, "native",
+                                                                               "compiled")
+    assert pure != fast
+    monkeypatch.setattr(compiled, "mypy_version", lambda: "0.0")
+    other_mypy = build.build_hash(source, "native", "compiled")
+    monkeypatch.undo()
+    monkeypatch.setattr(compiled, "EXTRA_CFLAGS", ("-ffp-contract=off",))
+    other_flags = build.build_hash(source, "native", "compiled")
+    monkeypatch.undo()
+    monkeypatch.setattr(compiled, "COMPILED_MODULES", compiled.COMPILED_MODULES[:-1])
+    other_modules = build.build_hash(source, "native", "compiled")
+    assert len({fast, other_mypy, other_flags, other_modules}) == 4
+    assert build.build_hash(source, "native", "python") == pure   # untouched by all of them
+
+
+def test_an_extension_module_in_the_source_tree_is_refused(tmp_path, monkeypatch):
+    stale = tmp_path / "plant" / f"model{SUFFIX}"
+    stale.parent.mkdir()
+    stale.write_bytes(b"")
+    assert compiled.stale_extensions(tmp_path) == [stale]
+    assert compiled.stale_extensions(ROOT) == []
+    monkeypatch.setattr(build, "ROOT", tmp_path)
+    with pytest.raises(build.BuildError, match=rf"^plant/model{SUFFIX.replace('.', '[.]')} lies "
+                                               "in the source tree: an extension module shadows"):
+        build.check_source_tree()
+
+
+def test_first_error_line_of_a_failed_compile():
+    out = ("controllers/smc.py:12: error: Incompatible types in assignment  [assignment]\n"
+           "controllers/smc.py:40: error: Name \"y\" is not defined  [name-defined]\n"
+           "Found 2 errors in 1 file (checked 7 source files)\n")
+    assert compiled._first_error(out) == ("controllers/smc.py:12: error: Incompatible types in "
+                                          "assignment  [assignment] (and 1 more)")
