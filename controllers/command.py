@@ -26,17 +26,21 @@ so ``V_d_dot`` is the true derivative of ``V_d``.  With ``tau_V = 0`` the step
 reaches ``V_d`` unfiltered and ``V_d_dot`` is 0: the impulse of a step's
 derivative cannot be represented by a sampled signal, so it is left out
 (the FMU logs a warning).  See ``docs/outer-loop.md``.
+
+Annotated precisely for mypyc, which compiles this module for the FMUs
+(``tooling/compiled.py``, ``docs/compiled-runtime.md``; bit-identical results).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+from typing import Final
 
 from plant.model import CRUISE_H, CRUISE_V, H_MIN, POSITIVE, V_MIN, Parameter
 
-SHAPE_SQUARE = 0
-SHAPE_STEP = 1
+SHAPE_SQUARE: Final = 0
+SHAPE_STEP: Final = 1
 SHAPES = {SHAPE_SQUARE: "square wave", SHAPE_STEP: "single step"}
 
 # Real parameters: one definition of unit, range and meaning, used by the
@@ -194,7 +198,7 @@ def altitude_edges_inside(t0: float, t1: float, p: CommandParameters) -> list[fl
     """Times of the altitude command's edges strictly inside (t0, t1), sorted
     (tolerances as in :func:`edges_inside`)."""
     lo, hi = t0 + _tol(t0), t1 - _tol(t1)
-    edges = []
+    edges: list[float] = []
     if p.h_shape == SHAPE_SQUARE:
         half = 0.5 * p.h_period
         k = _square_edge_count(t0, half) + 1
@@ -332,7 +336,7 @@ def outputs(state: CommandState, t: float, p: CommandParameters) -> CommandOutpu
 # over its last FORGET_TIME only, from the state it starts with: the same
 # result to rounding, in bounded time and memory whatever the step (one
 # doStep(0, 1e12) listed every square-wave edge until memory ran out).
-FORGET_TIME = 300.0
+FORGET_TIME: Final = 300.0
 
 
 def advance(state: CommandState, t: float, dt: float, p: CommandParameters) -> CommandState:
@@ -349,7 +353,9 @@ def advance(state: CommandState, t: float, dt: float, p: CommandParameters) -> C
                                             state.V_d, state.V_d_dot)
     t_end = t + dt
     start = t
-    for stop in (*edges_inside(t, t_end, p), t_end):
+    stops = edges_inside(t, t_end, p)     # a new list
+    stops.append(t_end)
+    for stop in stops:
         piece = stop - start
         h_d, h_d_dot, h_d_ddot = altitude_filter_propagate(
             h_d, h_d_dot, h_d_ddot, altitude_command(start, p), piece)

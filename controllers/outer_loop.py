@@ -13,12 +13,17 @@ evaluation per outer-loop sample.  Units: feet, seconds, radians.
 
 The errors are e_V = V - V_d, e_h = h - h_d.  ``docs/outer-loop.md`` derives
 the derivatives and documents the saturation handling and anti-windup.
+
+The hot path is annotated precisely for mypyc, which compiles this module
+for the FMUs (``tooling/compiled.py``, ``docs/compiled-runtime.md``) with the
+same operations in the same order (bit-identical results).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+from typing import Final
 
 from plant import model
 from plant.model import Parameter, VehicleParameters
@@ -168,15 +173,32 @@ def throttle_demand(meas: Measurement, ref: Reference, int_e_V: float, gains: Ou
     return (v_dot_wanted - f_v) / g_v, True
 
 
+_INF: Final = math.inf
+
+
 def _check_inputs(meas: Measurement, ref: Reference, integ: Integrators) -> None:
-    violation = model.validity_violation((meas.V, meas.h, meas.gamma, meas.alpha, meas.q, 0.0, 0.0))
-    if violation is not None:
-        raise ValueError(f"measured state: {violation}")
+    # The cheap tests first (issue 11): the model's envelope test, then one
+    # chain of comparisons (False for an infinite or NaN value); the messages
+    # only when one fails.
+    state = (meas.V, meas.h, meas.gamma, meas.alpha, meas.q, 0.0, 0.0)
+    if not model.state_is_valid(state):
+        raise ValueError(f"measured state: {model.validity_violation(state)}")
+    if _inputs_finite(ref, integ):
+        return
     for obj in (ref, integ):
         for name in _field_names(type(obj)):
             value = getattr(obj, name)
             if not math.isfinite(value):
                 raise ValueError(f"{name} = {value!r} is not finite")
+
+
+def _inputs_finite(ref: Reference, integ: Integrators) -> bool:
+    """Every field of ``ref`` and ``integ`` finite (tests/test_outer_loop.py checks
+    that each field of both classes is listed)."""
+    return (-_INF < ref.h_d < _INF and -_INF < ref.h_d_dot < _INF
+            and -_INF < ref.h_d_ddot < _INF and -_INF < ref.h_d_dddot < _INF
+            and -_INF < ref.V_d < _INF and -_INF < ref.V_d_dot < _INF
+            and -_INF < integ.int_e_V < _INF and -_INF < integ.int_e_h < _INF)
 
 
 _FIELD_NAMES: dict[type, tuple[str, ...]] = {}
@@ -250,8 +272,8 @@ def evaluate(meas: Measurement, ref: Reference, integ: Integrators, gains: Outer
 
     V, gamma = meas.V, meas.gamma
     sg, cg = math.sin(gamma), math.cos(gamma)
-    rates = model.rates(V, meas.h, gamma, meas.alpha, meas.q, beta_c, 0.0, 0.0, beta_c, p)
-    v_dot, h_dot, gamma_dot = rates[model.V], rates[model.H], rates[model.GAMMA]
+    v_dot, h_dot, gamma_dot, alpha_dot, _, _, _ = model.rates(V, meas.h, gamma, meas.alpha, meas.q,
+                                                              beta_c, 0.0, 0.0, beta_c, p)
 
     # eq. (8)
     n = ref.h_d_dot - gains.k1h * e_h - gains.k2h * integ.int_e_h
@@ -266,9 +288,8 @@ def evaluate(meas: Measurement, ref: Reference, integ: Integrators, gains: Outer
         x = (V, meas.h, gamma, meas.alpha, meas.q, beta_c, 0.0)
         a, _ = model.jacobian(x, (0.0, beta_c), p)
         row = a[model.V]
-        v_ddot = (row[model.V] * v_dot + row[model.H] * h_dot + row[model.GAMMA] * gamma_dot
-                  + row[model.ALPHA] * rates[model.ALPHA])
-        v_ddot = float(v_ddot)
+        v_ddot = float(row[model.V] * v_dot + row[model.H] * h_dot
+                       + row[model.GAMMA] * gamma_dot + row[model.ALPHA] * alpha_dot)
     n_dot = ref.h_d_ddot - gains.k1h * (h_dot - ref.h_d_dot) - gains.k2h * e_h
     h_ddot = v_dot * sg + V * cg * gamma_dot
     n_ddot = ref.h_d_dddot - gains.k1h * (h_ddot - ref.h_d_ddot) - gains.k2h * (h_dot - ref.h_d_dot)

@@ -23,19 +23,28 @@ the dimensionally consistent ``/ m`` and ``eq1_as_printed`` keeps the printed
 form reachable.  See ``docs/plant.md``.
 
 Everything here is scalar Python arithmetic on floats (``math``), because the
-FMU calls it thousands of times per simulated second; the coefficient
-polynomials use only operators, so they also accept NumPy arrays.
+FMU calls it thousands of times per simulated second.  The hot path is
+annotated precisely (``float``, the 7-float :data:`State` tuple, ``Final``
+constants): mypyc compiles this module for the FMUs (``tooling/compiled.py``,
+``docs/compiled-runtime.md``) into C on unboxed doubles, with the same
+operations in the same order, so the results are bit-identical.  Compiled,
+a function annotated ``float`` accepts ``int`` and ``float`` (NumPy's
+``float64`` too), not arrays.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+from typing import Final
 
 import numpy as np
 
 # Indices into the state vector.
 V, H, GAMMA, ALPHA, Q, BETA, BETA_DOT = range(7)
+# The state as the integrator carries it: (V, h, gamma, alpha, q, beta,
+# beta_dot), a fixed-length tuple of floats (compiled: a C struct of doubles).
+State = tuple[float, float, float, float, float, float, float]
 STATE_NAMES = ("V", "h", "gamma", "alpha", "q", "beta", "beta_dot")
 STATE_UNITS = ("ft/s", "ft", "rad", "rad", "rad/s", "1", "1/s")
 # Indices into the input vector.
@@ -46,14 +55,21 @@ INPUT_UNITS = ("rad", "1")
 ATMOSPHERES = ("constant", "exponential")
 
 # Coefficient fits as printed in Section 2 (angles in rad).
-CL_ALPHA = 0.6203
-CD_ALPHA2, CD_ALPHA, CD_0 = 0.6450, 0.0043378, 0.003772
-CT_LOW_SLOPE = 0.02576                    # C_T = 0.02576 beta,            beta <= 1
-CT_HIGH_OFFSET, CT_HIGH_SLOPE = 0.0224, 0.00336  # C_T = 0.0224 + 0.00336 beta, beta > 1
-CM_ALPHA2_PAPER = 0.035                   # as printed; the literature uses -0.035
-CM_ALPHA2_LITERATURE = -0.035
-CM_ALPHA, CM_0 = 0.036617, 5.3261e-6
-CMQ_ALPHA2, CMQ_ALPHA, CMQ_0 = -6.796, 0.3015, -0.2289
+# Final: compiled, each is a C constant rather than a module-dict lookup.
+CL_ALPHA: Final = 0.6203
+CD_ALPHA2: Final = 0.6450
+CD_ALPHA: Final = 0.0043378
+CD_0: Final = 0.003772
+CT_LOW_SLOPE: Final = 0.02576             # C_T = 0.02576 beta,            beta <= 1
+CT_HIGH_OFFSET: Final = 0.0224            # C_T = 0.0224 + 0.00336 beta,   beta > 1
+CT_HIGH_SLOPE: Final = 0.00336
+CM_ALPHA2_PAPER: Final = 0.035            # as printed; the literature uses -0.035
+CM_ALPHA2_LITERATURE: Final = -0.035
+CM_ALPHA: Final = 0.036617
+CM_0: Final = 5.3261e-6
+CMQ_ALPHA2: Final = -6.796
+CMQ_ALPHA: Final = 0.3015
+CMQ_0: Final = -0.2289
 
 
 @dataclass(frozen=True)
@@ -221,10 +237,11 @@ def check_parameters(p: VehicleParameters) -> None:
 # Validity envelope of the model.  The coefficient fits of [19] were made
 # around the Mach 15 / 110,000 ft cruise; outside these bounds a result is an
 # extrapolation of a fit, not a model of the vehicle (docs/plant.md).
-ALPHA_MAX = math.radians(20.0)   # |alpha| <= 20 deg
-GAMMA_MAX = math.radians(60.0)   # |gamma| <= 60 deg
-V_MIN = 1000.0                   # ft/s; dynamic pressure and 1/V terms
-H_MIN = 0.0                      # ft
+ALPHA_MAX: Final = math.radians(20.0)   # |alpha| <= 20 deg
+GAMMA_MAX: Final = math.radians(60.0)   # |gamma| <= 60 deg
+V_MIN: Final = 1000.0                   # ft/s; dynamic pressure and 1/V terms
+H_MIN: Final = 0.0                      # ft
+_INF: Final = math.inf
 
 
 def validity_violation(x) -> str | None:
@@ -270,24 +287,24 @@ def air_density(h: float, p: VehicleParameters) -> float:
     return p.rho0 * math.exp(-(h - p.h_atm) / p.hs)
 
 
-def air_density_slope(h, p: VehicleParameters):
+def air_density_slope(h: float, p: VehicleParameters) -> float:
     """d rho / d h [slug/ft^4]."""
     if p.atmosphere == "constant":
         return 0.0
     return -air_density(h, p) / p.hs
 
 
-def lift_coefficient(alpha):
+def lift_coefficient(alpha: float) -> float:
     """C_L(alpha) = 0.6203 alpha (Section 2)."""
     return CL_ALPHA * alpha
 
 
-def drag_coefficient(alpha):
+def drag_coefficient(alpha: float) -> float:
     """C_D(alpha) = 0.6450 alpha^2 + 0.0043378 alpha + 0.003772 (Section 2)."""
     return (CD_ALPHA2 * alpha + CD_ALPHA) * alpha + CD_0
 
 
-def thrust_coefficient(beta):
+def thrust_coefficient(beta: float) -> float:
     """C_T(beta): 0.02576 beta if beta <= 1, else 0.0224 + 0.00336 beta (Section 2).
 
     The two branches meet at beta = 1 (both give 0.02576), so the paper's
@@ -303,17 +320,18 @@ def thrust_coefficient_affine(high_branch: bool) -> tuple[float, float]:
     return (CT_HIGH_OFFSET, CT_HIGH_SLOPE) if high_branch else (0.0, CT_LOW_SLOPE)
 
 
-def moment_coefficient_alpha(alpha, p: VehicleParameters):
+def moment_coefficient_alpha(alpha: float, p: VehicleParameters) -> float:
     """C_M(alpha) = cm_alpha2 alpha^2 + 0.036617 alpha + 5.3261e-6 (Section 2)."""
     return (p.cm_alpha2 * alpha + CM_ALPHA) * alpha + CM_0
 
 
-def pitch_damping_polynomial(alpha):
+def pitch_damping_polynomial(alpha: float) -> float:
     """-6.796 alpha^2 + 0.3015 alpha - 0.2289, the factor of C_M(q) (Section 2)."""
     return (CMQ_ALPHA2 * alpha + CMQ_ALPHA) * alpha + CMQ_0
 
 
-def moment_coefficient(V, alpha, q, delta_e, p: VehicleParameters):
+def moment_coefficient(V: float, alpha: float, q: float, delta_e: float,
+                       p: VehicleParameters) -> float:
     """C_M(alpha) + C_M(delta_e) + C_M(q) (Section 2).
 
     C_M(q) = (cbar / 2V) q (-6.796 alpha^2 + 0.3015 alpha - 0.2289),
@@ -355,7 +373,7 @@ def forces(x, delta_e, p: VehicleParameters) -> Forces:
 
 def rates(v: float, h: float, gamma: float, alpha: float, q: float, beta: float,
           beta_dot: float, delta_e: float, beta_c: float,
-          p: VehicleParameters) -> tuple[float, ...]:
+          p: VehicleParameters) -> State:
     """Time derivative of the state, eqs. (1)-(5) and (21), on scalar floats.
 
     The one definition of the equations of motion: :func:`derivatives` (the
@@ -373,7 +391,7 @@ def rates(v: float, h: float, gamma: float, alpha: float, q: float, beta: float,
 
     Returns
     -------
-    tuple of 7 floats
+    State
         (V_dot, h_dot, gamma_dot, alpha_dot, q_dot, beta_dot, beta_ddot).
 
     Notes
@@ -610,13 +628,14 @@ def apply_actuator_limits(u, p: VehicleParameters) -> tuple[tuple[float, float],
     -------
     (delta_e, beta_c), elevator_limited, throttle_limited
     """
-    delta_e = min(max(float(u[0]), p.delta_e_min), p.delta_e_max)
-    beta_c = min(max(float(u[1]), p.beta_c_min), p.beta_c_max)
-    return (delta_e, beta_c), delta_e != u[0], beta_c != u[1]
+    delta_e_in, beta_c_in = float(u[0]), float(u[1])
+    delta_e = min(max(delta_e_in, p.delta_e_min), p.delta_e_max)
+    beta_c = min(max(beta_c_in, p.beta_c_min), p.beta_c_max)
+    return (delta_e, beta_c), delta_e != delta_e_in, beta_c != beta_c_in
 
 
-def rk4_step_scalar(x: tuple[float, ...], delta_e: float, beta_c: float, h: float,
-                    p: VehicleParameters) -> tuple[float, ...]:
+def rk4_step_scalar(x: State, delta_e: float, beta_c: float, h: float,
+                    p: VehicleParameters) -> State:
     """One classical Runge-Kutta step of size ``h`` [s] on a tuple of floats.
 
     The inputs are held over the step.  Scalar arithmetic, unrolled over the
@@ -643,7 +662,7 @@ def rk4_step_scalar(x: tuple[float, ...], delta_e: float, beta_c: float, h: floa
 
 def rk4_step(x, u, h: float, p: VehicleParameters) -> np.ndarray:
     """One classical Runge-Kutta step of size ``h`` [s] with ``u`` held (array API)."""
-    return np.array(rk4_step_scalar(tuple(float(c) for c in x), float(u[0]), float(u[1]), h, p))
+    return np.array(rk4_step_scalar(as_state(x), float(u[0]), float(u[1]), h, p))
 
 
 def substeps(duration: float, max_step: float) -> tuple[int, float]:
@@ -656,21 +675,33 @@ def substeps(duration: float, max_step: float) -> tuple[int, float]:
     return n, duration / n
 
 
+def as_state(x) -> State:
+    """Any sequence of 7 numbers as a :data:`State` of floats (ValueError if not 7)."""
+    v, h, gamma, alpha, q, beta, beta_dot = x
+    return (float(v), float(h), float(gamma), float(alpha), float(q), float(beta),
+            float(beta_dot))
+
+
 def is_valid(x) -> bool:
+    """True when state ``x`` (a sequence of 7 floats) is inside the model's
+    validity envelope: :func:`state_is_valid`."""
+    return state_is_valid(as_state(x))
+
+
+def state_is_valid(x: State) -> bool:
     """True when state ``x`` is inside the model's validity envelope.
 
     The cheap test of the integrator; :func:`validity_violation` says why not.
     Comparisons are False for NaN, so a NaN component is invalid.
     """
     v, h, gamma, alpha, q, beta, beta_dot = x
-    return (V_MIN < v < math.inf and H_MIN < h < math.inf
+    return (V_MIN < v < _INF and H_MIN < h < _INF
             and -ALPHA_MAX <= alpha <= ALPHA_MAX and -GAMMA_MAX <= gamma <= GAMMA_MAX
-            and -math.inf < q < math.inf and -math.inf < beta < math.inf
-            and -math.inf < beta_dot < math.inf)
+            and -_INF < q < _INF and -_INF < beta < _INF
+            and -_INF < beta_dot < _INF)
 
 
-def integrate(x, u, duration: float, max_step: float,
-              p: VehicleParameters) -> tuple[float, ...]:
+def integrate(x, u, duration: float, max_step: float, p: VehicleParameters) -> State:
     """Integrate over ``duration`` [s] with ``u`` held, in equal RK4 steps <= ``max_step``.
 
     The same function is the FMU's doStep, so a direct call and an FMU step
@@ -688,8 +719,8 @@ def integrate(x, u, duration: float, max_step: float,
 
     Returns
     -------
-    tuple of 7 floats
-        State at the end.
+    State
+        State at the end (a tuple of 7 floats).
 
     Raises
     ------
@@ -699,14 +730,14 @@ def integrate(x, u, duration: float, max_step: float,
         checked at every substep, not only at the end.
     """
     n, h = substeps(duration, max_step)
-    x = tuple(map(float, x))
+    s = as_state(x)
     delta_e, beta_c = float(u[0]), float(u[1])
     for i in range(n):
         try:
-            x = rk4_step_scalar(x, delta_e, beta_c, h, p)
+            s = rk4_step_scalar(s, delta_e, beta_c, h, p)
         except (ArithmeticError, ValueError) as exc:  # overflow, math domain
             raise ValueError(f"integration failed {i * h:.6g} s into the step from "
-                             f"state {x}: {exc}") from None
-        if not is_valid(x):
-            raise ValueError(f"{(i + 1) * h:.6g} s into the step: {validity_violation(x)}")
-    return x
+                             f"state {s}: {exc}") from None
+        if not state_is_valid(s):
+            raise ValueError(f"{(i + 1) * h:.6g} s into the step: {validity_violation(s)}")
+    return s

@@ -138,6 +138,18 @@ def test_bad_inputs_are_refused_by_name(meas, ref, words):
         ol.evaluate(meas, ref, ol.Integrators(), GAINS, P)
 
 
+@pytest.mark.parametrize("cls", [ol.Reference, ol.Integrators])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_every_non_finite_reference_or_integrator_is_refused_by_name(cls, bad):
+    """Each field of both classes, through the fast check and the named refusal."""
+    ref, integ = CASES[0][1], ol.Integrators(1.0, 2.0)
+    for f in dataclasses.fields(cls):
+        changed = dataclasses.replace(ref if cls is ol.Reference else integ, **{f.name: bad})
+        args = (changed, integ) if cls is ol.Reference else (ref, changed)
+        with pytest.raises(ValueError, match=rf"^{f.name} = {bad!r} is not finite$"):
+            ol.evaluate(CASES[0][0], *args, GAINS, P)
+
+
 def test_negative_gain_is_refused():
     with pytest.raises(ValueError, match="k2h = -0.003"):
         ol.OuterLoopGains(k2h=-0.003)

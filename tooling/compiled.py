@@ -256,7 +256,8 @@ def compiled_tree(log=print) -> Path:
         if not (target / "BUILD.json").is_file():
             raise
     _prune(keep=target)
-    log(f"compiled runtime: {target.relative_to(ROOT)} in {time.perf_counter() - t0:.0f} s")
+    shown = target.relative_to(ROOT) if target.is_relative_to(ROOT) else target
+    log(f"compiled runtime: {shown} in {time.perf_counter() - t0:.0f} s")
     return target
 
 
