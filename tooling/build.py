@@ -247,6 +247,11 @@ def _warn(message: str) -> None:
     print(message, file=sys.stderr)
 
 
+def _unavailable(warn, exc) -> None:
+    warn(f"warning: compiled runtime unavailable, building the pure-Python FMUs (same "
+         f"results, slower): {exc}")
+
+
 def resolve_runtime(runtime: str, log=print, warn=_warn) -> tuple[str, Path | None]:
     """The runtime a build gets and its compiled tree: ``("compiled", tree)``,
     or ``("python", None)`` when asked for, or (with one ``warn`` line saying
@@ -261,8 +266,7 @@ def resolve_runtime(runtime: str, log=print, warn=_warn) -> tuple[str, Path | No
     try:
         return "compiled", compiled.compiled_tree(log=log)
     except compiled.CompileUnavailable as exc:
-        warn(f"warning: compiled runtime unavailable, building the pure-Python FMUs (same "
-             f"results, slower): {exc}")
+        _unavailable(warn, exc)
         return "python", None
 
 
@@ -273,11 +277,13 @@ def build_all(force: bool = False, log=print, binary: str = "native",
     ``binary`` as in :func:`build_fmu`; ``runtime`` ``"compiled"`` (the
     math modules compiled with mypyc, :mod:`tooling.compiled`) or
     ``"python"``; both are part of the build hash, so switching rebuilds.
-    A compiled runtime that cannot be built here (no mypy, no compiler, a
-    compile error) gives the pure-Python FMUs and one line to ``warn``
-    (default: stderr, also when ``log`` is silenced): they compute the same
-    results, so every command that builds on the way (``run``, ``check``)
-    still works; ``tests/test_compiled_runtime.py`` fails instead.
+    The compiled tree is made (or taken from its cache) only when an FMU is
+    built: up-to-date FMUs need neither mypyc nor a compiler.  A compiled
+    runtime that cannot be built here (no mypy, no compiler, a compile
+    error) gives the pure-Python FMUs and one line to ``warn`` (default:
+    stderr, also when ``log`` is silenced): they compute the same results,
+    so every command that builds on the way (``run``, ``check``) still
+    works; ``tests/test_compiled_runtime.py`` fails instead.
 
     Raises
     ------
@@ -287,8 +293,19 @@ def build_all(force: bool = False, log=print, binary: str = "native",
     BuildError
         An extension module inside the source tree's packages (:func:`check_source_tree`).
     """
+    from tooling import compiled
+
     check_source_tree()
-    runtime, tree = resolve_runtime(runtime, log=log, warn=warn)
+    if runtime not in compiled.RUNTIME_CHOICES:
+        raise ValueError(f"runtime {runtime!r}: expected one of "
+                         f"{', '.join(compiled.RUNTIME_CHOICES)}")
+    if runtime == "compiled":
+        try:
+            compiled.fingerprint()             # mypy installed? (the hash needs its version)
+        except compiled.CompileUnavailable as exc:
+            _unavailable(warn, exc)
+            runtime = "python"
+    tree = None
     hashes = _load_hashes()
     paths = []
     for source in available_sources():
@@ -296,6 +313,9 @@ def build_all(force: bool = False, log=print, binary: str = "native",
         if not force and source.fmu_path.exists() and hashes.get(source.name) == digest:
             log(f"{source.name}: up to date ({_shown(source.fmu_path)}, {runtime} runtime)")
         else:
+            if runtime == "compiled" and tree is None:
+                runtime, tree = resolve_runtime(runtime, log=log, warn=warn)
+                digest = build_hash(source, binary, runtime)
             build_fmu(source, binary, tree)
             hashes[source.name] = digest
             HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
