@@ -134,6 +134,56 @@ def test_compiled_tree_direct_loop_equals_the_interpreted_one(built_fmus, tmp_pa
         np.testing.assert_array_equal(fast[column], direct[column], err_msg=column)
 
 
+_STATE = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from pathlib import Path
+from interop import check
+problems = {Path(f).stem: check.state_problems(Path(f)) for f in sys.argv[2:]}
+files = {m: sys.modules[m].__file__ for m in ("plant.model", "controllers.command",
+                                              "controllers.outer_loop", "controllers.inner_loop")}
+print(json.dumps({"problems": problems, "files": files}))
+"""
+
+
+def test_fmu_state_round_trips_with_the_compiled_classes(built_fmus, tmp_path):
+    """Get/set and serialized FMU states hold the compiled (native) state classes:
+    the continuations stay bit-identical (interop.check.state_problems)."""
+    child = _child(_STATE, str(ROOT), *(str(p) for p in built_fmus.values()), cwd=tmp_path)
+    assert all(f.endswith(SUFFIX) for f in child["files"].values()), child["files"]
+    assert child["problems"] == {name: [] for name in built_fmus}
+
+
+_INTERFACE = r"""
+import importlib, json, sys
+sys.path.insert(0, sys.argv[1])              # the compiled tree first
+import plant.model
+assert plant.model.__file__.endswith(sys.argv[2]), plant.model.__file__
+found = {}
+for script, name in zip(sys.argv[3::2], sys.argv[4::2]):
+    folder, module = script.rsplit("/", 1)
+    sys.path.insert(0, sys.argv[1] + "/" + folder)
+    cls = getattr(importlib.import_module(module[:-3]), name)
+    slave = cls(instance_name="interface")
+    found[name] = [[vr, v.name] for vr, v in sorted(slave.vars.items())]
+print(json.dumps(found))
+"""
+
+
+def test_compiled_adapters_register_the_variables_of_the_model_description(built_fmus, tmp_path):
+    """The adapters on the compiled modules (dataclass fields are then typed
+    classes, not strings) declare exactly the variables the build wrote."""
+    from fmpy import read_model_description
+
+    tree = compiled.compiled_tree(log=lambda *_: None)
+    args = [a for s in build.FMU_SOURCES for a in (s.script, s.name)]
+    found = _child(_INTERFACE, str(tree), SUFFIX, *args, cwd=tmp_path)
+    for name, path in built_fmus.items():
+        md = read_model_description(str(path))
+        assert found[name] == [[v.valueReference, v.name] for v in
+                               sorted(md.modelVariables, key=lambda v: v.valueReference)], name
+
+
 def test_tree_holds_the_sources_extensions_and_its_record(built_fmus):
     tree = compiled.compiled_tree(log=lambda *_: None)
     assert tree.parent == compiled.TREE_DIR
