@@ -273,6 +273,32 @@ def test_an_extension_module_in_the_source_tree_is_refused(tmp_path, monkeypatch
         build.check_source_tree()
 
 
+def test_a_type_error_in_a_compiled_module_is_one_line_naming_file_and_line(tmp_path,
+                                                                          monkeypatch):
+    """A copy of the sources with one wrong annotation: mypyc refuses it (mypy's
+    first error, file and line), the build falls back to the pure runtime."""
+    import shutil
+
+    for package in compiled.PACKAGES:
+        shutil.copytree(ROOT / package, tmp_path / "src" / package,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    command = tmp_path / "src" / "controllers" / "command.py"
+    text = command.read_text()
+    line = text.splitlines().index("def _tol(t: float) -> float:") + 1
+    command.write_text(text.replace("def _tol(t: float) -> float:", "def _tol(t: float) -> str:"))
+    monkeypatch.setattr(compiled, "ROOT", tmp_path / "src")
+    monkeypatch.setattr(compiled, "TREE_DIR", tmp_path / "trees")
+    lines = []
+    assert build.resolve_runtime("compiled", log=lambda *_: None, warn=lines.append) \
+        == ("python", None)
+    assert len(lines) == 1 and "\n" not in lines[0]
+    assert lines[0].startswith("warning: compiled runtime unavailable, building the pure-Python "
+                               f"FMUs (same results, slower): mypyc failed: "
+                               f"controllers/command.py:{line + 2}: error: Incompatible return "
+                               "value type"), lines[0]
+    assert not (tmp_path / "trees").exists() or not any((tmp_path / "trees").iterdir())
+
+
 def test_first_error_line_of_a_failed_compile():
     out = ("controllers/smc.py:12: error: Incompatible types in assignment  [assignment]\n"
            "controllers/smc.py:40: error: Name \"y\" is not defined  [name-defined]\n"
