@@ -63,8 +63,10 @@ def test_every_fmu_bundles_each_compiled_module_beside_its_source(built_fmus):
 
 
 _MASTER = r"""
-import dataclasses, json, sys
+import dataclasses, importlib, json, sys
 sys.path.insert(0, sys.argv[1])
+for package in filter(None, sys.argv[5].split(",")):   # imported from the source tree first
+    importlib.import_module(package)
 import numpy as np
 from cosim.runner import prepare, run
 from cosim.scenario import load_scenario
@@ -73,22 +75,32 @@ preloaded = sorted(m for m in sys.modules if m.split(".")[0] in RUNTIME)
 scenario = dataclasses.replace(load_scenario(sys.argv[2]), stop_time=float(sys.argv[3]))
 result = run(prepare(scenario))
 np.save(sys.argv[4], result.data)
-files = {m: sys.modules[m].__file__ for m in sys.argv[5:]}
+files = {m: sys.modules[m].__file__ for m in sys.argv[6:]}
 print(json.dumps({"complete": result.complete, "error": str(result.error), "files": files,
                   "preloaded": preloaded}))
 """
 
 
-@pytest.mark.parametrize("name, stop", [("paper_square_wave", 10.0), ("literature_cm_sign", 5.0)])
+@pytest.mark.parametrize("name, stop, first", [("paper_square_wave", 10.0, ""),
+                                               ("literature_cm_sign", 5.0, ""),
+                                               ("paper_square_wave", 5.0, "plant")])
 def test_master_on_compiled_fmus_equals_the_interpreted_direct_loop(built_fmus, tmp_path, name,
-                                                                     stop):
+                                                                     stop, first):
     """The FMUs supply their own runtime in a fresh process: the compiled modules from
-    their extraction folders; the run equals the interpreted direct loop bit for bit."""
+    their extraction folders; the run equals the interpreted direct loop bit for bit.
+
+    ``first``: a host that imported ``plant`` (not ``controllers``) from the source
+    tree: the FMUs import ``controllers`` compiled, whose shared library imports
+    ``plant.model`` natively and replaces the interpreted one in ``sys.modules``
+    (mypyc's import of a module of its own group); the same bits either way."""
     modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
     out = tmp_path / "master.npy"
-    child = _child(_MASTER, str(ROOT), name, str(stop), str(out), *modules, cwd=tmp_path)
+    child = _child(_MASTER, str(ROOT), name, str(stop), str(out), first, *modules, cwd=tmp_path)
     assert child["complete"], child["error"]
-    assert child["preloaded"] == []        # nothing of the runtime came from the source tree
+    if first:
+        assert child["preloaded"] == ["plant", "plant.model"]
+    else:
+        assert child["preloaded"] == []    # nothing of the runtime came from the source tree
     for module, file in child["files"].items():
         assert file.endswith(SUFFIX), (module, file)
         assert "/resources/" in file and str(ROOT) not in file, (module, file)
