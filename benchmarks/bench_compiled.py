@@ -70,14 +70,16 @@ rows = {
 }
 data, wall = run_direct(load_scenario("paper_square_wave"))
 rows["direct loop, paper scenario 200 s"] = wall
+import numpy as np
+np.save(sys.argv[3], data)
 print(json.dumps({"rows": rows, "module": model.__file__,
                   "digest": hashlib.sha256(data.tobytes()).hexdigest()}))
 """
 
 
-def run_child(tree: str) -> dict:
+def run_child(tree: str, out: str) -> dict:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    done = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), tree], env=env,
+    done = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), tree, out], env=env,
                           capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise SystemExit(f"child ({tree or 'python'}) failed: {done.stderr.strip()[-2000:]}")
@@ -90,7 +92,13 @@ def main(argv=None) -> int:
     parser.add_argument("--tree", type=Path, help="a compiled runtime tree to time instead")
     args = parser.parse_args(argv)
     sys.path.insert(0, str(ROOT))
+    import tempfile
+
+    import numpy as np
+
     from tooling import compiled
+
+    folder = tempfile.TemporaryDirectory(prefix="bench-compiled-")
 
     tree = args.tree.resolve() if args.tree else compiled.compiled_tree()
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start; best of "
@@ -99,7 +107,7 @@ def main(argv=None) -> int:
     digests, modules = {}, {}
     for _ in range(args.repeat):
         for runtime, where in (("python", ""), ("compiled", str(tree))):
-            result = run_child(where)
+            result = run_child(where, os.path.join(folder.name, f"{runtime}.npy"))
             modules[runtime] = result["module"]
             digests.setdefault(runtime, set()).add(result["digest"])
             for name, value in result["rows"].items():
@@ -111,8 +119,14 @@ def main(argv=None) -> int:
     for runtime, module in modules.items():
         print(f"{runtime}: plant.model from {module}")
     same = len(digests["python"] | digests["compiled"]) == 1
-    print("direct loop results: " + ("bit-identical (one SHA-256 over every run)" if same
-                                     else f"DIFFER: {digests}"))
+    if same:
+        print("direct loop results: bit-identical (one SHA-256 over every run)")
+    else:
+        pure, fast = (np.load(os.path.join(folder.name, f"{r}.npy")) for r in ("python", "compiled"))
+        worst = ", ".join(f"{c} {np.max(np.abs(pure[c] - fast[c])):.2g}" for c in pure.dtype.names
+                          if np.any(pure[c] != fast[c]))
+        print(f"direct loop results: DIFFER, largest |compiled - python| per column: {worst}")
+    folder.cleanup()
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
     return 0 if same else 1
 
