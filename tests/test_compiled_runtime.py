@@ -114,6 +114,34 @@ def test_master_on_compiled_fmus_equals_the_interpreted_direct_loop(built_fmus, 
         np.testing.assert_array_equal(fmi[column], direct[column], err_msg=column)
 
 
+_REBUILD_THEN_RUN = r"""
+import dataclasses, json, sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+from tooling import build
+fmus = Path(sys.argv[2])
+build.FMU_DIR, build.HASH_FILE = fmus, fmus / ".build-hashes.json"
+path_before = list(sys.path)
+build.build_all(log=lambda *_: None)          # imports the adapters and the sources
+left = sorted(m for m in sys.modules if m.split(".")[0] in ("plant", "controllers"))
+from cosim.runner import prepare, run
+from cosim.scenario import load_scenario
+result = run(prepare(dataclasses.replace(load_scenario("paper_square_wave"), stop_time=1.0), fmus))
+print(json.dumps({"left": left, "path_restored": sys.path == path_before,
+                  "complete": result.complete,
+                  "files": [sys.modules[m].__file__ for m in ("plant.model", "controllers.smc")]}))
+"""
+
+
+def test_a_run_right_after_a_build_in_the_same_process_is_compiled(built_fmus, tmp_path):
+    """``python build.py run`` after an edit builds, then runs in one process: the build
+    forgets the sources it imported, so the FMUs supply their compiled modules."""
+    child = _child(_REBUILD_THEN_RUN, str(ROOT), str(tmp_path / "fmus"), cwd=tmp_path)
+    assert child["left"] == [] and child["path_restored"], child
+    assert child["complete"]
+    assert all(f.endswith(SUFFIX) and str(tmp_path) not in f for f in child["files"]), child
+
+
 _TREE_DIRECT = r"""
 import dataclasses, json, sys
 sys.path.insert(0, sys.argv[1])

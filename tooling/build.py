@@ -308,21 +308,43 @@ def build_all(force: bool = False, log=print, binary: str = "native",
     tree = None
     hashes = _load_hashes()
     paths = []
-    for source in available_sources():
-        digest = build_hash(source, binary, runtime)
-        if not force and source.fmu_path.exists() and hashes.get(source.name) == digest:
-            log(f"{source.name}: up to date ({_shown(source.fmu_path)}, {runtime} runtime)")
-        else:
-            if runtime == "compiled" and tree is None:
-                runtime, tree = resolve_runtime(runtime, log=log, warn=warn)
-                digest = build_hash(source, binary, runtime)
-            build_fmu(source, binary, tree)
-            hashes[source.name] = digest
-            HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
-            log(f"{source.name}: built {_shown(source.fmu_path)} ({runtime} runtime)")
-        paths.append(source.fmu_path)
+    modules_before, path_before = set(sys.modules), list(sys.path)
+    try:
+        for source in available_sources():
+            digest = build_hash(source, binary, runtime)
+            if not force and source.fmu_path.exists() and hashes.get(source.name) == digest:
+                log(f"{source.name}: up to date ({_shown(source.fmu_path)}, {runtime} runtime)")
+            else:
+                if runtime == "compiled" and tree is None:
+                    runtime, tree = resolve_runtime(runtime, log=log, warn=warn)
+                    digest = build_hash(source, binary, runtime)
+                build_fmu(source, binary, tree)
+                hashes[source.name] = digest
+                HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
+                log(f"{source.name}: built {_shown(source.fmu_path)} ({runtime} runtime)")
+            paths.append(source.fmu_path)
+    finally:
+        _forget_build_imports(modules_before, path_before)
     write_system_ssp(log=log)
     return paths
+
+
+def _forget_build_imports(modules_before: set, path_before: list) -> None:
+    """Undo what building imported: the run-time packages and adapter scripts that
+    pythonfmu and :func:`_import_script` imported from the source tree, and the
+    script folders they put on ``sys.path``.
+
+    Left loaded, they would stay in charge of this process: an FMU loaded next
+    (``python build.py run`` right after a rebuild) would run the source tree's
+    interpreted modules instead of its own compiled ones (``fmu_common/bundle.py``:
+    a package already loaded with the same hash is kept).  What was loaded
+    before the build stays.
+    """
+    scripts = {Path(s.script).stem for s in FMU_SOURCES}
+    for name in set(sys.modules) - modules_before:
+        if name.split(".")[0] in RUNTIME or name in scripts:
+            del sys.modules[name]
+    sys.path[:] = path_before
 
 
 def write_system_ssp(log=print) -> Path | None:
@@ -341,8 +363,8 @@ def write_system_ssp(log=print) -> Path | None:
     inputs = [*fmus, Path(system.__file__), Path(ssp.__file__),
               scenario_path(ssp.SYSTEM_SCENARIO)]
     if target.exists() and target.stat().st_mtime >= max(p.stat().st_mtime for p in inputs):
-        log(f"SSP: up to date ({target.relative_to(ROOT)})")
+        log(f"SSP: up to date ({_shown(target)})")
         return target
     ssp.write_scenario_ssp(target, FMU_DIR)   # the paper scenario's values
-    log(f"SSP: wrote {target.relative_to(ROOT)}")
+    log(f"SSP: wrote {_shown(target)}")
     return target
