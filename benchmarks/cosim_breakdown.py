@@ -112,8 +112,8 @@ def breakdown(setup, scenario, params) -> dict:
         direct_math, direct_calls = timers.total["math"], timers.calls["math"]
         timers.total.clear()
         timers.calls.clear()
-        for name, layer in (("do_step", "python_step"), ("get_real", "python_get_set"),
-                            ("set_real", "python_get_set")):
+        for name, layer in (("do_step", "python_step"), ("_fmi2_step", "python_step"),
+                            ("get_real", "python_get_set"), ("set_real", "python_get_set")):
             _patch(base.FmuBase, name, timers.wrap(layer, base.FmuBase.__dict__[name]), undo)
         _patch(master.Recorder, "sample",
                timers.wrap("recording", master.Recorder.__dict__["sample"]), undo)

@@ -598,39 +598,99 @@ class FmuBase(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         try:
-            if self.phase != PHASE_STEPPING:    # the one state allowing it: as _begin
-                self._begin("fmi2DoStep")
-            t, dt = float(current_time), float(step_size)
-            if not math.isfinite(t):
-                self.fail(f"fmi2DoStep: currentCommunicationPoint = {t!r} s is not a finite time")
-            if not (math.isfinite(dt) and dt > 0.0 and math.isfinite(t + dt)):
-                self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s must be positive, finite "
-                          f"and end at a finite time (from t = {t!r} s)")
-            if not abs(t - self.time) <= 1e-9 * max(1.0, abs(self.time)):
-                self.fail(f"fmi2DoStep: doStep at t = {t!r} s, but the FMU is at "
-                          f"t = {self.time!r} s (restore an FMU state to go back in time)")
-            bound = self.max_communication_step()
-            if bound is not None and dt > bound:
-                self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s exceeds the largest step "
-                          f"this FMU computes in one call, {bound!r} s "
-                          f"({self.max_communication_step_reason()}); take several steps")
-            if self._tuned:
-                try:
-                    self.apply_tuned_parameters()
-                except FmuError:
-                    raise
-                except ValueError as exc:
-                    self.fail(f"a tunable parameter changed at t = {t!r} s: {exc}")
-                self._tuned = False
+            self._do_step(current_time, step_size)
+            return True
+        except BaseException as exc:    # see _SELF_GUARDED
+            _callback_failed(self, "do_step", exc)
+            raise
+
+    def _do_step(self, current_time, step_size) -> tuple:
+        """fmi2DoStep's checks and the step; returns the held outputs' values
+        (:meth:`_check_outputs`)."""
+        if self.phase != PHASE_STEPPING:    # the one state allowing it: as _begin
+            self._begin("fmi2DoStep")
+        t, dt = float(current_time), float(step_size)
+        if not math.isfinite(t):
+            self.fail(f"fmi2DoStep: currentCommunicationPoint = {t!r} s is not a finite time")
+        if not (math.isfinite(dt) and dt > 0.0 and math.isfinite(t + dt)):
+            self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s must be positive, finite "
+                      f"and end at a finite time (from t = {t!r} s)")
+        if not abs(t - self.time) <= 1e-9 * max(1.0, abs(self.time)):
+            self.fail(f"fmi2DoStep: doStep at t = {t!r} s, but the FMU is at "
+                      f"t = {self.time!r} s (restore an FMU state to go back in time)")
+        bound = self.max_communication_step()
+        if bound is not None and dt > bound:
+            self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s exceeds the largest step "
+                      f"this FMU computes in one call, {bound!r} s "
+                      f"({self.max_communication_step_reason()}); take several steps")
+        if self._tuned:
             try:
-                self.step(t, dt)
+                self.apply_tuned_parameters()
             except FmuError:
                 raise
             except ValueError as exc:
-                self.fail(str(exc))
-            self._check_outputs("fmi2DoStep")
-            self.time = t + dt
-            return True
+                self.fail(f"a tunable parameter changed at t = {t!r} s: {exc}")
+            self._tuned = False
+        try:
+            self.step(t, dt)
+        except FmuError:
+            raise
+        except ValueError as exc:
+            self.fail(str(exc))
+        values = self._check_outputs("fmi2DoStep")
+        self.time = t + dt
+        return values
+
+    # ------------------------------------------------------------------ the project's binary
+    # fmu_common/native/fmi2_python.c answers the master's hot loop with one
+    # Python call per communication step (issue 11; docs/fmi-notes.md): while
+    # stepping it checks and buffers an fmi2SetReal of a tuple of inputs that
+    # _fmi2_inputs accepted, hands the values to _fmi2_step with the doStep,
+    # and keeps the held outputs _fmi2_step returns, so an fmi2GetReal of
+    # held outputs is answered from C memory.  Everything else (any refusal,
+    # any other variable, any other state) reaches the methods above exactly
+    # as before.
+    def _fmi2_held_outputs(self) -> tuple:
+        """Value references of the held Real outputs, in the order of the values
+        :meth:`_fmi2_step` returns; () when the class changes how values are read,
+        set or stepped (then the binary calls the FMI methods only)."""
+        cls = type(self)
+        if (cls.get_real is not FmuBase.get_real or cls.set_real is not FmuBase.set_real
+                or cls.do_step is not FmuBase.do_step or cls._do_step is not FmuBase._do_step):
+            return ()
+        self._held_output_getter()
+        by_name = {v.name: vr for vr, v in self.vars.items()}
+        return tuple(by_name[n] for n in self._checked_outputs)
+
+    def _fmi2_inputs(self, vrs) -> tuple | None:
+        """``(names, minima, maxima)`` of the Real inputs ``vrs`` when an
+        fmi2SetReal of them while stepping needs nothing but the finite,
+        [minimum, maximum] check and the store (no tunable parameter, no
+        fixed one, no other type); else None (the binary calls set_real)."""
+        if not self._fmi2_held_outputs():
+            return None
+        table = self._real_writers.get(vrs) or self._real_writer(vrs)
+        if not table or any(tunable for _, _, _, tunable, _ in table):
+            return None
+        return (tuple(row[0] for row in table), tuple(row[1] for row in table),
+                tuple(row[2] for row in table))
+
+    def _fmi2_step(self, current_time, step_size, names, values):
+        """fmi2DoStep from the project's binary: store the inputs it buffered
+        (``names`` from :meth:`_fmi2_inputs`, ``values`` checked by the binary
+        against the same bounds while stepping; None: none), then step.
+        Returns the held outputs (:meth:`_fmi2_held_outputs` order, then the
+        time)."""
+        try:
+            if names is not None:
+                if self.phase != PHASE_STEPPING:    # never from the binary: as set_real
+                    by_name = {v.name: vr for vr, v in self.vars.items()}
+                    self.set_real(tuple(by_name[n] for n in names), values)
+                else:
+                    for name, value in zip(names, values):
+                        setattr(self, name, value)
+                    self._initial_outputs_stale = True
+            return self._do_step(current_time, step_size)
         except BaseException as exc:    # see _SELF_GUARDED
             _callback_failed(self, "do_step", exc)
             raise
@@ -640,8 +700,20 @@ class FmuBase(Fmi2Slave):
         self.phase = PHASE_TERMINATED
 
     # ------------------------------------------------------------------ output check
-    def _check_outputs(self, function: str) -> None:
-        """Refuse to return from ``function`` with a non-finite Real output.
+    def _held_output_getter(self) -> tuple[str, ...]:
+        """The held Real outputs (and calculated parameters): every one not
+        computed on read; builds ``_output_values``, their getter (the time
+        appended, so it always returns a tuple)."""
+        names = self._checked_outputs = tuple(
+            n for n, info in self.variable_info.items()
+            if info.type == "Real" and info.causality in ("output", "calculatedParameter")
+            and n not in self._computed_on_read and not n.count("."))
+        self._output_values = operator.attrgetter(*names, "time") if names else None
+        return names
+
+    def _check_outputs(self, function: str) -> tuple:
+        """Refuse to return from ``function`` with a non-finite Real output;
+        return the held outputs' values (:meth:`_held_output_getter`), then the time.
 
         The outputs held in attributes are checked here, after initialize()
         and step(); those computed on read are checked by get_real.  The
@@ -650,21 +722,16 @@ class FmuBase(Fmi2Slave):
         """
         names = self._checked_outputs
         if names is None:
-            names = self._checked_outputs = tuple(
-                n for n, info in self.variable_info.items()
-                if info.type == "Real" and info.causality in ("output", "calculatedParameter")
-                and n not in self._computed_on_read)
-            # ("time" is appended, always finite, so the getter returns a tuple)
-            self._output_values = operator.attrgetter(*names, "time") if names else None
+            names = self._held_output_getter()
         if names:
             values = self._output_values(self)
             # A finite sum means every value is finite (NaN and inf propagate);
             # only a non-finite sum (or an overflow of large finite values)
             # needs the value-by-value look.
             if math.isfinite(sum(values)) or all(map(math.isfinite, values)):
-                return
+                return values
         else:
-            return
+            return ()
         bad = [n for n in names if not math.isfinite(getattr(self, n))]
         deps: set[str] = set()
         for n in bad:

@@ -38,6 +38,7 @@
 #include <Python.h>
 
 #include <dlfcn.h>
+#include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -49,6 +50,7 @@
 #define RECORD_FILE "fmi2_python.txt"
 #define BOOTSTRAP_FILE "fmi2_python_bootstrap.py" /* a copy of fmu_common/native/bootstrap.py */
 #define MAX_CATEGORIES 16
+#define MAX_INPUT_TUPLES 8 /* tuples of input references the stepping fast path remembers */
 
 /* ------------------------------------------------------------------ Python API through pointers */
 #define PY_FUNCTIONS(X)                                                                    \
@@ -84,6 +86,19 @@ static PyObject *py_none = NULL;
 /* ------------------------------------------------------------------ the instance */
 typedef enum { TYPE_REAL = 'R', TYPE_INTEGER = 'I', TYPE_BOOLEAN = 'B', TYPE_STRING = 'S' } VarType;
 
+/* One tuple of Real value references an fmi2SetReal named (the stepping fast
+ * path, issue 11).  names != NULL: the slave's _fmi2_inputs accepted it, so
+ * while stepping a call whose values are all finite and inside [low, high]
+ * is buffered here and handed to _fmi2_step with the next doStep; names ==
+ * NULL: refused, always set through set_real. */
+typedef struct {
+    fmi2ValueReference *vrs;
+    size_t n;
+    double *low, *high, *values;
+    PyObject *refs;                  /* vrs as a tuple of int (for set_real when flushed) */
+    PyObject *names;                 /* tuple of the variables' names, or NULL: refused */
+} InputTuple;
+
 typedef struct {
     char *instance_name;
     char *guid;                      /* as the host passed it: checked by bootstrap.instantiate */
@@ -107,6 +122,17 @@ typedef struct {
     PyObject *last_error;            /* text of the last error-level message forwarded */
     PyObject *serialized_state;      /* bytes cached between SerializedFMUstateSize and Serialize */
     PyObject *serialized_of;         /* the state those bytes are of (borrowed identity) */
+    /* The stepping fast path (issue 11; docs/fmi-notes.md).  m_fast_step NULL: none
+     * (a slave that is not an FmuBase, or one that changes how values are read). */
+    PyObject *m_fast_step, *m_fast_inputs;   /* slave._fmi2_step, slave._fmi2_inputs */
+    fmi2ValueReference *held_vrs;    /* the held Real outputs, in _fmi2_step's order */
+    size_t n_held;
+    unsigned char *held;             /* per value reference: 1 for a held Real output */
+    fmi2Real *cache;                 /* per value reference: its value after the last doStep */
+    int cache_valid;                 /* the slave is stepping and cache[] holds its outputs */
+    InputTuple tuples[MAX_INPUT_TUPLES];
+    int n_tuples;
+    int pending;                     /* index of the tuple whose values are buffered, or -1 */
 } Instance;
 
 /* ------------------------------------------------------------------ logging */
@@ -422,6 +448,8 @@ static void drain_log(Instance *in) {
 static fmi2Status python_failed(Instance *in, const char *function) {
     PyObject *type = NULL, *value = NULL, *tb = NULL;
     fmi2Status status;
+    in->cache_valid = 0; /* the slave refused or failed: its state is its own again */
+    in->pending = -1;
     p_PyErr_Fetch(&type, &value, &tb);
     p_PyErr_NormalizeException(&type, &value, &tb);
     drain_log(in);
@@ -481,6 +509,216 @@ static fmi2Status finish(Instance *in, PyObject *result, const char *function) {
     return fmi2OK;
 }
 
+
+/* ------------------------------------------------------------------ the stepping fast path */
+/* Issue 11, docs/fmi-notes.md.  While the slave is stepping (cache_valid: from
+ * a doStep that returned its held outputs until the next Python call that may
+ * change them or its state), an fmi2GetReal of held outputs only is answered
+ * from cache[], and an fmi2SetReal of an accepted tuple of inputs whose values
+ * are all finite and inside the variables' [min, max] is buffered; the buffer
+ * goes to Python with the next doStep (_fmi2_step), or through set_real before
+ * any other Python call (flush_inputs), so the slave sees every value in the
+ * host's order.  Anything else (a value it would refuse, another variable,
+ * another state) is a Python call exactly as without the fast path, so the
+ * state machine and every message stay in Python. */
+
+/* The C memory of the fast path (no Python object: safe after a host
+ * finalized its interpreter). */
+static void free_fast_path_memory(Instance *in) {
+    int i;
+    for (i = 0; i < in->n_tuples; ++i) {
+        InputTuple *t = &in->tuples[i];
+        free(t->vrs);
+        free(t->low);
+        free(t->high);
+        free(t->values);
+        t->vrs = NULL;
+        t->low = t->high = t->values = NULL;
+    }
+    free(in->held);
+    free(in->cache);
+    free(in->held_vrs);
+    in->held = NULL;
+    in->cache = NULL;
+    in->held_vrs = NULL;
+    in->n_held = 0;
+    in->cache_valid = 0;
+}
+
+/* Forget the fast path's Python objects and memory: GIL held. */
+static void release_fast_path(Instance *in) {
+    int i;
+    for (i = 0; i < in->n_tuples; ++i) {
+        if (in->tuples[i].refs) p_Py_DecRef(in->tuples[i].refs);
+        if (in->tuples[i].names) p_Py_DecRef(in->tuples[i].names);
+        in->tuples[i].refs = in->tuples[i].names = NULL;
+    }
+    free_fast_path_memory(in);
+    in->n_tuples = 0;
+    in->pending = -1;
+    if (in->m_fast_step) p_Py_DecRef(in->m_fast_step);
+    if (in->m_fast_inputs) p_Py_DecRef(in->m_fast_inputs);
+    in->m_fast_step = in->m_fast_inputs = NULL;
+}
+
+/* After the slave was created: its held outputs (slave._fmi2_held_outputs()).
+ * A slave without the method (not an FmuBase) or with no held output gets no
+ * fast path.  GIL held; 0 on an error (logged or a Python exception set). */
+static int setup_fast_path(Instance *in) {
+    PyObject *method = p_PyObject_GetAttrString(in->slave, "_fmi2_held_outputs");
+    PyObject *answer, *fast;
+    Py_ssize_t i, n;
+    int ok = 0;
+    in->pending = -1;
+    if (!method) { /* not an FmuBase: the FMI methods only */
+        p_PyErr_Clear();
+        return 1;
+    }
+    answer = call(method, NULL, 0);
+    p_Py_DecRef(method);
+    fast = answer ? p_PySequence_Fast(answer, "_fmi2_held_outputs() must return a sequence") : NULL;
+    if (answer) p_Py_DecRef(answer);
+    if (!fast) return 0;
+    n = PySequence_Fast_GET_SIZE(fast);
+    if (n == 0) {
+        p_Py_DecRef(fast);
+        return 1;
+    }
+    in->held = calloc(in->n_vars, 1);
+    in->cache = calloc(in->n_vars, sizeof *in->cache);
+    in->held_vrs = malloc((size_t)n * sizeof *in->held_vrs);
+    if (!in->held || !in->cache || !in->held_vrs) {
+        log_text(in, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
+        goto done;
+    }
+    for (i = 0; i < n; ++i) {
+        long vr = p_PyLong_AsLong(PySequence_Fast_ITEMS(fast)[i]);
+        if (p_PyErr_Occurred()) goto done;
+        if (vr < 0 || (size_t)vr >= in->n_vars || in->types[vr] != TYPE_REAL) {
+            log_message(in, fmi2Error, "logStatusError",
+                        "fmi2Instantiate: _fmi2_held_outputs() names value reference %ld, not a Real variable", vr);
+            goto done;
+        }
+        in->held_vrs[i] = (fmi2ValueReference)vr;
+        in->held[vr] = 1;
+    }
+    in->n_held = (size_t)n;
+    in->m_fast_step = p_PyObject_GetAttrString(in->slave, "_fmi2_step");
+    in->m_fast_inputs = in->m_fast_step ? p_PyObject_GetAttrString(in->slave, "_fmi2_inputs") : NULL;
+    ok = in->m_fast_step && in->m_fast_inputs;
+done:
+    p_Py_DecRef(fast);
+    if (!ok) release_fast_path(in);
+    return ok;
+}
+
+static int find_tuple(const Instance *in, const fmi2ValueReference vr[], size_t nvr) {
+    int i;
+    for (i = 0; i < in->n_tuples; ++i)
+        if (in->tuples[i].n == nvr && memcmp(in->tuples[i].vrs, vr, nvr * sizeof *vr) == 0) return i;
+    return -1;
+}
+
+/* After set_real accepted the tuple `refs` (= vr) while stepping: ask the
+ * slave once whether later calls may be buffered (_fmi2_inputs: names and
+ * bounds, or None).  When MAX_INPUT_TUPLES are known, the one remembered
+ * longest ago is replaced (never the pending one: none is pending here).
+ * GIL held; 0 on a Python error. */
+static int remember_tuple(Instance *in, const fmi2ValueReference vr[], size_t nvr, PyObject *refs) {
+    InputTuple *t;
+    PyObject *answer, *fast = NULL, *lows = NULL, *highs = NULL;
+    size_t i;
+    int ok = 1;
+    if (!in->m_fast_inputs || find_tuple(in, vr, nvr) >= 0) return 1;
+    if (in->n_tuples == MAX_INPUT_TUPLES) { /* forget the oldest */
+        t = &in->tuples[0];
+        free(t->vrs);
+        free(t->low);
+        free(t->high);
+        free(t->values);
+        if (t->refs) p_Py_DecRef(t->refs);
+        if (t->names) p_Py_DecRef(t->names);
+        memmove(&in->tuples[0], &in->tuples[1], (MAX_INPUT_TUPLES - 1) * sizeof in->tuples[0]);
+        in->n_tuples--;
+        memset(&in->tuples[in->n_tuples], 0, sizeof in->tuples[0]);
+    }
+    t = &in->tuples[in->n_tuples];
+    t->vrs = malloc(nvr * sizeof *vr);
+    t->low = malloc(nvr * sizeof *t->low);
+    t->high = malloc(nvr * sizeof *t->high);
+    t->values = malloc(nvr * sizeof *t->values);
+    if (!t->vrs || !t->low || !t->high || !t->values) {
+        free(t->vrs);
+        free(t->low);
+        free(t->high);
+        free(t->values);
+        t->vrs = NULL;
+        t->low = t->high = t->values = NULL;
+        return 1; /* no memory for the fast path: set_real goes on serving the tuple */
+    }
+    memcpy(t->vrs, vr, nvr * sizeof *vr);
+    t->n = nvr;
+    t->refs = refs;
+    p_Py_IncRef(refs);
+    in->n_tuples++;
+    answer = call(in->m_fast_inputs, &refs, 1);
+    if (!answer) return 0;
+    if (answer != py_none) {
+        fast = p_PySequence_Fast(answer, "_fmi2_inputs() must return None or (names, minima, maxima)");
+        if (fast && PySequence_Fast_GET_SIZE(fast) == 3) {
+            lows = p_PySequence_Fast(PySequence_Fast_ITEMS(fast)[1], "minima must be a sequence");
+            highs = lows ? p_PySequence_Fast(PySequence_Fast_ITEMS(fast)[2], "maxima must be a sequence") : NULL;
+        }
+        if (highs && (size_t)PySequence_Fast_GET_SIZE(lows) == nvr && (size_t)PySequence_Fast_GET_SIZE(highs) == nvr) {
+            for (i = 0; i < nvr; ++i) {
+                t->low[i] = p_PyFloat_AsDouble(PySequence_Fast_ITEMS(lows)[i]);
+                t->high[i] = p_PyFloat_AsDouble(PySequence_Fast_ITEMS(highs)[i]);
+            }
+            if (!p_PyErr_Occurred()) {
+                t->names = PySequence_Fast_ITEMS(fast)[0];
+                p_Py_IncRef(t->names);
+            }
+        }
+        ok = !p_PyErr_Occurred();
+        if (ok && !t->names) /* a defect of the slave's: the tuple stays on the set_real path */
+            log_text(in, fmi2Warning, "logStatusWarning",
+                     "fmi2SetReal: _fmi2_inputs() returned no (names, minima, maxima); the values are set "
+                     "through set_real");
+    }
+    if (lows) p_Py_DecRef(lows);
+    if (highs) p_Py_DecRef(highs);
+    if (fast) p_Py_DecRef(fast);
+    p_Py_DecRef(answer);
+    return ok;
+}
+
+/* Before any Python call but the doStep that takes them: hand the buffered
+ * inputs to set_real.  GIL held; 0 on a Python error. */
+static int flush_inputs(Instance *in) {
+    InputTuple *t;
+    PyObject *args[2], *result = NULL;
+    size_t i;
+    if (in->pending < 0) return 1;
+    t = &in->tuples[in->pending];
+    in->pending = -1;
+    args[0] = t->refs;
+    args[1] = p_PyTuple_New((Py_ssize_t)t->n);
+    for (i = 0; args[1] && i < t->n; ++i) {
+        PyObject *v = p_PyFloat_FromDouble(t->values[i]);
+        if (!v || p_PyTuple_SetItem(args[1], (Py_ssize_t)i, v) != 0) {
+            p_Py_DecRef(args[1]);
+            args[1] = NULL;
+        }
+    }
+    if (args[1]) {
+        result = call(in->m_set_real, args, 2);
+        p_Py_DecRef(args[1]);
+    }
+    if (!result) return 0;
+    p_Py_DecRef(result);
+    return 1;
+}
+
 static void release_slave(Instance *in) {
     PyObject **refs[] = {&in->slave, &in->error_class, &in->queue, &in->strings, &in->m_do_step,
                          &in->m_get_real, &in->m_set_real, &in->m_get_integer, &in->m_set_integer,
@@ -492,6 +730,7 @@ static void release_slave(Instance *in) {
         *refs[i] = NULL;
     }
     in->serialized_of = NULL;
+    release_fast_path(in);
     free(in->types);
     in->types = NULL;
     in->n_vars = 0;
@@ -560,6 +799,7 @@ static int create_slave(Instance *in) {
         ok = in->queue && in->m_do_step && in->m_get_real && in->m_set_real && in->m_get_integer &&
              in->m_set_integer && in->m_get_boolean && in->m_set_boolean && in->m_get_string &&
              in->m_set_string && in->strings;
+        if (ok) ok = setup_fast_path(in);
     }
 failed:
     if (!ok) {
@@ -573,6 +813,8 @@ failed:
 static void free_instance_memory(Instance *in) {
     int i;
     if (!in) return;
+    free_fast_path_memory(in);
+    free(in->types);
     for (i = 0; i < MAX_CATEGORIES; ++i) free(in->categories[i]);
     free(in->instance_name);
     free(in->guid);
@@ -760,8 +1002,11 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 
 static fmi2Status call_method(Instance *in, const char *name, PyObject *const *args, size_t nargs,
                               const char *function) {
-    PyObject *method = p_PyObject_GetAttrString(in->slave, name);
-    PyObject *result = method ? call(method, args, nargs) : NULL;
+    PyObject *method, *result;
+    in->cache_valid = 0; /* setup, initialization, terminate, a restored state: not the last doStep's */
+    if (!flush_inputs(in)) return python_failed(in, function);
+    method = p_PyObject_GetAttrString(in->slave, name);
+    result = method ? call(method, args, nargs) : NULL;
     if (method) p_Py_DecRef(method);
     return finish(in, result, function);
 }
@@ -876,9 +1121,29 @@ static fmi2Status set_values(fmi2Component c, const fmi2ValueReference vr[], siz
         log_message(in, fmi2Error, "logStatusError", "%s: value array is NULL", function);
         return fmi2Error;
     }
+    if (type == TYPE_REAL && in->cache_valid) {
+        /* stepping: an accepted tuple's values, all finite and in range, are buffered */
+        int k = find_tuple(in, vr, nvr);
+        if (k >= 0 && in->tuples[k].names && (in->pending < 0 || in->pending == k)) {
+            const InputTuple *t = &in->tuples[k];
+            const fmi2Real *v = values;
+            for (i = 0; i < nvr; ++i)
+                if (!(isfinite(v[i]) && t->low[i] <= v[i] && v[i] <= t->high[i])) break;
+            if (i == nvr) {
+                memcpy(t->values, v, nvr * sizeof *v);
+                in->pending = k;
+                return fmi2OK;
+            }
+        }
+    }
     method = type == TYPE_REAL ? in->m_set_real : type == TYPE_INTEGER ? in->m_set_integer
            : type == TYPE_BOOLEAN ? in->m_set_boolean : in->m_set_string;
     gil = enter_python();
+    if (!flush_inputs(in)) {
+        status = python_failed(in, function);
+        leave_python(gil);
+        return status;
+    }
     args[0] = reference_tuple(vr, nvr);
     args[1] = p_PyTuple_New((Py_ssize_t)nvr);
     for (i = 0; args[1] && i < nvr; ++i) {
@@ -889,6 +1154,8 @@ static fmi2Status set_values(fmi2Component c, const fmi2ValueReference vr[], siz
         }
     }
     status = args[0] && args[1] ? finish(in, call(method, args, 2), function) : python_failed(in, function);
+    if (status == fmi2OK && type == TYPE_REAL && in->cache_valid && !remember_tuple(in, vr, nvr, args[0]))
+        status = python_failed(in, function);
     if (args[0]) p_Py_DecRef(args[0]);
     if (args[1]) p_Py_DecRef(args[1]);
     leave_python(gil);
@@ -937,9 +1204,24 @@ static fmi2Status get_values(fmi2Component c, const fmi2ValueReference vr[], siz
         log_message(in, fmi2Error, "logStatusError", "%s: value array is NULL", function);
         return fmi2Error;
     }
+    if (type == TYPE_REAL && in->cache_valid) {
+        /* stepping: held outputs only are the values the last doStep returned */
+        fmi2Real *out = values;
+        for (i = 0; i < nvr && in->held[vr[i]]; ++i) {
+        }
+        if (i == nvr) {
+            for (i = 0; i < nvr; ++i) out[i] = in->cache[vr[i]];
+            return fmi2OK;
+        }
+    }
     method = type == TYPE_REAL ? in->m_get_real : type == TYPE_INTEGER ? in->m_get_integer
            : type == TYPE_BOOLEAN ? in->m_get_boolean : in->m_get_string;
     gil = enter_python();
+    if (!flush_inputs(in)) {
+        status = python_failed(in, function);
+        leave_python(gil);
+        return status;
+    }
     if (type == TYPE_STRING && p_PyList_SetSlice(in->strings, 0, p_PyList_Size(in->strings), NULL) != 0)
         p_PyErr_Clear();
     refs = reference_tuple(vr, nvr);
@@ -992,6 +1274,62 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 }
 
 /* ------------------------------------------------------------------ stepping */
+/* doStep through the fast path: one Python call, _fmi2_step(t, h, names,
+ * values), with the buffered inputs (or None, None); it returns the held
+ * outputs (then the time), kept in cache[].  GIL held. */
+static fmi2Status fast_step(Instance *in, fmi2Real t, fmi2Real h) {
+    PyObject *args[4], *result = NULL, *fast = NULL, *values = NULL;
+    InputTuple *pending = in->pending >= 0 ? &in->tuples[in->pending] : NULL;
+    fmi2Status status = fmi2OK;
+    size_t i;
+    in->cache_valid = 0;
+    in->pending = -1; /* handed over now (or lost with an error) */
+    if (pending) {
+        values = p_PyTuple_New((Py_ssize_t)pending->n);
+        for (i = 0; values && i < pending->n; ++i) {
+            PyObject *v = p_PyFloat_FromDouble(pending->values[i]);
+            if (!v || p_PyTuple_SetItem(values, (Py_ssize_t)i, v) != 0) {
+                p_Py_DecRef(values);
+                values = NULL;
+            }
+        }
+    }
+    args[0] = p_PyFloat_FromDouble(t);
+    args[1] = p_PyFloat_FromDouble(h);
+    args[2] = pending ? pending->names : py_none;
+    args[3] = pending ? values : py_none;
+    if (args[0] && args[1] && args[3]) result = call(in->m_fast_step, args, 4);
+    if (args[0]) p_Py_DecRef(args[0]);
+    if (args[1]) p_Py_DecRef(args[1]);
+    if (values) p_Py_DecRef(values);
+    if (!result) return python_failed(in, "fmi2DoStep");
+    if (result == py_none) { /* declined */
+        p_Py_DecRef(result);
+        drain_log(in);
+        return fmi2Discard;
+    }
+    fast = p_PySequence_Fast(result, "_fmi2_step() must return the held outputs");
+    p_Py_DecRef(result);
+    if (!fast) return python_failed(in, "fmi2DoStep");
+    if ((size_t)PySequence_Fast_GET_SIZE(fast) < in->n_held) {
+        log_message(in, fmi2Fatal, "logStatusFatal", "fmi2DoStep: the FMU returned %zd values for %zu held outputs",
+                    PySequence_Fast_GET_SIZE(fast), in->n_held);
+        in->fatal = 1;
+        status = fmi2Fatal;
+    } else {
+        PyObject **items = PySequence_Fast_ITEMS(fast);
+        for (i = 0; i < in->n_held; ++i) in->cache[in->held_vrs[i]] = p_PyFloat_AsDouble(items[i]);
+        if (p_PyErr_Occurred()) {
+            status = python_failed(in, "fmi2DoStep");
+        } else {
+            drain_log(in);
+            in->cache_valid = 1;
+        }
+    }
+    p_Py_DecRef(fast);
+    return status;
+}
+
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     PyGILState_STATE gil;
@@ -1000,6 +1338,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     CHECK_INSTANCE(c, "fmi2DoStep")
     (void)noSetFMUStatePriorToCurrentPoint;
     gil = enter_python();
+    if (in->m_fast_step) {
+        status = fast_step(in, currentCommunicationPoint, communicationStepSize);
+        if (status == fmi2OK) in->last_successful_time = currentCommunicationPoint + communicationStepSize;
+        leave_python(gil);
+        in->last_step_status = status;
+        return status;
+    }
     args[0] = p_PyFloat_FromDouble(currentCommunicationPoint);
     args[1] = p_PyFloat_FromDouble(communicationStepSize);
     if (args[0] && args[1]) result = call(in->m_do_step, args, 2);
@@ -1095,7 +1440,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     CHECK_INSTANCE(c, "fmi2GetFMUstate")
     if (!FMUstate) return fmi2Error;
     gil = enter_python();
-    method = p_PyObject_GetAttrString(in->slave, "_get_fmu_state");
+    method = flush_inputs(in) ? p_PyObject_GetAttrString(in->slave, "_get_fmu_state") : NULL;
     state = method ? call(method, NULL, 0) : NULL;
     if (method) p_Py_DecRef(method);
     if (!state) {
