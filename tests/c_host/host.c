@@ -3,6 +3,7 @@
  * (tests/test_native_binary.py) to run our FMUs with no Python in the process.
  *
  *   host DIR ID GUID STEPS STEP VRS [--reloads N] [--thread] [--bench N] [--no-uri]
+ *        [--inputs VR=VALUE,...] [--refuse VR=VALUE]
  *
  * DIR is an extracted FMU, ID its modelIdentifier, VRS comma-separated Real
  * value references to read.  Per load of the library (1 + --reloads times):
@@ -12,6 +13,12 @@
  * dlclose.  --thread runs each load in a new pthread.  --bench N times N
  * doStep / setReal / getReal calls of 1 and 12 values and prints us per call.
  * --no-uri passes no resource location (the FMU must find its resources).
+ * --inputs: before every doStep, one fmi2SetReal of these Real inputs (the
+ * value of step i is VALUE * (1 + i / 1000)), after it one fmi2GetReal of VRS,
+ * read twice and compared (the binary's stepping fast path, issue 11); prints
+ * "trace <step> <values>" per step.  --refuse: after the run, one
+ * fmi2SetReal of the input tuple with the value VALUE for VR must be refused
+ * (fmi2Error, its message logged) and then a doStep too (error state).
  * Prints "result <vr>=<value> ..." per load; exit 0 only if all went well.
  */
 #define _GNU_SOURCE
@@ -26,9 +33,10 @@
 #include "fmi2Functions.h"
 
 static const char *dir, *identifier, *guid;
-static int steps, n_vrs, bench, no_uri;
-static double step;
-static fmi2ValueReference vrs[64];
+static int steps, n_vrs, bench, no_uri, n_inputs, refuse_index = -1;
+static double step, refuse_value;
+static fmi2ValueReference vrs[64], inputs[64];
+static double input_values[64];
 static int failed;
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
@@ -47,6 +55,38 @@ static double now(void) {
     struct timespec t;
     clock_gettime(CLOCK_MONOTONIC, &t);
     return t.tv_sec + 1e-9 * t.tv_nsec;
+}
+
+/* fmi2SetReal of the --inputs at step i (none: nothing). */
+static int set_inputs(fmi2SetRealTYPE *SetReal, fmi2Component c, int i) {
+    fmi2Real values[64];
+    int j;
+    for (j = 0; j < n_inputs; ++j) values[j] = input_values[j] * (1.0 + i / 1000.0);
+    if (n_inputs && SetReal(c, inputs, (size_t)n_inputs, values) != fmi2OK) {
+        printf("fmi2SetReal at step %d failed\n", i);
+        return 0;
+    }
+    return 1;
+}
+
+/* fmi2GetReal of VRS twice: the same values (printed as "trace i ..."). */
+static int read_twice(fmi2GetRealTYPE *GetReal, fmi2Component c, int i, int print, fmi2Real out[]) {
+    fmi2Real again[64];
+    int j;
+    if (GetReal(c, vrs, (size_t)n_vrs, out) != fmi2OK || GetReal(c, vrs, (size_t)n_vrs, again) != fmi2OK) {
+        printf("fmi2GetReal at step %d failed\n", i);
+        return 0;
+    }
+    if (memcmp(out, again, (size_t)n_vrs * sizeof out[0]) != 0) {
+        printf("fmi2GetReal twice at step %d differs\n", i);
+        return 0;
+    }
+    if (print) {
+        printf("trace %d", i);
+        for (j = 0; j < n_vrs; ++j) printf(" %.17g", out[j]);
+        printf("\n");
+    }
+    return 1;
 }
 
 static int run_once(void) {
@@ -74,7 +114,11 @@ static int run_once(void) {
         CHECK(SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
         CHECK(EnterInitializationMode(c));
         CHECK(ExitInitializationMode(c));
-        for (i = 0; i < steps / 2; ++i, t += step) CHECK(DoStep(c, t, step, fmi2True));
+        for (i = 0; i < steps / 2; ++i, t += step) {
+            if (!set_inputs(SetReal, c, i)) return 1;
+            CHECK(DoStep(c, t, step, fmi2True));
+            if (n_inputs && !read_twice(GetReal, c, i, 1, first)) return 1;
+        }
         CHECK(GetFMUstate(c, &state));
         CHECK(SerializedFMUstateSize(c, state, &size));
         bytes = malloc(size);
@@ -84,7 +128,11 @@ static int run_once(void) {
         for (k = 0; k < 2; ++k) {
             double tk = t;
             CHECK(SetFMUstate(c, k == 0 ? state : copy));
-            for (i = steps / 2; i < steps; ++i, tk += step) CHECK(DoStep(c, tk, step, fmi2False));
+            for (i = steps / 2; i < steps; ++i, tk += step) {
+                if (!set_inputs(SetReal, c, i)) return 1;
+                CHECK(DoStep(c, tk, step, fmi2False));
+                if (n_inputs && !read_twice(GetReal, c, i, k == 0, k == 0 ? first : again)) return 1;
+            }
             CHECK(GetReal(c, vrs, (size_t)n_vrs, k == 0 ? first : again));
         }
         for (i = 0; i < n_vrs; ++i)
@@ -110,6 +158,21 @@ static int run_once(void) {
                 printf("bench setReal%d %.3f\n", k, (now() - t0) / bench * 1e6);
             }
         }
+        if (refuse_index >= 0) {
+            fmi2Real values[64];
+            int j;
+            for (j = 0; j < n_inputs; ++j) values[j] = input_values[j];
+            values[refuse_index] = refuse_value;
+            if (SetReal(c, inputs, (size_t)n_inputs, values) != fmi2Error) {
+                printf("fmi2SetReal of %.17g was not refused\n", refuse_value);
+                return 1;
+            }
+            if (DoStep(c, t, step, fmi2True) != fmi2Error) {
+                printf("fmi2DoStep after a refusal was not refused\n");
+                return 1;
+            }
+            printf("refused\n");
+        }
         CHECK(FreeFMUstate(c, &state));
         CHECK(FreeFMUstate(c, &copy));
         CHECK(Terminate(c));
@@ -131,7 +194,8 @@ int main(int argc, char **argv) {
     int reloads = 0, threaded = 0, i, rc = 0;
     char *list, *token;
     if (argc < 7) {
-        fprintf(stderr, "usage: host DIR ID GUID STEPS STEP VRS [--reloads N] [--thread] [--bench N] [--no-uri]\n");
+        fprintf(stderr, "usage: host DIR ID GUID STEPS STEP VRS [--reloads N] [--thread] [--bench N] [--no-uri] "
+                        "[--inputs VR=VALUE,...] [--refuse VR=VALUE]\n");
         return 2;
     }
     dir = argv[1], identifier = argv[2], guid = argv[3], steps = atoi(argv[4]), step = atof(argv[5]);
@@ -144,6 +208,25 @@ int main(int argc, char **argv) {
         else if (strcmp(argv[i], "--thread") == 0) threaded = 1;
         else if (strcmp(argv[i], "--bench") == 0 && i + 1 < argc) bench = atoi(argv[++i]);
         else if (strcmp(argv[i], "--no-uri") == 0) no_uri = 1;
+        else if (strcmp(argv[i], "--inputs") == 0 && i + 1 < argc) {
+            list = strdup(argv[++i]);
+            for (token = strtok(list, ","); token && n_inputs < 64; token = strtok(NULL, ",")) {
+                char *eq = strchr(token, '=');
+                if (!eq) return 2;
+                inputs[n_inputs] = (fmi2ValueReference)strtoul(token, NULL, 10);
+                input_values[n_inputs++] = atof(eq + 1);
+            }
+            free(list);
+        } else if (strcmp(argv[i], "--refuse") == 0 && i + 1 < argc) {
+            char *eq = strchr(argv[++i], '=');
+            fmi2ValueReference vr = (fmi2ValueReference)strtoul(argv[i], NULL, 10);
+            int j;
+            if (!eq) return 2;
+            refuse_value = strtod(eq + 1, NULL);
+            for (j = 0; j < n_inputs; ++j)
+                if (inputs[j] == vr) refuse_index = j;
+            if (refuse_index < 0) return 2;
+        }
     }
     for (i = 0; i <= reloads && rc == 0; ++i) {
         if (threaded) {
