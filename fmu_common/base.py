@@ -207,6 +207,9 @@ class FmuBase(Fmi2Slave):
         self._describing = False       # pythonfmu's to_xml reads start values
         self._tuned = False            # a tunable parameter changed since the last step
         self._checked_outputs: tuple[str, ...] | None = None
+        self._held_booleans: tuple[str, ...] = ()
+        self._output_values: Callable | None = None   # built by _held_output_getter
+        self._step_bound = math.inf                   # _step_bound_update
         self._computed_on_read: set[str] = set()   # outputs registered with a getter
         # Per-reference tables of fmi2GetReal / fmi2SetReal while stepping,
         # built once per tuple of value references (get_real, set_real).
@@ -594,93 +597,29 @@ class FmuBase(Fmi2Slave):
         except ValueError as exc:  # a model function refused a value
             self.fail(str(exc))
         self._check_outputs("fmi2ExitInitializationMode")
+        self._step_bound_update()
         self.phase = PHASE_STEPPING
 
     def do_step(self, current_time, step_size):
-        try:
-            self._do_step(current_time, step_size)
-            return True
-        except BaseException as exc:    # see _SELF_GUARDED
-            _callback_failed(self, "do_step", exc)
-            raise
-
-    def _do_step(self, current_time, step_size) -> tuple:
-        """fmi2DoStep's checks and the step; returns the held outputs' values
-        (:meth:`_check_outputs`)."""
-        if self.phase != PHASE_STEPPING:    # the one state allowing it: as _begin
-            self._begin("fmi2DoStep")
-        t, dt = float(current_time), float(step_size)
-        if not math.isfinite(t):
-            self.fail(f"fmi2DoStep: currentCommunicationPoint = {t!r} s is not a finite time")
-        if not (math.isfinite(dt) and dt > 0.0 and math.isfinite(t + dt)):
-            self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s must be positive, finite "
-                      f"and end at a finite time (from t = {t!r} s)")
-        if not abs(t - self.time) <= 1e-9 * max(1.0, abs(self.time)):
-            self.fail(f"fmi2DoStep: doStep at t = {t!r} s, but the FMU is at "
-                      f"t = {self.time!r} s (restore an FMU state to go back in time)")
-        bound = self.max_communication_step()
-        if bound is not None and dt > bound:
-            self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s exceeds the largest step "
-                      f"this FMU computes in one call, {bound!r} s "
-                      f"({self.max_communication_step_reason()}); take several steps")
-        if self._tuned:
-            try:
-                self.apply_tuned_parameters()
-            except FmuError:
-                raise
-            except ValueError as exc:
-                self.fail(f"a tunable parameter changed at t = {t!r} s: {exc}")
-            self._tuned = False
-        try:
-            self.step(t, dt)
-        except FmuError:
-            raise
-        except ValueError as exc:
-            self.fail(str(exc))
-        values = self._check_outputs("fmi2DoStep")
-        self.time = t + dt
-        return values
+        self._fmi2_step(current_time, step_size, None, None)
+        return True
 
     # ------------------------------------------------------------------ the project's binary
     # fmu_common/native/fmi2_python.c answers the master's hot loop with one
     # Python call per communication step (issue 11; docs/fmi-notes.md): while
     # stepping it checks and buffers an fmi2SetReal of a tuple of inputs that
     # _fmi2_inputs accepted, hands the values to _fmi2_step with the doStep,
-    # and keeps the held outputs _fmi2_step returns, so an fmi2GetReal of
-    # held outputs is answered from C memory.  Everything else (any refusal,
-    # any other variable, any other state) reaches the methods above exactly
-    # as before.
-    def _fmi2_held_outputs(self) -> tuple:
-        """Value references of the held Real outputs, in the order of the values
-        :meth:`_fmi2_step` returns; () when the class changes how values are read,
-        set or stepped (then the binary calls the FMI methods only)."""
-        cls = type(self)
-        if (cls.get_real is not FmuBase.get_real or cls.set_real is not FmuBase.set_real
-                or cls.do_step is not FmuBase.do_step or cls._do_step is not FmuBase._do_step):
-            return ()
-        self._held_output_getter()
-        by_name = {v.name: vr for vr, v in self.vars.items()}
-        return tuple(by_name[n] for n in self._checked_outputs)
-
-    def _fmi2_inputs(self, vrs) -> tuple | None:
-        """``(names, minima, maxima)`` of the Real inputs ``vrs`` when an
-        fmi2SetReal of them while stepping needs nothing but the finite,
-        [minimum, maximum] check and the store (no tunable parameter, no
-        fixed one, no other type); else None (the binary calls set_real)."""
-        if not self._fmi2_held_outputs():
-            return None
-        table = self._real_writers.get(vrs) or self._real_writer(vrs)
-        if not table or any(tunable for _, _, _, tunable, _ in table):
-            return None
-        return (tuple(row[0] for row in table), tuple(row[1] for row in table),
-                tuple(row[2] for row in table))
-
-    def _fmi2_step(self, current_time, step_size, names, values):
-        """fmi2DoStep from the project's binary: store the inputs it buffered
-        (``names`` from :meth:`_fmi2_inputs`, ``values`` checked by the binary
-        against the same bounds while stepping; None: none), then step.
-        Returns the held outputs (:meth:`_fmi2_held_outputs` order, then the
-        time)."""
+    # and keeps the held outputs _fmi2_step returns, so an fmi2GetReal or
+    # fmi2GetBoolean of held outputs is answered from C memory.  Everything
+    # else (any refusal, any other variable, any other state) reaches the
+    # methods of this class exactly as before.
+    def _fmi2_step(self, current_time, step_size, names, values) -> tuple:
+        """fmi2DoStep: store the inputs the binary buffered (``names`` from
+        :meth:`_fmi2_inputs`; ``values`` checked by the binary against the
+        same bounds while stepping; None: none), check the call, step, check
+        the outputs.  Returns the held outputs' values
+        (:meth:`_fmi2_held_outputs` order, then the time).  ``do_step``
+        (pythonfmu's binary, direct calls) is this without inputs."""
         try:
             if names is not None:
                 if self.phase != PHASE_STEPPING:    # never from the binary: as set_real
@@ -690,10 +629,92 @@ class FmuBase(Fmi2Slave):
                     for name, value in zip(names, values):
                         setattr(self, name, value)
                     self._initial_outputs_stale = True
-            return self._do_step(current_time, step_size)
+            if self.phase != PHASE_STEPPING:    # the one state allowing it: as _begin
+                self._begin("fmi2DoStep")
+            t, dt = float(current_time), float(step_size)
+            now = self.time
+            # every check of the call in one test; a refusal is worded by
+            # _refuse_step (t, dt finite, dt > 0, t + dt finite, t the FMU's
+            # time, dt within the bound)
+            if not (dt > 0.0 and math.isfinite(t + dt) and dt <= self._step_bound
+                    and abs(t - now) <= 1e-9 * (abs(now) if abs(now) > 1.0 else 1.0)):
+                self._refuse_step(t, dt)
+            if self._tuned:
+                try:
+                    self.apply_tuned_parameters()
+                except FmuError:
+                    raise
+                except ValueError as exc:
+                    self.fail(f"a tunable parameter changed at t = {t!r} s: {exc}")
+                self._tuned = False
+                self._step_bound_update()      # for the next step, as before
+            try:
+                self.step(t, dt)
+            except FmuError:
+                raise
+            except ValueError as exc:
+                self.fail(str(exc))
+            # _check_outputs, inline: a finite sum means every value is finite
+            getter = self._output_values
+            if getter is None:
+                self._held_output_getter()
+                getter = self._output_values
+            held = getter(self)
+            if not (math.isfinite(sum(held)) or all(map(math.isfinite, held))):
+                self._check_outputs("fmi2DoStep")     # refuses, naming them
+            self.time = t + dt
+            return held
         except BaseException as exc:    # see _SELF_GUARDED
             _callback_failed(self, "do_step", exc)
             raise
+
+    def _refuse_step(self, t: float, dt: float) -> NoReturn:
+        """Refuse fmi2DoStep(t, dt) with the message of its first failed check."""
+        if not math.isfinite(t):
+            self.fail(f"fmi2DoStep: currentCommunicationPoint = {t!r} s is not a finite time")
+        if not (math.isfinite(dt) and dt > 0.0 and math.isfinite(t + dt)):
+            self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s must be positive, finite "
+                      f"and end at a finite time (from t = {t!r} s)")
+        if not abs(t - self.time) <= 1e-9 * max(1.0, abs(self.time)):
+            self.fail(f"fmi2DoStep: doStep at t = {t!r} s, but the FMU is at "
+                      f"t = {self.time!r} s (restore an FMU state to go back in time)")
+        bound = self.max_communication_step()
+        self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s exceeds the largest step "
+                  f"this FMU computes in one call, {bound!r} s "
+                  f"({self.max_communication_step_reason()}); take several steps")
+
+    def _step_bound_update(self) -> None:
+        """``_step_bound``: :meth:`max_communication_step` (inf: none), evaluated when
+        initialization ends, after tuned parameters and after a restored state."""
+        bound = self.max_communication_step()
+        self._step_bound = math.inf if bound is None else float(bound)
+
+    def _fmi2_held_outputs(self) -> tuple[tuple, tuple]:
+        """Value references of the held Real and Boolean outputs, in the order of
+        the values :meth:`_fmi2_step` returns; ((), ()) when the class changes how
+        values are read, set or stepped (then the binary calls the FMI methods only)."""
+        cls = type(self)
+        if any(getattr(cls, name) is not getattr(FmuBase, name)
+               for name in ("get_real", "set_real", "get_boolean", "do_step", "_fmi2_step",
+                            "_check_outputs")):
+            return (), ()
+        self._held_output_getter()
+        by_name = {v.name: vr for vr, v in self.vars.items()}
+        return (tuple(by_name[n] for n in self._checked_outputs),
+                tuple(by_name[n] for n in self._held_booleans))
+
+    def _fmi2_inputs(self, vrs) -> tuple | None:
+        """``(names, minima, maxima)`` of the Real inputs ``vrs`` when an
+        fmi2SetReal of them while stepping needs nothing but the finite,
+        [minimum, maximum] check and the store (no tunable parameter, no
+        fixed one, no other type); else None (the binary calls set_real)."""
+        if not any(self._fmi2_held_outputs()):
+            return None
+        table = self._real_writers.get(vrs) or self._real_writer(vrs)
+        if not table or any(tunable for _, _, _, tunable, _ in table):
+            return None
+        return (tuple(row[0] for row in table), tuple(row[1] for row in table),
+                tuple(row[2] for row in table))
 
     def terminate(self):
         self._begin("fmi2Terminate")
@@ -702,13 +723,17 @@ class FmuBase(Fmi2Slave):
     # ------------------------------------------------------------------ output check
     def _held_output_getter(self) -> tuple[str, ...]:
         """The held Real outputs (and calculated parameters): every one not
-        computed on read; builds ``_output_values``, their getter (the time
-        appended, so it always returns a tuple)."""
+        computed on read.  Builds ``_output_values``, the getter of their
+        values, then the held Boolean outputs', then the time."""
         names = self._checked_outputs = tuple(
             n for n, info in self.variable_info.items()
             if info.type == "Real" and info.causality in ("output", "calculatedParameter")
             and n not in self._computed_on_read and not n.count("."))
-        self._output_values = operator.attrgetter(*names, "time") if names else None
+        self._held_booleans = tuple(
+            n for n, info in self.variable_info.items()
+            if info.type == "Boolean" and info.causality == "output"
+            and n not in self._computed_on_read and not n.count("."))
+        self._output_values = operator.attrgetter(*names, *self._held_booleans, "time")
         return names
 
     def _check_outputs(self, function: str) -> tuple:
@@ -723,15 +748,12 @@ class FmuBase(Fmi2Slave):
         names = self._checked_outputs
         if names is None:
             names = self._held_output_getter()
-        if names:
-            values = self._output_values(self)
-            # A finite sum means every value is finite (NaN and inf propagate);
-            # only a non-finite sum (or an overflow of large finite values)
-            # needs the value-by-value look.
-            if math.isfinite(sum(values)) or all(map(math.isfinite, values)):
-                return values
-        else:
-            return ()
+        values = self._output_values(self)
+        # A finite sum means every value is finite (NaN and inf propagate);
+        # only a non-finite sum (or an overflow of large finite values)
+        # needs the value-by-value look.
+        if math.isfinite(sum(values)) or all(map(math.isfinite, values)):
+            return values
         bad = [n for n in names if not math.isfinite(getattr(self, n))]
         deps: set[str] = set()
         for n in bad:
@@ -823,6 +845,7 @@ class FmuBase(Fmi2Slave):
         self.phase, self.time = state["phase"], float(state["time"])
         self._computed_outputs_reset()
         self.restore_internal_state(state["internal"])
+        self._step_bound_update()
 
     def _computed_outputs_reset(self) -> None:
         self._initial_outputs_stale = True

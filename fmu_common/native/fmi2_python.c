@@ -561,14 +561,15 @@ static void release_fast_path(Instance *in) {
     in->m_fast_step = in->m_fast_inputs = NULL;
 }
 
-/* After the slave was created: its held outputs (slave._fmi2_held_outputs()).
- * A slave without the method (not an FmuBase) or with no held output gets no
- * fast path.  GIL held; 0 on an error (logged or a Python exception set). */
+/* After the slave was created: its held outputs (slave._fmi2_held_outputs():
+ * the value references of the Real ones, then of the Boolean ones).  A slave
+ * without the method (not an FmuBase) or with no held output gets no fast
+ * path.  GIL held; 0 on an error (logged or a Python exception set). */
 static int setup_fast_path(Instance *in) {
     PyObject *method = p_PyObject_GetAttrString(in->slave, "_fmi2_held_outputs");
-    PyObject *answer, *fast;
-    Py_ssize_t i, n;
-    int ok = 0;
+    PyObject *answer, *pair = NULL, *groups[2] = {NULL, NULL};
+    Py_ssize_t i, n = 0;
+    int ok = 0, g;
     in->pending = -1;
     if (!method) { /* not an FmuBase: the FMI methods only */
         p_PyErr_Clear();
@@ -576,13 +577,21 @@ static int setup_fast_path(Instance *in) {
     }
     answer = call(method, NULL, 0);
     p_Py_DecRef(method);
-    fast = answer ? p_PySequence_Fast(answer, "_fmi2_held_outputs() must return a sequence") : NULL;
+    pair = answer ? p_PySequence_Fast(answer, "_fmi2_held_outputs() must return (Real, Boolean) references") : NULL;
     if (answer) p_Py_DecRef(answer);
-    if (!fast) return 0;
-    n = PySequence_Fast_GET_SIZE(fast);
+    if (!pair) return 0;
+    if (PySequence_Fast_GET_SIZE(pair) != 2) {
+        log_text(in, fmi2Error, "logStatusError", "fmi2Instantiate: _fmi2_held_outputs() must return two sequences");
+        goto done;
+    }
+    for (g = 0; g < 2; ++g) {
+        groups[g] = p_PySequence_Fast(PySequence_Fast_ITEMS(pair)[g], "held outputs must be a sequence");
+        if (!groups[g]) goto done;
+        n += PySequence_Fast_GET_SIZE(groups[g]);
+    }
     if (n == 0) {
-        p_Py_DecRef(fast);
-        return 1;
+        ok = 1;
+        goto done;
     }
     in->held = calloc(in->n_vars, 1);
     in->cache = calloc(in->n_vars, sizeof *in->cache);
@@ -591,23 +600,27 @@ static int setup_fast_path(Instance *in) {
         log_text(in, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
         goto done;
     }
-    for (i = 0; i < n; ++i) {
-        long vr = p_PyLong_AsLong(PySequence_Fast_ITEMS(fast)[i]);
-        if (p_PyErr_Occurred()) goto done;
-        if (vr < 0 || (size_t)vr >= in->n_vars || in->types[vr] != TYPE_REAL) {
-            log_message(in, fmi2Error, "logStatusError",
-                        "fmi2Instantiate: _fmi2_held_outputs() names value reference %ld, not a Real variable", vr);
-            goto done;
+    for (g = 0; g < 2; ++g) {
+        for (i = 0; i < PySequence_Fast_GET_SIZE(groups[g]); ++i) {
+            long vr = p_PyLong_AsLong(PySequence_Fast_ITEMS(groups[g])[i]);
+            if (p_PyErr_Occurred()) goto done;
+            if (vr < 0 || (size_t)vr >= in->n_vars || in->types[vr] != (g == 0 ? TYPE_REAL : TYPE_BOOLEAN)) {
+                log_message(in, fmi2Error, "logStatusError",
+                            "fmi2Instantiate: _fmi2_held_outputs() names value reference %ld, not a %s variable",
+                            vr, g == 0 ? "Real" : "Boolean");
+                goto done;
+            }
+            in->held_vrs[in->n_held++] = (fmi2ValueReference)vr;
+            in->held[vr] = 1;
         }
-        in->held_vrs[i] = (fmi2ValueReference)vr;
-        in->held[vr] = 1;
     }
-    in->n_held = (size_t)n;
     in->m_fast_step = p_PyObject_GetAttrString(in->slave, "_fmi2_step");
     in->m_fast_inputs = in->m_fast_step ? p_PyObject_GetAttrString(in->slave, "_fmi2_inputs") : NULL;
     ok = in->m_fast_step && in->m_fast_inputs;
 done:
-    p_Py_DecRef(fast);
+    for (g = 0; g < 2; ++g)
+        if (groups[g]) p_Py_DecRef(groups[g]);
+    p_Py_DecRef(pair);
     if (!ok) release_fast_path(in);
     return ok;
 }
@@ -1204,13 +1217,16 @@ static fmi2Status get_values(fmi2Component c, const fmi2ValueReference vr[], siz
         log_message(in, fmi2Error, "logStatusError", "%s: value array is NULL", function);
         return fmi2Error;
     }
-    if (type == TYPE_REAL && in->cache_valid) {
+    if ((type == TYPE_REAL || type == TYPE_BOOLEAN) && in->cache_valid) {
         /* stepping: held outputs only are the values the last doStep returned */
-        fmi2Real *out = values;
         for (i = 0; i < nvr && in->held[vr[i]]; ++i) {
         }
+        if (i == nvr && type == TYPE_REAL) {
+            for (i = 0; i < nvr; ++i) ((fmi2Real *)values)[i] = in->cache[vr[i]];
+            return fmi2OK;
+        }
         if (i == nvr) {
-            for (i = 0; i < nvr; ++i) out[i] = in->cache[vr[i]];
+            for (i = 0; i < nvr; ++i) ((fmi2Boolean *)values)[i] = in->cache[vr[i]] != 0.0 ? fmi2True : fmi2False;
             return fmi2OK;
         }
     }
@@ -1318,8 +1334,17 @@ static fmi2Status fast_step(Instance *in, fmi2Real t, fmi2Real h) {
         status = fmi2Fatal;
     } else {
         PyObject **items = PySequence_Fast_ITEMS(fast);
-        for (i = 0; i < in->n_held; ++i) in->cache[in->held_vrs[i]] = p_PyFloat_AsDouble(items[i]);
-        if (p_PyErr_Occurred()) {
+        int truth = 0;
+        for (i = 0; i < in->n_held && truth >= 0; ++i) {
+            fmi2ValueReference vr = in->held_vrs[i];
+            if (in->types[vr] == TYPE_REAL) {
+                in->cache[vr] = p_PyFloat_AsDouble(items[i]);
+            } else { /* Boolean: its truth, as get_boolean's bool() */
+                truth = p_PyObject_IsTrue(items[i]);
+                in->cache[vr] = truth > 0 ? 1.0 : 0.0;
+            }
+        }
+        if (truth < 0 || p_PyErr_Occurred()) {
             status = python_failed(in, "fmi2DoStep");
         } else {
             drain_log(in);
