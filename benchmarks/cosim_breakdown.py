@@ -124,6 +124,7 @@ def breakdown(setup, scenario, params) -> dict:
             self.set_inputs = timers.wrap("fmi_call", self.set_inputs)
             self.do_step = timers.wrap("fmi_call", self.do_step)
             self.get_outputs = timers.wrap("fmi_call", self.get_outputs)
+            self.calls = None       # the master's step calls the three timed closures
         _patch(instance.FastPath, "__init__", fast_init, undo)
         t0 = time.perf_counter()
         result = run(setup)
@@ -152,3 +153,125 @@ def breakdown(setup, scenario, params) -> dict:
     return {"fmi": parts, "fmi_wall": fmi_wall,
             "direct": {"mathematics": direct_math, "direct loop": direct_wall - direct_math},
             "direct_wall": direct_wall, "calls": dict(C), "timer_us": (added * 1e6, inside * 1e6)}
+
+
+# ---------------------------------------------------------------------- the layer alone
+def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None) -> dict:
+    """Wall seconds of the FMI run and of the direct loop with the mathematics
+    replaced by its recorded answers (issue 11: what the FMI layer costs alone).
+
+    One run of each records, in call order, what every function of
+    :data:`MATH` returns; the timed runs (best of ``repeat``, alternately)
+    replay those answers in the same order, so every layer around the
+    mathematics does exactly the work of a real run (the trajectory is the
+    real one) while the mathematics costs one list pop per call.  The pops'
+    own cost is measured (``replay_us``) and subtracted.
+    """
+    from cosim import direct
+    from cosim.runner import run
+
+    def run_fmi():
+        result = run(setup, algorithm=algorithm)
+        if not result.complete:
+            raise RuntimeError(result.error)
+
+    def run_direct():
+        direct.run_direct(scenario, params)
+
+    walls = {}
+    for label, job in (("fmi", run_fmi), ("direct", run_direct)):
+        answers = {key: [] for key in MATH}
+        undo: list = []
+        try:
+            for key in MATH:
+                mod = sys.modules[key[0]]
+                original, log = getattr(mod, key[1]), answers[key]
+
+                def recording(*args, _original=original, _log=log, **kwargs):
+                    value = _original(*args, **kwargs)
+                    _log.append(value)
+                    return value
+                _patch(mod, key[1], recording, undo)
+            job()
+        finally:
+            for obj, name, value in reversed(undo):
+                setattr(obj, name, value)
+        walls[label] = (job, answers)
+
+    def replaying(answers, undo):
+        calls = 0
+        for key, log in answers.items():
+            mod = sys.modules[key[0]]
+            pop = iter(log).__next__      # the answers in call order
+            calls += len(log)
+
+            def replay(*args, _pop=pop, **kwargs):
+                return _pop()
+            _patch(mod, key[1], replay, undo)
+        return calls
+
+    # the cost of one replayed call (a Python call of the stub)
+    def stub(*args, _pop=iter(range(10**6)).__next__, **kwargs):
+        return _pop()
+    best = 1e9
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(100000):
+            stub(1, 2, 3)
+        best = min(best, (time.perf_counter() - t0) / 100000)
+    out = {"replay_us": best * 1e6}
+    best_walls = {"fmi": 1e9, "direct": 1e9}
+    for _ in range(repeat):
+        for label, (job, answers) in walls.items():
+            undo = []
+            try:
+                calls = replaying(answers, undo)
+                t0 = time.perf_counter()
+                job()
+                wall = time.perf_counter() - t0 - calls * best
+            finally:
+                for obj, name, value in reversed(undo):
+                    setattr(obj, name, value)
+            best_walls[label] = min(best_walls[label], wall)
+            out[f"{label}_calls"] = calls
+    out.update(best_walls)
+    return out
+
+
+def main(argv=None) -> int:
+    """``python benchmarks/cosim_breakdown.py [SCENARIO] [--repeat N] [--algorithm A]``:
+    the timed breakdown of one FMI run and the layer alone (:func:`layer_alone`)."""
+    import argparse
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from cosim.runner import prepare
+    from cosim.scenario import load_scenario
+    from tooling.build import build_all
+
+    parser = argparse.ArgumentParser(description=main.__doc__.split("\n")[0])
+    parser.add_argument("scenario", nargs="?", default="paper_square_wave")
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"))
+    args = parser.parse_args(argv)
+    build_all(log=lambda *_: None)
+    scenario = load_scenario(args.scenario)
+    setup = prepare(scenario)
+    params = {c.name: dict(c.parameters) for c in setup.components}
+    import os
+    print(f"{args.scenario}: load average {os.getloadavg()[0]:.2f}")
+    if args.algorithm != "jacobi":
+        b = breakdown(setup, scenario, params)
+        print(f"  timed FMI run {b['fmi_wall']:.3f} s: " + ", ".join(
+            f"{k} {v:.3f}" for k, v in b["fmi"].items()))
+        print(f"  timed direct  {b['direct_wall']:.3f} s: " + ", ".join(
+            f"{k} {v:.3f}" for k, v in b["direct"].items()))
+    alone = layer_alone(setup, scenario, params, args.repeat, args.algorithm)
+    print(f"  mathematics replayed ({alone['fmi_calls']} calls, {alone['replay_us']:.3f} us each "
+          f"subtracted), best of {args.repeat}: FMI layer {alone['fmi']:.3f} s, "
+          f"direct loop {alone['direct']:.3f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

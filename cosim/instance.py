@@ -317,6 +317,44 @@ class FmuInstance:
             return out
         return read
 
+    def row_reader(self, names: Sequence[str], positions: Sequence[int]
+                   ) -> Callable[["np.ndarray"], None]:
+        """``read_into(row)``: reads ``names`` (any numeric type) and stores them
+        as floats at ``positions`` of the NumPy array ``row`` (the recorder's).
+
+        As :meth:`reader`, one FMI call per type into pre-built buffers, but
+        called as :class:`FastPath` calls (the function pointer without ctypes
+        argument conversion) and stored with one NumPy assignment per type,
+        not value by value (issue 11).  The stored values are those
+        :meth:`reader` returns: ``float`` of each buffer element, exactly.
+        """
+        import numpy as np
+
+        groups = []
+        for type_name, getter, ctype in (("Real", "fmi2GetReal", fmi2Real),
+                                         ("Integer", "fmi2GetInteger", fmi2Integer),
+                                         ("Boolean", "fmi2GetBoolean", fmi2Boolean)):
+            idx = [i for i, n in enumerate(names)
+                   if self.info.variables[n].type == type_name
+                   or (type_name == "Integer" and self.info.variables[n].type == "Enumeration")]
+            if idx:
+                vrs = (fmi2ValueReference * len(idx))(
+                    *[self.info.variables[names[i]].value_reference for i in idx])
+                buffer = (ctype * len(idx))()
+                groups.append((_unconverted(self._functions[getter]), vrs,
+                               ctypes.c_size_t(len(idx)), buffer, np.ctypeslib.as_array(buffer),
+                               np.array([positions[i] for i in idx], dtype=np.intp), getter))
+        component = ctypes.c_void_p(self.component)
+        check, warning = self.check, FMI2_WARNING
+
+        def read_into(row) -> None:
+            for function, vrs, n, buffer, values, where, getter in groups:
+                status = function(component, vrs, n, buffer)
+                if status > warning:
+                    check(getter, status)
+                row[where] = values
+        return read_into
+
     def real_buffers(self, names: Sequence[str]):
         """Pre-built ``(value references, values)`` ctypes arrays for Real ``names``."""
         for n in names:
@@ -426,13 +464,21 @@ class FastPath:
         through :meth:`FmuInstance.fail`.  With no inputs (outputs)
         ``set_inputs`` (``get_outputs``) does nothing.
 
+    calls : tuple or None
+        ``(fmi2SetReal, fmi2DoStep, fmi2GetReal, component, input
+        references, input count, output references, output count)``: the
+        pieces of those calls, for a caller that makes them in its own
+        closure (the master's step, one Python frame instead of four,
+        issue 11); None makes it call the three closures instead (the timed
+        breakdown, ``benchmarks/cosim_breakdown.py``, wraps them).
+
     They are plain closures over local ctypes objects rather than methods:
     the master calls them some 10^5 times per run, and a closure's cell
     lookups are the cheapest Python offers (``docs/cosimulation.md``).
     """
 
     __slots__ = ("instance", "input_names", "output_names", "inputs", "outputs",
-                 "set_inputs", "do_step", "get_outputs")
+                 "set_inputs", "do_step", "get_outputs", "calls")
 
     def __init__(self, instance: FmuInstance, inputs: Sequence[str], outputs: Sequence[str]):
         self.instance = instance
@@ -477,3 +523,4 @@ class FastPath:
                     fail("fmi2GetReal", s, t)
 
         self.set_inputs, self.do_step, self.get_outputs = set_inputs, do_step, get_outputs
+        self.calls = (set_real, do_step_f, get_real, component, in_vrs, n_in_c, out_vrs, n_out_c)

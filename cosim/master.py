@@ -44,6 +44,7 @@ The hot loop calls the shared libraries' ``fmi2SetReal`` / ``fmi2DoStep`` /
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -53,7 +54,7 @@ from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from cosim.instance import FastPath, FmuCallError, FmuInstance, ModelInfo, model_info
+from cosim.instance import FMI2_WARNING, FastPath, FmuCallError, FmuInstance, ModelInfo, model_info
 from cosim.system import Connection
 
 GAUSS_SEIDEL = "gauss-seidel"
@@ -395,6 +396,20 @@ class _Simulator:
             inputs[j] = src[i]
         self.fast.set_inputs(t)
 
+    def copies(self) -> tuple:
+        """``gather`` as runs ``(source outputs, i0, i1, j0, j1)``: inputs
+        ``[j0, j1)`` take the source's outputs ``[i0, i1)``, one slice
+        assignment per run of consecutive values (the same doubles, bit for
+        bit, as element by element; a slice of 5 values costs about half)."""
+        runs: list[list] = []
+        for src, i, j in self.gather:
+            last = runs[-1] if runs else None
+            if last is not None and last[0] is src and last[2] == i and last[4] == j:
+                last[2], last[4] = i + 1, j + 1
+            else:
+                runs.append([src, i, i + 1, j, j + 1])
+        return tuple(tuple(r) for r in runs)
+
     def stepper(self, exchange_outputs: bool) -> Callable[[int, float], None]:
         """One communication step at base tick ``k``, time ``t``: hand-over, doStep, outputs.
 
@@ -402,9 +417,55 @@ class _Simulator:
         FMU due has stepped (:func:`_schedule`).
         """
         fast, gather, hand_over, h = self.fast, self.gather, self.hand_over, self.step
+        inputs = fast.inputs
+        if fast.calls is None:
+            return self._stepper_of_closures(exchange_outputs)
+        # The FMI calls in this closure (FastPath.calls): one Python frame
+        # per step; variants without the work they do not need, no test in
+        # the hot loop but the statuses'.
+        set_real, do_step_f, get_real, component, in_vrs, n_in, out_vrs, n_out = fast.calls
+        outputs = fast.outputs
+        fail, warning = self.instance.fail, FMI2_WARNING
+        t_c, h_c, no_set_state_prior = ctypes.c_double(), ctypes.c_double(h), ctypes.c_int(1)
+        runs = tuple(r for r in self.copies() if r[2] - r[1] > 1)
+        singles = tuple((r[0], r[1], r[3]) for r in self.copies() if r[2] - r[1] == 1)
+        reads = exchange_outputs and len(outputs) > 0
+        if not gather:
+            def step(k: int, t: float) -> None:
+                t_c.value = t
+                s = do_step_f(component, t_c, h_c, no_set_state_prior)
+                if s > warning:
+                    fail("fmi2DoStep", s, t)
+                if reads:
+                    s = get_real(component, out_vrs, n_out, outputs)
+                    if s > warning:
+                        fail("fmi2GetReal", s, t)
+        else:
+            def step(k: int, t: float) -> None:
+                for src, i0, i1, j0, j1 in runs:
+                    inputs[j0:j1] = src[i0:i1]
+                for src, i, j in singles:
+                    inputs[j] = src[i]
+                for j, action in hand_over:          # events on connections (empty: none)
+                    inputs[j] = action(k, inputs[j])
+                s = set_real(component, in_vrs, n_in, inputs)
+                if s > warning:
+                    fail("fmi2SetReal", s, t)
+                t_c.value = t
+                s = do_step_f(component, t_c, h_c, no_set_state_prior)
+                if s > warning:
+                    fail("fmi2DoStep", s, t)
+                if reads:
+                    s = get_real(component, out_vrs, n_out, outputs)
+                    if s > warning:
+                        fail("fmi2GetReal", s, t)
+        return step
+
+    def _stepper_of_closures(self, exchange_outputs: bool) -> Callable[[int, float], None]:
+        """:meth:`stepper` through FastPath's three closures (the timed breakdown)."""
+        fast, gather, hand_over, h = self.fast, self.gather, self.hand_over, self.step
         inputs, set_inputs, do_step, get_outputs = (fast.inputs, fast.set_inputs, fast.do_step,
                                                     fast.get_outputs)
-        # variants without the work they do not need: no test in the hot loop
         if not gather:
             if exchange_outputs:
                 def step(k: int, t: float) -> None:
@@ -513,24 +574,28 @@ class Recorder:
         return [c.partition(".")[2] for c in self.columns if c.partition(".")[0] == name]
 
     def _reader(self, name: str, names: Sequence[str]):
-        idx = [self.columns.index(f"{name}.{n}") + 1 for n in names]
-        return self._instances[name].reader(names), idx
+        positions = [self.columns.index(f"{name}.{n}") + 1 for n in names]
+        return self._instances[name].row_reader(names, positions)
 
     def _build(self) -> None:
         """The per-row work: copies from the held buffers, FMI reads for the rest."""
-        self._copies = []           # (buffer, index in the buffer, row index)
+        self._copies = []           # (row indices, buffer view, indices in the buffer)
         self._held_readers = []
         for name in self._instances:
             names = self._names(name)
             fast = self._held.get(name) if name not in self._through_fmi else None
             held = [n for n in names if fast is not None and n in fast.output_names]
-            for n in held:
-                self._copies.append((fast.outputs, fast.output_names.index(n),
-                                     self.columns.index(f"{name}.{n}") + 1))
+            if held:
+                # one NumPy assignment per FMU: row[rows] = outputs[indices]
+                self._copies.append((
+                    np.array([self.columns.index(f"{name}.{n}") + 1 for n in held], dtype=np.intp),
+                    np.ctypeslib.as_array(fast.outputs),
+                    np.array([fast.output_names.index(n) for n in held], dtype=np.intp)))
             rest = [n for n in names if n not in held]
             if rest:
                 self._held_readers.append(self._reader(name, rest))
         self._copies = tuple(self._copies)
+        self._held_readers = tuple(self._held_readers)
 
     def read_through_fmi(self, name: str) -> None:
         """From now on read ``name``'s columns through FMI (its held outputs may be stale)."""
@@ -551,11 +616,10 @@ class Recorder:
             readers = self._readers
         else:
             readers = self._held_readers
-            for buffer, i, j in self._copies:
-                row[j] = buffer[i]
-        for read, idx in readers:
-            for i, value in zip(idx, read()):
-                row[i] = value
+            for where, buffer, index in self._copies:
+                row[where] = buffer[index]
+        for read_into in readers:
+            read_into(row)
         self._row += 1
 
     @property

@@ -44,16 +44,16 @@ def test_held_columns_cost_no_fmi_call(built_fmus, monkeypatch):
     reader)."""
     setup = prepare(dataclasses.replace(load_scenario("paper_square_wave"), stop_time=1.0))
     asked = []
-    reader = master.FmuInstance.reader
+    reader = master.FmuInstance.row_reader
 
-    def counting_reader(self, names):
-        read = reader(self, names)
+    def counting_reader(self, names, positions):
+        read_into = reader(self, names, positions)
 
-        def counted():
+        def counted(row):
             asked.append((self.name, tuple(names)))
-            return read()
+            return read_into(row)
         return counted
-    monkeypatch.setattr(master.FmuInstance, "reader", counting_reader)
+    monkeypatch.setattr(master.FmuInstance, "row_reader", counting_reader)
     result = run(setup)
     assert result.complete, result.error
     rows = len(result.data)
