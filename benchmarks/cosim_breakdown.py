@@ -165,7 +165,9 @@ def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None) -> dic
     replay those answers in the same order, so every layer around the
     mathematics does exactly the work of a real run (the trajectory is the
     real one) while the mathematics costs one list pop per call.  The pops'
-    own cost is measured (``replay_us``) and subtracted.
+    own cost is measured (``replay_us``) and subtracted.  Wall and CPU time
+    of this process (``fmi_cpu``, ``direct_cpu``: steadier when other work
+    loads the machine).
     """
     from cosim import direct
     from cosim.runner import run
@@ -220,19 +222,21 @@ def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None) -> dic
             stub(1, 2, 3)
         best = min(best, (time.perf_counter() - t0) / 100000)
     out = {"replay_us": best * 1e6}
-    best_walls = {"fmi": 1e9, "direct": 1e9}
+    best_walls = {"fmi": 1e9, "direct": 1e9, "fmi_cpu": 1e9, "direct_cpu": 1e9}
     for _ in range(repeat):
         for label, (job, answers) in walls.items():
             undo = []
             try:
                 calls = replaying(answers, undo)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 job()
                 wall = time.perf_counter() - t0 - calls * best
+                cpu = time.process_time() - c0 - calls * best
             finally:
                 for obj, name, value in reversed(undo):
                     setattr(obj, name, value)
             best_walls[label] = min(best_walls[label], wall)
+            best_walls[f"{label}_cpu"] = min(best_walls[f"{label}_cpu"], cpu)
             out[f"{label}_calls"] = calls
     out.update(best_walls)
     return out
@@ -269,7 +273,8 @@ def main(argv=None) -> int:
     alone = layer_alone(setup, scenario, params, args.repeat, args.algorithm)
     print(f"  mathematics replayed ({alone['fmi_calls']} calls, {alone['replay_us']:.3f} us each "
           f"subtracted), best of {args.repeat}: FMI layer {alone['fmi']:.3f} s, "
-          f"direct loop {alone['direct']:.3f} s")
+          f"direct loop {alone['direct']:.3f} s (CPU time: {alone['fmi_cpu']:.3f} s, "
+          f"{alone['direct_cpu']:.3f} s)")
     return 0
 
 

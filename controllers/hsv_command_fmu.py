@@ -12,6 +12,7 @@ FMU into one interpreter).
 
 from __future__ import annotations
 
+import operator
 from dataclasses import fields
 
 from pythonfmu import DefaultExperiment
@@ -32,6 +33,10 @@ _OUTPUTS = (
     ("V_d_dot", "ft/s2", "derivative of V_d (filter state; 0 if tau_V = 0)"),
 )
 
+# _publish stores them by name, in this order (one getter, one unpacking)
+_output_values = operator.attrgetter(*(name for name, _, _ in _OUTPUTS))
+assert tuple(name for name, _, _ in _OUTPUTS) == (
+    "h_c", "h_d", "h_d_dot", "h_d_ddot", "h_d_dddot", "V_c", "V_d", "V_d_dot")
 
 
 class CommandGenerator(FmuBase):
@@ -93,8 +98,8 @@ class CommandGenerator(FmuBase):
 
     def _publish(self, t: float) -> None:
         out = command.outputs(self.state, t, self.params)
-        for name, _, _ in _OUTPUTS:
-            setattr(self, name, getattr(out, name))
+        (self.h_c, self.h_d, self.h_d_dot, self.h_d_ddot, self.h_d_dddot, self.V_c, self.V_d,
+         self.V_d_dot) = _output_values(out)
         self.command_time = t
 
     # ------------------------------------------------------------------ FMU state

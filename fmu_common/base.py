@@ -136,6 +136,9 @@ def _key(vrs):
     return key
 
 
+_isfinite = math.isfinite
+
+
 class FmuError(ValueError):
     """A user's mistake the FMU refuses: bad value, wrong call order, invalid state."""
 
@@ -626,8 +629,9 @@ class FmuBase(Fmi2Slave):
                     by_name = {v.name: vr for vr, v in self.vars.items()}
                     self.set_real(tuple(by_name[n] for n in names), values)
                 else:
-                    for name, value in zip(names, values):
-                        setattr(self, name, value)
+                    # plain instance attributes (_fmi2_inputs checked): the
+                    # setattr of each, in one call
+                    self.__dict__.update(zip(names, values))
                     self._initial_outputs_stale = True
             if self.phase != PHASE_STEPPING:    # the one state allowing it: as _begin
                 self._begin("fmi2DoStep")
@@ -636,8 +640,9 @@ class FmuBase(Fmi2Slave):
             # every check of the call in one test; a refusal is worded by
             # _refuse_step (t, dt finite, dt > 0, t + dt finite, t the FMU's
             # time, dt within the bound)
-            if not (dt > 0.0 and math.isfinite(t + dt) and dt <= self._step_bound
-                    and abs(t - now) <= 1e-9 * (abs(now) if abs(now) > 1.0 else 1.0)):
+            scale = abs(now)
+            if not (dt > 0.0 and _isfinite(t + dt) and dt <= self._step_bound
+                    and abs(t - now) <= 1e-9 * (scale if scale > 1.0 else 1.0)):
                 self._refuse_step(t, dt)
             if self._tuned:
                 try:
@@ -660,7 +665,7 @@ class FmuBase(Fmi2Slave):
                 self._held_output_getter()
                 getter = self._output_values
             held = getter(self)
-            if not (math.isfinite(sum(held)) or all(map(math.isfinite, held))):
+            if not (_isfinite(sum(held)) or all(map(_isfinite, held))):
                 self._check_outputs("fmi2DoStep")     # refuses, naming them
             self.time = t + dt
             return held
@@ -713,6 +718,9 @@ class FmuBase(Fmi2Slave):
         table = self._real_writers.get(vrs) or self._real_writer(vrs)
         if not table or any(tunable for _, _, _, tunable, _ in table):
             return None
+        cls = type(self)
+        if any(hasattr(cls, name) or name not in self.__dict__ for name, *_ in table):
+            return None     # not a plain instance attribute (_fmi2_step stores into __dict__)
         return (tuple(row[0] for row in table), tuple(row[1] for row in table),
                 tuple(row[2] for row in table))
 
