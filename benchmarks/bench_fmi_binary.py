@@ -18,6 +18,13 @@ Prints us per call and the crossing cost = call - Python work (issue 9
 target: at most 0.5 us from a C host for doStep and get/setReal of up to 12
 values).
 
+Then the binary's stepping fast path (issue 11) on the built
+``HypersonicVehicle`` FMU, after a doStep: fmi2SetReal of its 2 inputs
+(checked and buffered in C), fmi2GetReal of 1 and 12 held outputs (answered
+from C), and for comparison 1 output computed on read (a Python call), from
+the C host (``--inputs --bench``) and through fmpy the way the master calls
+(function pointers without argument conversion).
+
     python benchmarks/bench_fmi_binary.py [--calls 20000] [--repeat 5]
 """
 
@@ -115,6 +122,87 @@ print(json.dumps(best))
 
 NAMES = ("doStep", "setReal1", "getReal1", "setReal12", "getReal12")
 
+# The stepping fast path through fmpy, as cosim/instance.py's FastPath calls.
+FAST_PROBE = r'''
+import ctypes, json, sys, time
+sys.path.insert(0, sys.argv[1])
+from cosim.instance import FmuInstance, _unconverted
+calls, repeat = int(sys.argv[3]), int(sys.argv[4])
+inst = FmuInstance("bench", sys.argv[2])
+inst.setup_experiment(0.0)
+inst.enter_initialization()
+inst.exit_initialization(0.0)
+trim = inst.get_values(["delta_e_trim", "beta_trim"])
+fast = inst.fast_path(["delta_e", "beta_c"], ["V"])
+fast.inputs[0], fast.inputs[1] = trim
+for k in range(3):                  # the tuple is learnt, the state known to be stepping
+    fast.set_inputs(k * 0.01)
+    fast.do_step(k * 0.01, 0.01)
+held = ["V", "h", "gamma", "alpha", "q", "theta", "beta", "beta_dot", "alpha_trim", "beta_trim",
+        "delta_e_trim", "V"]
+c = ctypes.c_void_p(inst.component)
+get_real, set_real = _unconverted(inst._get_real), _unconverted(inst._set_real)
+def buffers(names):
+    vrs, values = inst.real_buffers(names)
+    return vrs, ctypes.c_size_t(len(names)), values
+in_vrs, n_in, _ = buffers(["delta_e", "beta_c"])
+cases = {"setInputs2": (set_real, (c, in_vrs, n_in, fast.inputs)),
+         "getReal1": (get_real, (c, *buffers(held[:1]))),
+         "getReal12": (get_real, (c, *buffers(held))),
+         "computed1": (get_real, (c, *buffers(["pitching_moment"])))}
+best = {}
+for _ in range(repeat):
+    for name, (f, args) in cases.items():
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            f(*args)
+        best[name] = min(best.get(name, 1e9), (time.perf_counter() - t0) / calls * 1e6)
+    assert all(f(*args) == 0 for f, args in cases.values())
+inst.terminate_and_free()
+print(json.dumps(best))
+'''
+FAST_NAMES = ("setInputs2", "getReal1", "getReal12")
+HELD = ("V", "h", "gamma", "alpha", "q", "theta", "beta", "beta_dot", "alpha_trim", "beta_trim",
+        "delta_e_trim")
+
+
+def fast_path_costs(calls: int, repeat: int, exe: Path) -> dict[str, dict[str, float]]:
+    """us per call of the stepping fast path on the built HypersonicVehicle FMU:
+    {"C": ..., "fmpy": ...}."""
+    from fmpy import read_model_description
+    from tooling.build import build_all
+
+    fmu = next(p for p in build_all(log=lambda *_: None) if p.stem == "HypersonicVehicle")
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    out = {"fmpy": json.loads(subprocess.run(
+        [sys.executable, "-c", FAST_PROBE, str(ROOT), str(fmu), str(calls), str(repeat)],
+        capture_output=True, text=True, check=True).stdout)}
+    with tempfile.TemporaryDirectory() as tmp:
+        with zipfile.ZipFile(fmu) as zf:
+            zf.extractall(tmp)
+        trim = json.loads(subprocess.run(
+            [sys.executable, "-c", "import json, sys; sys.path.insert(0, sys.argv[1]); "
+             "from plant import model; t = model.cruise_trim(model.VehicleParameters()); "
+             "print(json.dumps([t.delta_e, t.beta]))", str(ROOT)],
+            capture_output=True, text=True, check=True).stdout)
+        inputs = f"{vr['delta_e']}={trim[0]!r},{vr['beta_c']}={trim[1]!r}"
+        best: dict[str, float] = {}
+        for _ in range(repeat):
+            # 2000 doSteps of 0.01 s: the open-loop plant stays valid for 20 s at trim
+            done = subprocess.run([str(exe), tmp, "HypersonicVehicle", md.guid, "4", "0.01",
+                                   ",".join(str(vr[n]) for n in HELD), "--inputs", inputs,
+                                   "--bench", str(min(calls, 2000))],
+                                  env={}, capture_output=True, text=True, timeout=600)
+            if done.returncode != 0:
+                raise RuntimeError(f"C host failed: {done.stdout[-1000:]} {done.stderr[-1000:]}")
+            for line in done.stdout.splitlines():
+                if line.startswith("bench "):
+                    _, name, value = line.split()
+                    best[name] = min(best.get(name, 1e9), float(value))
+        out["C"] = best
+    return out
+
 
 def build(folder: Path) -> dict[str, Path]:
     """The trivial FMU with each binary: {"native": path, "pythonfmu": path}."""
@@ -198,6 +286,20 @@ def main(argv=None) -> int:
                 cells.append(f"{value:7.3f} ({value - work[name]:+6.3f})")
         print(f"{name:<10} {work[name]:7.3f}   " + "   ".join(f"{c:>18}" for c in cells))
     print("(in brackets: crossing cost = call - python work; 'python' = the slave method called directly)")
+    with tempfile.TemporaryDirectory() as tmp:
+        fast = fast_path_costs(args.calls, args.repeat, c_host(Path(tmp)))
+    print(f"stepping fast path on HypersonicVehicle (after a doStep), us per call, best of "
+          f"{args.repeat}:")
+    print(f"{'call':<26} {'C host':>8} {'fmpy (master)':>14}")
+    for name, what in (("setInputs2", "setReal, its 2 inputs"),
+                       ("getReal1", "getReal, 1 held output"),
+                       ("getReal12", "getReal, 12 held outputs"),
+                       ("computed1", "getReal, 1 computed output")):
+        c_value = fast["C"].get(name)
+        print(f"{what:<26} {c_value if c_value is not None else float('nan'):8.3f} "
+              f"{fast['fmpy'][name]:14.3f}")
+    print("(the inputs' setReal and the held outputs' getReal make no Python call; a computed "
+          "output is FmuBase.get_real's; no computed output from the C host)")
     return 0
 
 

@@ -13,6 +13,7 @@
  * dlclose.  --thread runs each load in a new pthread.  --bench N times N
  * doStep / setReal / getReal calls of 1 and 12 values and prints us per call.
  * --no-uri passes no resource location (the FMU must find its resources).
+ * With --inputs, --bench times fmi2SetReal of the inputs instead of VRS.
  * --inputs: before every doStep, one fmi2SetReal of these Real inputs (the
  * value of step i is VALUE * (1 + i / 1000)), after it one fmi2GetReal of VRS,
  * read twice and compared (the binary's stepping fast path, issue 11); prints
@@ -153,9 +154,15 @@ static int run_once(void) {
                 t0 = now();
                 for (i = 0; i < bench; ++i) CHECK(GetReal(c, refs, (size_t)k, values));
                 printf("bench getReal%d %.3f\n", k, (now() - t0) / bench * 1e6);
+                if (n_inputs) continue; /* VRS are outputs: the inputs' setReal below */
                 t0 = now();
                 for (i = 0; i < bench; ++i) CHECK(SetReal(c, refs, (size_t)k, values));
                 printf("bench setReal%d %.3f\n", k, (now() - t0) / bench * 1e6);
+            }
+            if (n_inputs) { /* while stepping, after a doStep: the binary's fast path */
+                t0 = now();
+                for (i = 0; i < bench; ++i) CHECK(SetReal(c, inputs, (size_t)n_inputs, input_values));
+                printf("bench setInputs%d %.3f\n", n_inputs, (now() - t0) / bench * 1e6);
             }
         }
         if (refuse_index >= 0) {
