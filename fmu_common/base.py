@@ -17,7 +17,11 @@ needs the same fixes, so they live once, in this file:
   of this FMU (:meth:`FmuBase._state_problem`), a communication step within
   what the FMU can compute in bounded time (:meth:`FmuBase.max_communication_step`);
 * the complete FMU state (variables, state, time, internal state) is saved
-  and restored.
+  and restored;
+* the project's binary steps the FMU with one Python call per communication
+  step (:meth:`FmuBase._fmi2_step`, :meth:`FmuBase._fmi2_inputs`,
+  :meth:`FmuBase._fmi2_held_outputs`; ``docs/fmi-notes.md``, "The stepping
+  fast path"): what it does in C is only what these methods accept.
 
 States (FMI 2.0, section 4.2.4, co-simulation): ``instantiated`` (with the
 sub-state ``experimentSetUp`` once fmi2SetupExperiment was called, which
@@ -984,6 +988,7 @@ def _balance_release_on_error(method):
 # errors in their own body (try/except ... _callback_failed), which costs
 # nothing until something is raised, instead of through the wrapper above:
 # a wrapper's extra Python frame measured 0.28 us per call (issue 11).
+# (do_step is _fmi2_step, which the project's binary calls directly.)
 _SELF_GUARDED = ("do_step", "get_real", "set_real")
 
 
