@@ -325,7 +325,8 @@ class FmuInstance:
         As :meth:`reader`, one FMI call per type into pre-built buffers, but
         called as :class:`FastPath` calls (the function pointer without ctypes
         argument conversion) and stored with one NumPy assignment per type,
-        not value by value (issue 11).  The stored values are those
+        not value by value (issue 11; Integer and Boolean values, few, one
+        by one).  The stored values are those
         :meth:`reader` returns: ``float`` of each buffer element, exactly.
         """
         import numpy as np
@@ -341,18 +342,28 @@ class FmuInstance:
                 vrs = (fmi2ValueReference * len(idx))(
                     *[self.info.variables[names[i]].value_reference for i in idx])
                 buffer = (ctype * len(idx))()
+                # Reals: one NumPy assignment from a view of the buffer; the
+                # few integers and flags: element by element (a NumPy
+                # assignment that converts int to float costs 4x more)
+                if ctype is fmi2Real:
+                    store = (np.array([positions[i] for i in idx], dtype=np.intp),
+                             np.ctypeslib.as_array(buffer), ())
+                else:
+                    store = (None, None, tuple((positions[i], j) for j, i in enumerate(idx)))
                 groups.append((_unconverted(self._functions[getter]), vrs,
-                               ctypes.c_size_t(len(idx)), buffer, np.ctypeslib.as_array(buffer),
-                               np.array([positions[i] for i in idx], dtype=np.intp), getter))
+                               ctypes.c_size_t(len(idx)), buffer, *store, getter))
         component = ctypes.c_void_p(self.component)
         check, warning = self.check, FMI2_WARNING
 
         def read_into(row) -> None:
-            for function, vrs, n, buffer, values, where, getter in groups:
+            for function, vrs, n, buffer, where, values, pairs, getter in groups:
                 status = function(component, vrs, n, buffer)
                 if status > warning:
                     check(getter, status)
-                row[where] = values
+                if where is not None:
+                    row[where] = values
+                for i, j in pairs:
+                    row[i] = buffer[j]
         return read_into
 
     def real_buffers(self, names: Sequence[str]):

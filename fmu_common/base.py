@@ -223,6 +223,7 @@ class FmuBase(Fmi2Slave):
         self._stepping_real: dict[str, tuple] = {}
         self._real_readers: dict[tuple, Callable] = {}
         self._real_writers: dict[tuple, tuple] = {}
+        self._boolean_readers: dict[tuple, Callable] = {}
         # Refused at the first FMI call after instantiation, where the message
         # reaches the host's logger (an exception here would only say
         # "Failed to instantiate model").
@@ -524,7 +525,36 @@ class FmuBase(Fmi2Slave):
         return values
 
     def get_boolean(self, vrs):
+        if self.phase == PHASE_STEPPING:     # as get_real: a reader per tuple
+            try:
+                read = self._boolean_readers.get(vrs)
+            except TypeError:
+                read = self._boolean_readers.get(_key(vrs))
+            if read is None:
+                read = self._boolean_reader(vrs)
+            if read is not None:
+                try:
+                    return read()
+                except (KeyError, TypeError) as exc:    # as _read: a getter's lookup failed
+                    self.fail(f"fmi2GetBoolean: {exc}")
         return self._read("fmi2GetBoolean", super().get_boolean, vrs)
+
+    def _boolean_reader(self, vrs) -> Callable | None:
+        """``read()`` for the Boolean variables ``vrs``: pythonfmu's ``bool(getter())``
+        of each (None: not all Boolean, or unknown: the generic path refuses)."""
+        key = _key(vrs)
+        try:
+            variables = [self.vars[vr] for vr in key]
+        except (KeyError, TypeError):
+            return None
+        if not variables or not all(isinstance(v, Boolean) for v in variables):
+            return None
+        getters = tuple(v.getter for v in variables)
+
+        def read():
+            return [bool(g()) for g in getters]
+        self._boolean_readers[key] = read
+        return read
 
     def get_integer(self, vrs):
         return self._read("fmi2GetInteger", super().get_integer, vrs)

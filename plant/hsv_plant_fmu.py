@@ -61,9 +61,13 @@ _FLAG_OUTPUTS = (
     ("throttle_limited", "true while the throttle command is outside [beta_c_min, beta_c_max] "
                          "(the applied command is the limit)", ("beta_c",)),
 )
-# Index of each computed output in HypersonicVehicle._computed().
+# Index of each computed output in HypersonicVehicle._computed(); from
+# _FIRST_APPLIED on, those of _applied() (no forces needed).
 _COMPUTED_INDEX = {name: i for i, name in enumerate(
     [o[0] for o in _COMPUTED_OUTPUTS] + [f[0] for f in _FLAG_OUTPUTS])}
+_FIRST_APPLIED = _COMPUTED_INDEX["delta_e_applied"]
+assert [n for n, i in sorted(_COMPUTED_INDEX.items(), key=lambda kv: kv[1])][_FIRST_APPLIED:] == [
+    "delta_e_applied", "beta_c_applied", "elevator_limited", "throttle_limited"]
 
 
 class HypersonicVehicle(FmuBase):
@@ -127,8 +131,8 @@ class HypersonicVehicle(FmuBase):
             self.add_real(name, "calculatedParameter", unit, text, start=value)
         self.state: tuple[float, ...] = tuple(trim.state.tolist())
         self.params = defaults
-        self._computed_key = None
-        self._computed_values = ()
+        self._computed_key = self._applied_key = None
+        self._computed_values = self._applied_values = ()
 
     # ------------------------------------------------------------------ FMI hooks
     def _parameters(self) -> VehicleParameters:
@@ -184,7 +188,7 @@ class HypersonicVehicle(FmuBase):
     def apply_tuned_parameters(self) -> None:
         # m, Iyy, ce, rho0 changed between steps: the next step uses them.
         self.params = self._parameters()
-        self._computed_key = None
+        self._computed_key = self._applied_key = None
 
     def _set_state(self, x: tuple[float, ...]) -> None:
         self.state = x
@@ -200,13 +204,22 @@ class HypersonicVehicle(FmuBase):
         """
         key = (self.state, self.delta_e, self.beta_c)
         if key != self._computed_key:
-            u, elevator_limited, throttle_limited = model.apply_actuator_limits(
-                (self.delta_e, self.beta_c), self.params)
-            f = model.forces(self.state, u[0], self.params)
-            self._computed_values = (f.qbar, f.lift, f.drag, f.thrust, f.moment, u[0], u[1],
-                                     elevator_limited, throttle_limited)
+            applied = self._applied()
+            f = model.forces(self.state, applied[0], self.params)
+            self._computed_values = (f.qbar, f.lift, f.drag, f.thrust, f.moment) + applied
             self._computed_key = key
         return self._computed_values
+
+    def _applied(self) -> tuple:
+        """Applied elevator and throttle command and the limit flags at the inputs
+        held now (the last four of :meth:`_computed`): a read of those alone
+        (a recorder's) computes no forces.  Cached on the inputs."""
+        key = (self.delta_e, self.beta_c)
+        if key != self._applied_key:
+            u, elevator_limited, throttle_limited = model.apply_actuator_limits(key, self.params)
+            self._applied_values = (u[0], u[1], elevator_limited, throttle_limited)
+            self._applied_key = key
+        return self._applied_values
 
     def _computed_getter(self, name: str):
         index = _COMPUTED_INDEX[name]
@@ -217,6 +230,8 @@ class HypersonicVehicle(FmuBase):
             # so the state and parameters are those set so far.
             if self.phase in (PHASE_INSTANTIATED, PHASE_SET_UP):
                 return getattr(self, name)
+            if index >= _FIRST_APPLIED:
+                return self._applied()[index - _FIRST_APPLIED]
             return self._computed()[index]
         return getter
 
@@ -236,4 +251,5 @@ class HypersonicVehicle(FmuBase):
             if self.phase not in BEFORE_INITIALIZATION_END:
                 raise
             params = VehicleParameters()
-        self.state, self.params, self._computed_key = x, params, None
+        self.state, self.params = x, params
+        self._computed_key = self._applied_key = None

@@ -92,3 +92,21 @@ def test_bad_references_in_a_tuple_are_refused_as_before():
     fast = _stepping()
     assert _refusal(lambda: fast.set_real(vrs, (0.0,))).startswith(
         "HypersonicVehicle 'fast' at t = 0 s: fmi2SetReal: ")
+
+
+def test_get_boolean_by_tuple_and_list_equals_the_generic_path():
+    from pythonfmu.fmi2slave import Fmi2Slave
+
+    fast, generic = _stepping(), _stepping()
+    inputs = tuple(_vr(fast, n) for n in ("delta_e", "beta_c"))
+    for fmu in (fast, generic):
+        fmu.set_real(inputs, (1.0, -0.5))          # both outside their limits: flags true
+    flags = [_vr(fast, n) for n in ("elevator_limited", "throttle_limited", "trim_at_start")]
+    for vrs in (tuple(flags), flags, flags[:1]):
+        got = fast.get_boolean(vrs)
+        assert got == Fmi2Slave.get_boolean(generic, list(vrs)) == [True, True, True][:len(vrs)]
+        assert all(type(v) is bool for v in got)
+    real = _vr(fast, "V")                           # not Boolean: the generic refusal
+    assert _refusal(lambda: fast.get_boolean((flags[0], real))) == _refusal(
+        lambda: generic._read("fmi2GetBoolean", super(type(generic), generic).get_boolean,
+                              (flags[0], real)))
