@@ -8,14 +8,18 @@ around the mathematics:
 
 * **mathematics**: the pure functions each FMU's ``step`` calls
   (:data:`MATH`), summed;
-* **adapters**: ``FmuBase.do_step`` minus the mathematics inside it (the
-  state-machine and argument checks, the adapter's ``step``, the output
-  finiteness check);
+* **adapters**: ``FmuBase._fmi2_step`` (the project's binary's one Python
+  call per communication step: the inputs it buffered stored, the state and
+  argument checks, the adapter's ``step``, the output finiteness check) or
+  ``FmuBase.do_step`` (pythonfmu's binary) minus the mathematics inside it;
 * **get/set (Python)**: ``FmuBase.get_real`` / ``set_real`` called by the
-  master's hot loop (recording excluded);
+  master's hot loop (recording excluded): with the project's binary only the
+  first calls of each tuple, before it is known to be stepping (the rest is
+  answered in C, ``docs/fmi-notes.md``);
 * **crossing**: the master's ``FastPath`` calls (``fmi2SetReal``,
   ``fmi2DoStep``, ``fmi2GetReal`` through ctypes and the binary) minus the
-  Python work inside them;
+  Python work inside them (the master's step then calls the three timed
+  closures instead of making the calls itself, ``FastPath.calls``);
 * **recording**: ``Recorder.sample`` (its copies and its FMI reads);
 * **master loop**: the timed run's wall time (without the timers' cost)
   minus all of the above.
@@ -26,6 +30,12 @@ are within a few per cent of the untimed runs' (both are printed).
 Each timer costs about 0.1-0.2 us; that cost is measured on a no-op
 (:func:`_calibrate`) and subtracted per call, from the layer it is counted
 in and from the layer around it.
+
+Run as a script it prints that breakdown and :func:`layer_alone`: the FMI
+run and the direct loop with the mathematics replayed from recorded answers,
+i.e. what everything but the mathematics costs, untimed::
+
+    python benchmarks/cosim_breakdown.py [SCENARIO] [--repeat 3] [--algorithm jacobi]
 """
 
 from __future__ import annotations
