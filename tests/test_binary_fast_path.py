@@ -205,3 +205,46 @@ def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
     # second's (the tuple is learnt); then every set is buffered, every read
     # of the held outputs answered from C
     assert calls == ["set_real", "_fmi2_step", "set_real"] + ["_fmi2_step"] * 9
+
+
+def test_the_masters_step_through_the_three_closures_equals_its_own_calls(built_fmus, monkeypatch):
+    """The master's step makes the FMI calls itself (FastPath.calls); the timed
+    breakdown switches it to FastPath's closures: the same table, bit for bit."""
+    import dataclasses
+
+    import numpy as np
+
+    from cosim import instance
+    from cosim.runner import prepare, run
+    from cosim.scenario import load_scenario
+
+    setup = prepare(dataclasses.replace(load_scenario("stuck_elevator"), stop_time=20.0))
+    own = run(setup)
+    init = instance.FastPath.__init__
+
+    def closures_only(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self.calls = None
+    monkeypatch.setattr(instance.FastPath, "__init__", closures_only)
+    through_closures = run(setup)
+    assert own.complete and through_closures.complete
+    np.testing.assert_array_equal(own.data, through_closures.data)
+
+
+def test_a_class_that_changes_how_values_are_read_gets_no_fast_path():
+    from plant.hsv_plant_fmu import HypersonicVehicle
+
+    class Reading(HypersonicVehicle):
+        def get_real(self, vrs):
+            return super().get_real(vrs)
+
+    plain, reading = _python_plant(), Reading(instance_name="r")
+    real, boolean = plain._fmi2_held_outputs()
+    assert [plain.vars[vr].name for vr in real][:8] == ["V", "h", "gamma", "alpha", "q", "beta",
+                                                        "beta_dot", "theta"]
+    assert boolean == ()              # the plant's flags are computed on read
+    assert reading._fmi2_held_outputs() == ((), ())
+    inputs = _vrs(plain, PLANT_INPUTS)
+    assert plain._fmi2_inputs(inputs)[0] == ("delta_e", "beta_c")
+    assert plain._fmi2_inputs(_vrs(plain, ("delta_e", "ce"))) is None     # a tunable parameter
+    assert reading._fmi2_inputs(inputs) is None
