@@ -17,7 +17,11 @@ needs the same fixes, so they live once, in this file:
   of this FMU (:meth:`FmuBase._state_problem`), a communication step within
   what the FMU can compute in bounded time (:meth:`FmuBase.max_communication_step`);
 * the complete FMU state (variables, state, time, internal state) is saved
-  and restored.
+  and restored;
+* the project's binary steps the FMU with one Python call per communication
+  step (:meth:`FmuBase._fmi2_step`, :meth:`FmuBase._fmi2_inputs`,
+  :meth:`FmuBase._fmi2_held_outputs`; ``docs/fmi-notes.md``, "The stepping
+  fast path"): what it does in C is only what these methods accept.
 
 States (FMI 2.0, section 4.2.4, co-simulation): ``instantiated`` (with the
 sub-state ``experimentSetUp`` once fmi2SetupExperiment was called, which
@@ -136,6 +140,9 @@ def _key(vrs):
     return key
 
 
+_isfinite = math.isfinite
+
+
 class FmuError(ValueError):
     """A user's mistake the FMU refuses: bad value, wrong call order, invalid state."""
 
@@ -207,12 +214,16 @@ class FmuBase(Fmi2Slave):
         self._describing = False       # pythonfmu's to_xml reads start values
         self._tuned = False            # a tunable parameter changed since the last step
         self._checked_outputs: tuple[str, ...] | None = None
+        self._held_booleans: tuple[str, ...] = ()
+        self._output_values: Callable | None = None   # built by _held_output_getter
+        self._step_bound = math.inf                   # _step_bound_update
         self._computed_on_read: set[str] = set()   # outputs registered with a getter
         # Per-reference tables of fmi2GetReal / fmi2SetReal while stepping,
         # built once per tuple of value references (get_real, set_real).
         self._stepping_real: dict[str, tuple] = {}
         self._real_readers: dict[tuple, Callable] = {}
         self._real_writers: dict[tuple, tuple] = {}
+        self._boolean_readers: dict[tuple, Callable] = {}
         # Refused at the first FMI call after instantiation, where the message
         # reaches the host's logger (an exception here would only say
         # "Failed to instantiate model").
@@ -514,7 +525,36 @@ class FmuBase(Fmi2Slave):
         return values
 
     def get_boolean(self, vrs):
+        if self.phase == PHASE_STEPPING:     # as get_real: a reader per tuple
+            try:
+                read = self._boolean_readers.get(vrs)
+            except TypeError:
+                read = self._boolean_readers.get(_key(vrs))
+            if read is None:
+                read = self._boolean_reader(vrs)
+            if read is not None:
+                try:
+                    return read()
+                except (KeyError, TypeError) as exc:    # as _read: a getter's lookup failed
+                    self.fail(f"fmi2GetBoolean: {exc}")
         return self._read("fmi2GetBoolean", super().get_boolean, vrs)
+
+    def _boolean_reader(self, vrs) -> Callable | None:
+        """``read()`` for the Boolean variables ``vrs``: pythonfmu's ``bool(getter())``
+        of each (None: not all Boolean, or unknown: the generic path refuses)."""
+        key = _key(vrs)
+        try:
+            variables = [self.vars[vr] for vr in key]
+        except (KeyError, TypeError):
+            return None
+        if not variables or not all(isinstance(v, Boolean) for v in variables):
+            return None
+        getters = tuple(v.getter for v in variables)
+
+        def read():
+            return [bool(g()) for g in getters]
+        self._boolean_readers[key] = read
+        return read
 
     def get_integer(self, vrs):
         return self._read("fmi2GetInteger", super().get_integer, vrs)
@@ -594,26 +634,50 @@ class FmuBase(Fmi2Slave):
         except ValueError as exc:  # a model function refused a value
             self.fail(str(exc))
         self._check_outputs("fmi2ExitInitializationMode")
+        self._step_bound_update()
         self.phase = PHASE_STEPPING
 
     def do_step(self, current_time, step_size):
+        self._fmi2_step(current_time, step_size, None, None)
+        return True
+
+    # ------------------------------------------------------------------ the project's binary
+    # fmu_common/native/fmi2_python.c answers the master's hot loop with one
+    # Python call per communication step (issue 11; docs/fmi-notes.md): while
+    # stepping it checks and buffers an fmi2SetReal of a tuple of inputs that
+    # _fmi2_inputs accepted, hands the values to _fmi2_step with the doStep,
+    # and keeps the held outputs _fmi2_step returns, so an fmi2GetReal or
+    # fmi2GetBoolean of held outputs is answered from C memory.  Everything
+    # else (any refusal, any other variable, any other state) reaches the
+    # methods of this class exactly as before.
+    def _fmi2_step(self, current_time, step_size, names, values) -> tuple:
+        """fmi2DoStep: store the inputs the binary buffered (``names`` from
+        :meth:`_fmi2_inputs`; ``values`` checked by the binary against the
+        same bounds while stepping; None: none), check the call, step, check
+        the outputs.  Returns the held outputs' values
+        (:meth:`_fmi2_held_outputs` order, then the time).  ``do_step``
+        (pythonfmu's binary, direct calls) is this without inputs."""
         try:
+            if names is not None:
+                if self.phase != PHASE_STEPPING:    # never from the binary: as set_real
+                    by_name = {v.name: vr for vr, v in self.vars.items()}
+                    self.set_real(tuple(by_name[n] for n in names), values)
+                else:
+                    # plain instance attributes (_fmi2_inputs checked): the
+                    # setattr of each, in one call
+                    self.__dict__.update(zip(names, values))
+                    self._initial_outputs_stale = True
             if self.phase != PHASE_STEPPING:    # the one state allowing it: as _begin
                 self._begin("fmi2DoStep")
             t, dt = float(current_time), float(step_size)
-            if not math.isfinite(t):
-                self.fail(f"fmi2DoStep: currentCommunicationPoint = {t!r} s is not a finite time")
-            if not (math.isfinite(dt) and dt > 0.0 and math.isfinite(t + dt)):
-                self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s must be positive, finite "
-                          f"and end at a finite time (from t = {t!r} s)")
-            if not abs(t - self.time) <= 1e-9 * max(1.0, abs(self.time)):
-                self.fail(f"fmi2DoStep: doStep at t = {t!r} s, but the FMU is at "
-                          f"t = {self.time!r} s (restore an FMU state to go back in time)")
-            bound = self.max_communication_step()
-            if bound is not None and dt > bound:
-                self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s exceeds the largest step "
-                          f"this FMU computes in one call, {bound!r} s "
-                          f"({self.max_communication_step_reason()}); take several steps")
+            now = self.time
+            # every check of the call in one test; a refusal is worded by
+            # _refuse_step (t, dt finite, dt > 0, t + dt finite, t the FMU's
+            # time, dt within the bound)
+            scale = abs(now)
+            if not (dt > 0.0 and _isfinite(t + dt) and dt <= self._step_bound
+                    and abs(t - now) <= 1e-9 * (scale if scale > 1.0 else 1.0)):
+                self._refuse_step(t, dt)
             if self._tuned:
                 try:
                     self.apply_tuned_parameters()
@@ -622,26 +686,101 @@ class FmuBase(Fmi2Slave):
                 except ValueError as exc:
                     self.fail(f"a tunable parameter changed at t = {t!r} s: {exc}")
                 self._tuned = False
+                self._step_bound_update()      # for the next step, as before
             try:
                 self.step(t, dt)
             except FmuError:
                 raise
             except ValueError as exc:
                 self.fail(str(exc))
-            self._check_outputs("fmi2DoStep")
+            # _check_outputs, inline: a finite sum means every value is finite
+            getter = self._output_values
+            if getter is None:
+                self._held_output_getter()
+                getter = self._output_values
+            held = getter(self)
+            if not (_isfinite(sum(held)) or all(map(_isfinite, held))):
+                self._check_outputs("fmi2DoStep")     # refuses, naming them
             self.time = t + dt
-            return True
+            return held
         except BaseException as exc:    # see _SELF_GUARDED
             _callback_failed(self, "do_step", exc)
             raise
+
+    def _refuse_step(self, t: float, dt: float) -> NoReturn:
+        """Refuse fmi2DoStep(t, dt) with the message of its first failed check."""
+        if not math.isfinite(t):
+            self.fail(f"fmi2DoStep: currentCommunicationPoint = {t!r} s is not a finite time")
+        if not (math.isfinite(dt) and dt > 0.0 and math.isfinite(t + dt)):
+            self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s must be positive, finite "
+                      f"and end at a finite time (from t = {t!r} s)")
+        if not abs(t - self.time) <= 1e-9 * max(1.0, abs(self.time)):
+            self.fail(f"fmi2DoStep: doStep at t = {t!r} s, but the FMU is at "
+                      f"t = {self.time!r} s (restore an FMU state to go back in time)")
+        bound = self.max_communication_step()
+        self.fail(f"fmi2DoStep: communicationStepSize = {dt!r} s exceeds the largest step "
+                  f"this FMU computes in one call, {bound!r} s "
+                  f"({self.max_communication_step_reason()}); take several steps")
+
+    def _step_bound_update(self) -> None:
+        """``_step_bound``: :meth:`max_communication_step` (inf: none), evaluated when
+        initialization ends, after tuned parameters and after a restored state."""
+        bound = self.max_communication_step()
+        self._step_bound = math.inf if bound is None else float(bound)
+
+    def _fmi2_held_outputs(self) -> tuple[tuple, tuple]:
+        """Value references of the held Real and Boolean outputs, in the order of
+        the values :meth:`_fmi2_step` returns; ((), ()) when the class changes how
+        values are read, set or stepped (then the binary calls the FMI methods only)."""
+        cls = type(self)
+        if any(getattr(cls, name) is not getattr(FmuBase, name)
+               for name in ("get_real", "set_real", "get_boolean", "do_step", "_fmi2_step",
+                            "_check_outputs")):
+            return (), ()
+        self._held_output_getter()
+        by_name = {v.name: vr for vr, v in self.vars.items()}
+        return (tuple(by_name[n] for n in self._checked_outputs),
+                tuple(by_name[n] for n in self._held_booleans))
+
+    def _fmi2_inputs(self, vrs) -> tuple | None:
+        """``(names, minima, maxima)`` of the Real inputs ``vrs`` when an
+        fmi2SetReal of them while stepping needs nothing but the finite,
+        [minimum, maximum] check and the store (no tunable parameter, no
+        fixed one, no other type); else None (the binary calls set_real)."""
+        if not any(self._fmi2_held_outputs()):
+            return None
+        table = self._real_writers.get(vrs) or self._real_writer(vrs)
+        if not table or any(tunable for _, _, _, tunable, _ in table):
+            return None
+        cls = type(self)
+        if any(hasattr(cls, name) or name not in self.__dict__ for name, *_ in table):
+            return None     # not a plain instance attribute (_fmi2_step stores into __dict__)
+        return (tuple(row[0] for row in table), tuple(row[1] for row in table),
+                tuple(row[2] for row in table))
 
     def terminate(self):
         self._begin("fmi2Terminate")
         self.phase = PHASE_TERMINATED
 
     # ------------------------------------------------------------------ output check
-    def _check_outputs(self, function: str) -> None:
-        """Refuse to return from ``function`` with a non-finite Real output.
+    def _held_output_getter(self) -> tuple[str, ...]:
+        """The held Real outputs (and calculated parameters): every one not
+        computed on read.  Builds ``_output_values``, the getter of their
+        values, then the held Boolean outputs', then the time."""
+        names = self._checked_outputs = tuple(
+            n for n, info in self.variable_info.items()
+            if info.type == "Real" and info.causality in ("output", "calculatedParameter")
+            and n not in self._computed_on_read and not n.count("."))
+        self._held_booleans = tuple(
+            n for n, info in self.variable_info.items()
+            if info.type == "Boolean" and info.causality == "output"
+            and n not in self._computed_on_read and not n.count("."))
+        self._output_values = operator.attrgetter(*names, *self._held_booleans, "time")
+        return names
+
+    def _check_outputs(self, function: str) -> tuple:
+        """Refuse to return from ``function`` with a non-finite Real output;
+        return the held outputs' values (:meth:`_held_output_getter`), then the time.
 
         The outputs held in attributes are checked here, after initialize()
         and step(); those computed on read are checked by get_real.  The
@@ -650,21 +789,13 @@ class FmuBase(Fmi2Slave):
         """
         names = self._checked_outputs
         if names is None:
-            names = self._checked_outputs = tuple(
-                n for n, info in self.variable_info.items()
-                if info.type == "Real" and info.causality in ("output", "calculatedParameter")
-                and n not in self._computed_on_read)
-            # ("time" is appended, always finite, so the getter returns a tuple)
-            self._output_values = operator.attrgetter(*names, "time") if names else None
-        if names:
-            values = self._output_values(self)
-            # A finite sum means every value is finite (NaN and inf propagate);
-            # only a non-finite sum (or an overflow of large finite values)
-            # needs the value-by-value look.
-            if math.isfinite(sum(values)) or all(map(math.isfinite, values)):
-                return
-        else:
-            return
+            names = self._held_output_getter()
+        values = self._output_values(self)
+        # A finite sum means every value is finite (NaN and inf propagate);
+        # only a non-finite sum (or an overflow of large finite values)
+        # needs the value-by-value look.
+        if math.isfinite(sum(values)) or all(map(math.isfinite, values)):
+            return values
         bad = [n for n in names if not math.isfinite(getattr(self, n))]
         deps: set[str] = set()
         for n in bad:
@@ -756,6 +887,7 @@ class FmuBase(Fmi2Slave):
         self.phase, self.time = state["phase"], float(state["time"])
         self._computed_outputs_reset()
         self.restore_internal_state(state["internal"])
+        self._step_bound_update()
 
     def _computed_outputs_reset(self) -> None:
         self._initial_outputs_stale = True
@@ -886,6 +1018,7 @@ def _balance_release_on_error(method):
 # errors in their own body (try/except ... _callback_failed), which costs
 # nothing until something is raised, instead of through the wrapper above:
 # a wrapper's extra Python frame measured 0.28 us per call (issue 11).
+# (do_step is _fmi2_step, which the project's binary calls directly.)
 _SELF_GUARDED = ("do_step", "get_real", "set_real")
 
 
