@@ -25,8 +25,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import controllers  # noqa: E402,F401 - source packages before any FMU supplies them
-import plant  # noqa: E402,F401
+# (No import of plant or controllers here: the Dask workers, started by
+# spawning, import this module again, and the FMUs must supply the compiled
+# runtime to them, as in python build.py campaign.)
 from cosim import campaign as cmp  # noqa: E402
 from cosim import system  # noqa: E402
 from cosim.runner import FMU_DIR, prepare  # noqa: E402

@@ -868,10 +868,10 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
         ``values``, ``criteria`` [(name, value, passed)], ``metrics``
         (:func:`cosim.results.summary`), ``trajectory``, ``wall_s``.
     """
-    # the source tree's packages first, as the tests do: an FMU loaded into
-    # this process would otherwise supply them from its own resources folder
-    import controllers  # noqa: F401
-    import plant  # noqa: F401
+    # The runtime (plant, controllers) is not imported here: the first FMU a
+    # worker loads supplies it from its resources, compiled (docs/compiled-runtime.md),
+    # and every later FMU of the same build joins it (fmu_common/native/bootstrap.py).
+    # Importing the source tree first made every campaign run interpreted.
     from cosim import results as res
     from cosim.master import SimulationResult
     from cosim.runner import FMU_DIR, prepare, run
