@@ -2,27 +2,28 @@
 """Instructions executed per simulated second: the FMI run and the direct loop (issue 11).
 
 Wall and CPU times on this shared 2-core machine move by 30 % or more from
-one run to the next when other work runs.  The number of machine
-instructions a run executes does not: ``valgrind --tool=callgrind`` counts
-them, nearly the same for the same code and inputs whatever else the
-machine is doing: with ``PYTHONHASHSEED=0`` in the children, two runs of
-this script on the same code gave 59.8 and 60.8 M instructions per
+one run to the next when other work runs. The number of machine instructions
+a run executes does not: ``valgrind --tool=callgrind`` counts them, nearly
+the same for the same code and inputs whatever else the machine is doing:
+with ``PYTHONHASHSEED=0`` in the children, two runs of this script on the
+same code (the interpreted runtime) gave 59.8 and 60.8 M instructions per
 simulated second through the FMUs, 35.5 and 36.1 M for the direct loop
 (within 2 %; memory addresses and the garbage collector's timing still
-vary), while wall times on the loaded machine varied by 30 %.  An instruction count is not a time (cache
-misses and branch mispredictions cost cycles that it does not see), so this
-complements ``benchmarks/bench_cosim.py``'s wall and CPU times; it does not
-replace them.  It is what shows a change of a few per cent of the work on a
-noisy machine.
+vary), while wall times on the loaded machine varied by 30 %. An instruction
+count is not a time (cache misses and branch mispredictions cost cycles that
+it does not see), so this complements ``benchmarks/bench_cosim.py``'s wall
+and CPU times; it does not replace them. It is what shows a change of a few
+per cent of the work on a noisy machine.
 
 For the paper scenario shortened to ``--seconds`` (default 5 s simulated)
 and to twice that, each side runs in a child Python under callgrind: the
-co-simulation through the built FMUs (``cosim.runner.run``, the master,
-fmpy's loading, the project's FMI binary and the FMUs' Python in this
-interpreter) and the direct loop (``cosim.direct.run_direct``: the same
-mathematics, no FMI).  The difference of the two counts is the work of
+co-simulation through the built FMUs (``cosim.runner.run``, the master, fmpy's
+loading, the project's FMI binary and the FMUs' Python in this interpreter)
+and the direct loop (``cosim.direct.run_direct``: the same mathematics, no
+FMI; on the compiled runtime tree when the FMUs are compiled, as in
+``bench_cosim.py``). The difference of the two counts is the work of
 ``--seconds`` simulated seconds alone (from ``--seconds`` to twice it):
-imports, FMU loading and initialization cancel.  Printed per simulated
+imports, FMU loading and initialization cancel. Printed per simulated
 second, and scaled to the paper's 200 s.
 
     python benchmarks/instruction_counts.py [--seconds 5]
@@ -48,6 +49,8 @@ sys.path.insert(0, str(ROOT))
 CHILD = r"""
 import dataclasses, sys
 sys.path.insert(0, sys.argv[1])
+if sys.argv[4]:                  # the compiled runtime tree first, as bench_cosim.py does
+    sys.path.insert(0, sys.argv[4])
 from cosim.scenario import load_scenario
 scenario = dataclasses.replace(load_scenario("paper_square_wave"), stop_time=float(sys.argv[3]))
 if sys.argv[2] == "fmi":
@@ -60,11 +63,12 @@ else:
 """
 
 
-def instructions(side: str, seconds: float) -> int:
-    """Instructions callgrind counts for one child run of ``side`` to ``seconds``."""
+def instructions(side: str, seconds: float, tree: str) -> int:
+    """Instructions callgrind counts for one child run of ``side`` to ``seconds``
+    (``tree``: the compiled runtime tree put first on the child's path, or "")."""
     out = subprocess.run(
         ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
-         sys.executable, "-c", CHILD, str(ROOT), side, repr(seconds)],
+         sys.executable, "-c", CHILD, str(ROOT), side, repr(seconds), tree],
         capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "0"})
     if out.returncode != 0:
         raise SystemExit(f"instruction_counts: the {side} run to {seconds:g} s failed "
@@ -84,16 +88,21 @@ def main(argv=None) -> int:
     if shutil.which("valgrind") is None:
         print("instruction_counts: valgrind is not installed (apt-get install valgrind)")
         return 2
-    from tooling.build import build_all
+    from tooling import build, compiled
 
-    build_all(log=lambda *_: None)
+    build.build_all(log=lambda *_: None)
+    # The direct loop on the same mathematics as the FMUs: the compiled tree
+    # when the FMUs are compiled (bench_cosim.py's rule), else the sources.
+    kinds = {build.runtime_kind(s.fmu_path) for s in build.FMU_SOURCES}
+    tree = str(compiled.compiled_tree(log=lambda *_: None)) if kinds == {"compiled"} else ""
     per_second = {}
     for side in ("fmi", "direct"):
-        short, long = (instructions(side, s) for s in (args.seconds, 2.0 * args.seconds))
+        short, long = (instructions(side, s, tree) for s in (args.seconds, 2.0 * args.seconds))
         per_second[side] = (long - short) / args.seconds
     fmi, direct = per_second["fmi"], per_second["direct"]
     print(f"paper scenario, instructions per simulated second (callgrind, runs of "
-          f"{args.seconds:g} s and {2 * args.seconds:g} s differenced):")
+          f"{args.seconds:g} s and {2 * args.seconds:g} s differenced; runtime "
+          f"{'compiled, both sides' if tree else 'interpreted, both sides'}):")
     print(f"  FMI run      {fmi / 1e6:9.1f} M   ({fmi * 200 / 1e9:6.2f} G for the 200 s)")
     print(f"  direct loop  {direct / 1e6:9.1f} M   ({direct * 200 / 1e9:6.2f} G for the 200 s)")
     print(f"  FMI / direct {fmi / direct:9.2f}    (the FMI layer: {(fmi - direct) / 1e6:.1f} M "
