@@ -626,18 +626,29 @@ class Recorder:
     def rows(self) -> int:
         return (len(self._chunks) - 1) * self.chunk_rows + self._row if self._chunks else 0
 
-    def result(self) -> np.ndarray:
-        """The rows sampled so far as a structured array (``time`` then the columns)."""
+    def result(self, release: bool = False) -> np.ndarray:
+        """The rows sampled so far as a structured array (``time`` then the columns).
+
+        ``release``: free each chunk as soon as it is copied, and leave the
+        recorder empty (the master, once at the end of a run): the table is
+        then held about once at the moment of the copy, not twice (issue 11:
+        peak memory of a long run).
+        """
         dtype = np.dtype([("time", np.float64)] + [(c, np.float64) for c in self.columns])
         # chunk by chunk into the result: no concatenated copy of the whole
         # table (a third less peak memory for a long run, issue 11)
         data = np.empty(self.rows, dtype=dtype)
+        chunks, last, last_rows = self._chunks, self._chunk, self._row
+        if release:
+            self._chunks, self._chunk, self._row = [], np.empty((0, len(self.columns) + 1)), 0
         start = 0
-        for chunk in self._chunks:
-            rows = chunk[:self._row] if chunk is self._chunk else chunk
+        for n in range(len(chunks)):
+            rows = chunks[n][:last_rows] if chunks[n] is last else chunks[n]
             for i, name in enumerate(dtype.names):
                 data[name][start:start + len(rows)] = rows[:, i]
             start += len(rows)
+            if release:
+                chunks[n] = rows = None     # the chunk's memory goes back now
         return data
 
 
@@ -834,7 +845,8 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
             except Exception:  # noqa: BLE001 - the run's own error matters more
                 pass
     wall = _time.perf_counter() - wall0
-    data = recorder.result() if recorder is not None else Recorder({}, columns).result()
+    data = (recorder.result(release=True) if recorder is not None
+            else Recorder({}, columns).result())
     return SimulationResult(data=data, complete=error is None, error=error, units=units,
                             descriptions=descriptions,
                             steps=_step_counts(order, ratios, clock, failed,

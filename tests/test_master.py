@@ -254,6 +254,24 @@ def test_recorder_grows_in_chunks_without_a_table_for_the_whole_run():
     np.testing.assert_array_equal(rec.result()["time"], 0.5 * np.arange(10))
 
 
+def test_recorder_release_frees_each_chunk_once_copied():
+    """result(release=True), the master's call at the end of a run: the same table, each
+    chunk let go as soon as it is copied (a weak reference dies), the recorder empty."""
+    import weakref
+
+    from cosim.master import Recorder
+
+    rec = Recorder({}, [], chunk_rows=3)
+    for k in range(10):
+        rec.sample(0.5 * k)
+    kept = rec.result()
+    first = weakref.ref(rec._chunks[0])
+    released = rec.result(release=True)
+    np.testing.assert_array_equal(released, kept)
+    assert first() is None, "the first chunk outlived the copy"
+    assert rec.rows == 0 and len(rec.result()) == 0
+
+
 def test_small_chunks_record_the_same_result(ticker):
     components = [ComponentSetup("A", ticker, 0.01, {}, True), ComponentSetup("B", ticker, 0.1)]
     default = simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD)
