@@ -285,12 +285,9 @@ class FmuInstance:
         """Read variables by name as floats (slow path)."""
         return self.reader(names)()
 
-    def reader(self, names: Sequence[str]) -> Callable[[], list[float]]:
-        """A function that reads ``names`` (any numeric type) as a list of floats.
-
-        Real variables are read with one ``fmi2GetReal`` into a pre-built
-        buffer, Integer and Boolean ones with one call each per type.
-        """
+    def _typed_groups(self, names: Sequence[str]) -> list[tuple]:
+        """``(getter, C type, value references, indices into names)`` per FMI type of
+        ``names`` that occurs (Real, Integer with Enumeration, Boolean)."""
         groups = []
         for type_name, getter, ctype in (("Real", "fmi2GetReal", fmi2Real),
                                          ("Integer", "fmi2GetInteger", fmi2Integer),
@@ -299,10 +296,18 @@ class FmuInstance:
                    if self.info.variables[n].type == type_name
                    or (type_name == "Integer" and self.info.variables[n].type == "Enumeration")]
             if idx:
-                vrs = (fmi2ValueReference * len(idx))(
-                    *[self.info.variables[names[i]].value_reference for i in idx])
-                groups.append((self._functions[getter], vrs, len(idx),
-                               (ctype * len(idx))(), idx, getter))
+                groups.append((getter, ctype, (fmi2ValueReference * len(idx))(
+                    *[self.info.variables[names[i]].value_reference for i in idx]), idx))
+        return groups
+
+    def reader(self, names: Sequence[str]) -> Callable[[], list[float]]:
+        """A function that reads ``names`` (any numeric type) as a list of floats.
+
+        Real variables are read with one ``fmi2GetReal`` into a pre-built
+        buffer, Integer and Boolean ones with one call each per type.
+        """
+        groups = [(self._functions[getter], vrs, len(idx), (ctype * len(idx))(), idx, getter)
+                  for getter, ctype, vrs, idx in self._typed_groups(names)]
         out = [0.0] * len(names)
         component = self.component
         check = self.check
@@ -332,26 +337,18 @@ class FmuInstance:
         import numpy as np
 
         groups = []
-        for type_name, getter, ctype in (("Real", "fmi2GetReal", fmi2Real),
-                                         ("Integer", "fmi2GetInteger", fmi2Integer),
-                                         ("Boolean", "fmi2GetBoolean", fmi2Boolean)):
-            idx = [i for i, n in enumerate(names)
-                   if self.info.variables[n].type == type_name
-                   or (type_name == "Integer" and self.info.variables[n].type == "Enumeration")]
-            if idx:
-                vrs = (fmi2ValueReference * len(idx))(
-                    *[self.info.variables[names[i]].value_reference for i in idx])
-                buffer = (ctype * len(idx))()
-                # Reals: one NumPy assignment from a view of the buffer; the
-                # few integers and flags: element by element (a NumPy
-                # assignment that converts int to float costs 4x more)
-                if ctype is fmi2Real:
-                    store = (np.array([positions[i] for i in idx], dtype=np.intp),
-                             np.ctypeslib.as_array(buffer), ())
-                else:
-                    store = (None, None, tuple((positions[i], j) for j, i in enumerate(idx)))
-                groups.append((_unconverted(self._functions[getter]), vrs,
-                               ctypes.c_size_t(len(idx)), buffer, *store, getter))
+        for getter, ctype, vrs, idx in self._typed_groups(names):
+            buffer = (ctype * len(idx))()
+            # Reals: one NumPy assignment from a view of the buffer; the
+            # few integers and flags: element by element (a NumPy
+            # assignment that converts int to float costs 4x more)
+            if ctype is fmi2Real:
+                store = (np.array([positions[i] for i in idx], dtype=np.intp),
+                         np.ctypeslib.as_array(buffer), ())
+            else:
+                store = (None, None, tuple((positions[i], j) for j, i in enumerate(idx)))
+            groups.append((_unconverted(self._functions[getter]), vrs,
+                           ctypes.c_size_t(len(idx)), buffer, *store, getter))
         component = ctypes.c_void_p(self.component)
         check, warning = self.check, FMI2_WARNING
 

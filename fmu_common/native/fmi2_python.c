@@ -522,19 +522,22 @@ static fmi2Status finish(Instance *in, PyObject *result, const char *function) {
  * another state) is a Python call exactly as without the fast path, so the
  * state machine and every message stay in Python. */
 
+/* One learnt input tuple's arrays, freed and cleared. */
+static void free_input_tuple(InputTuple *t) {
+    free(t->vrs);
+    free(t->low);
+    free(t->high);
+    free(t->values);
+    t->vrs = NULL;
+    t->low = t->high = t->values = NULL;
+}
+
 /* The C memory of the fast path (no Python object: safe after a host
  * finalized its interpreter). */
 static void free_fast_path_memory(Instance *in) {
     int i;
-    for (i = 0; i < in->n_tuples; ++i) {
-        InputTuple *t = &in->tuples[i];
-        free(t->vrs);
-        free(t->low);
-        free(t->high);
-        free(t->values);
-        t->vrs = NULL;
-        t->low = t->high = t->values = NULL;
-    }
+    for (i = 0; i < in->n_tuples; ++i)
+        free_input_tuple(&in->tuples[i]);
     free(in->held);
     free(in->cache);
     free(in->held_vrs);
@@ -661,12 +664,7 @@ static int remember_tuple(Instance *in, const fmi2ValueReference vr[], size_t nv
     t->high = malloc(nvr * sizeof *t->high);
     t->values = malloc(nvr * sizeof *t->values);
     if (!t->vrs || !t->low || !t->high || !t->values) {
-        free(t->vrs);
-        free(t->low);
-        free(t->high);
-        free(t->values);
-        t->vrs = NULL;
-        t->low = t->high = t->values = NULL;
+        free_input_tuple(t);
         return 1; /* no memory for the fast path: set_real goes on serving the tuple */
     }
     memcpy(t->vrs, vr, nvr * sizeof *vr);
