@@ -272,12 +272,25 @@ def test_an_unexpected_exception_is_fatal_with_its_traceback_then_only_free(prob
 
 
 def test_ctrl_c_inside_the_fmu_reaches_the_python_host(probe):
+    import gc
+
     p = Probe(probe).start()
     p.set_int("mode", 5)
-    with pytest.raises(KeyboardInterrupt):
-        p.step(0.0)
-        for _ in range(1000):  # the interrupt is raised at the host's next check
-            pass
+    # The interrupt is handed back as a pending signal, raised at the host's
+    # next check.  This test failed in 2 of about 5 full-suite runs on one
+    # branch ("DID NOT RAISE"), never alone.  The likely cause, not proven: a
+    # finalizer run in between (by a release or a garbage collection) takes
+    # the pending signal and loses it ("Exception ignored").  So the binary
+    # now sets the interrupt after its own releases, and the collector is
+    # kept off here.
+    gc.disable()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            p.step(0.0)
+            for _ in range(100_000):  # the interrupt is raised at the host's next check
+                pass
+    finally:
+        gc.enable()
     assert p.messages[-1][0] == 4 and "KeyboardInterrupt" in p.messages[-1][2]
     p.slave.freeInstance()
 

@@ -448,6 +448,7 @@ static void drain_log(Instance *in) {
 static fmi2Status python_failed(Instance *in, const char *function) {
     PyObject *type = NULL, *value = NULL, *tb = NULL;
     fmi2Status status;
+    int interrupted = 0;
     in->cache_valid = 0; /* the slave refused or failed: its state is its own again */
     in->pending = -1;
     p_PyErr_Fetch(&type, &value, &tb);
@@ -480,9 +481,7 @@ static fmi2Status python_failed(Instance *in, const char *function) {
             free(line);
         }
         if (text) p_Py_DecRef(text);
-        /* Ctrl-C in a Python host interrupted the FMU's Python code: hand
-         * the interrupt back to the host's main thread (it would be lost) */
-        if (type && interrupt && p_PyErr_GivenExceptionMatches(type, interrupt)) p_PyErr_SetInterrupt();
+        interrupted = type && interrupt && p_PyErr_GivenExceptionMatches(type, interrupt);
         in->fatal = 1;
         status = fmi2Fatal;
     }
@@ -493,6 +492,11 @@ static fmi2Status python_failed(Instance *in, const char *function) {
     if (type) p_Py_DecRef(type);
     if (value) p_Py_DecRef(value);
     if (tb) p_Py_DecRef(tb);
+    /* Ctrl-C in a Python host interrupted the FMU's Python code: hand the
+     * interrupt back to the host's main thread (it would be lost).  Last,
+     * after every release above: a finalizer that a release runs would
+     * otherwise take the pending interrupt and lose it ("Exception ignored"). */
+    if (interrupted) p_PyErr_SetInterrupt();
     return status;
 }
 
