@@ -44,19 +44,29 @@ the messages.
 
 from __future__ import annotations
 
+import abc
 import functools
 import json
 import math
 import operator
 import weakref
 from dataclasses import dataclass
-from typing import Callable, NoReturn, Optional
+from typing import Any, Callable, NoReturn, Optional
 
 from fmu_common import bundle
-from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Status
-from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
-from pythonfmu.variables import Boolean, Integer, Real
+
+try:
+    from mypy_extensions import mypyc_attr
+except ImportError:     # mypy (which brings it) is needed to compile, not to run an FMU
+    def mypyc_attr(*attrs: str, **kwattrs: object) -> Callable[[type], type]:  # type: ignore[misc]
+        """mypy_extensions.mypyc_attr: a marker for mypyc, the class itself at run time."""
+        return lambda cls: cls
+# pythonfmu ships no type information (no py.typed): its names are Any to mypy.
+# (from its defining module: mypyc loads a base class from there)
+from pythonfmu.fmi2slave import Fmi2Slave  # type: ignore[import-untyped]
+from pythonfmu.enums import Fmi2Status  # type: ignore[import-untyped]
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability  # type: ignore[import-untyped]
+from pythonfmu.variables import Boolean, Integer, Real  # type: ignore[import-untyped]
 
 # ---------------------------------------------------------------------- the state machine
 PHASE_INSTANTIATED = "instantiated"
@@ -160,7 +170,7 @@ class VariableInfo:
     type: str              # "Real" | "Boolean" | "Integer"
     unit: Optional[str]
     description: str
-    start: object = None
+    start: Any = None      # float (Real), bool (Boolean), int (Integer) or None
     minimum: Optional[float] = None
     maximum: Optional[float] = None
     variability: Optional[str] = None
@@ -172,6 +182,12 @@ class VariableInfo:
     initial_dependencies: Optional[tuple[str, ...]] = None
 
 
+# A non-native class for mypyc (tooling/compiled.py compiles this module):
+# its base is pythonfmu's interpreted Fmi2Slave and the adapters subclass it
+# in interpreted scripts, so it stays an ordinary Python class whose methods
+# are compiled functions; a native class would refuse every interpreted
+# subclass ("interpreted classes cannot inherit from compiled").
+@mypyc_attr(native_class=False)
 class FmuBase(Fmi2Slave):
     """Common FMI machinery: registration, the state machine, checks, state.
 
@@ -201,7 +217,7 @@ class FmuBase(Fmi2Slave):
     # FmuError's message itself sets this False (the one switch).
     log_failures = True
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.variable_info: dict[str, VariableInfo] = {}
         self.phase = PHASE_INSTANTIATED
@@ -250,14 +266,15 @@ class FmuBase(Fmi2Slave):
         if getter is not None:
             self._computed_on_read.add(name)
         var_kwargs = self._causality_kwargs(causality, variability)
-        setter = self._guarded_setter(name, causality, var_kwargs.get("variability"),
+        fmi_variability = var_kwargs.get("variability")
+        setter = self._guarded_setter(name, causality, fmi_variability,
                                       minimum, maximum, cast=float)
         self.register_variable(Real(name, description=description, setter=setter,
                                     getter=getter, **var_kwargs))
         self.variable_info[name] = VariableInfo(name, causality, "Real", unit, description,
                                                 start, minimum, maximum,
-                                                var_kwargs.get("variability").name
-                                                if var_kwargs.get("variability") else None,
+                                                fmi_variability.name
+                                                if fmi_variability else None,
                                                 dependencies, initial_dependencies)
 
     def add_boolean(self, name: str, causality: str, description: str,
@@ -295,7 +312,8 @@ class FmuBase(Fmi2Slave):
     def _causality_kwargs(causality: str, variability: str | None) -> dict:
         if causality not in _CAUSALITY:
             raise ValueError(f"unknown causality {causality!r}")
-        kwargs = {"causality": _CAUSALITY[causality]}
+        kwargs: dict[str, Fmi2Causality | Fmi2Variability | Fmi2Initial] = {
+            "causality": _CAUSALITY[causality]}
         if causality == "parameter":
             kwargs["variability"] = Fmi2Variability[variability or "fixed"]
         elif causality == "input":
@@ -316,47 +334,7 @@ class FmuBase(Fmi2Slave):
 
     def _guarded_setter(self, name: str, causality: str, variability, minimum, maximum,
                         cast: Callable) -> Callable:
-        variability_name = variability.name if variability is not None else None
-        settable = SETTABLE_STATES.get((causality, variability_name))
-        tunable = causality == "parameter" and variability_name == "tunable"
-        if causality == "parameter" and not tunable:
-            fixed_hint = " (it is fixed once initialization ends)"
-        else:
-            fixed_hint = ""
-
-        def setter(value):
-            if settable is None:
-                self.fail(f"{causality} {name} cannot be set (value {value!r})")
-            if self.phase not in settable:
-                self.fail(f"{causality} {name} cannot be set in state '{self.phase}'{fixed_hint}; "
-                          f"value {value!r} refused")
-            checked(value)
-
-        def checked(value):
-            # The value's checks and the store, in a state already allowed.
-            if cast is float:
-                value = float(value)
-                if not math.isfinite(value):
-                    self.fail(f"{causality} {name} = {value!r} is not a finite number")
-                if minimum is not None and value < minimum:
-                    self.fail(f"{causality} {name} = {value!r} is below its minimum {minimum!r}")
-                if maximum is not None and value > maximum:
-                    self.fail(f"{causality} {name} = {value!r} is above its maximum {maximum!r}")
-            else:
-                value = cast(value)
-                if minimum is not None and value < minimum or maximum is not None and value > maximum:
-                    self.fail(f"{causality} {name} = {value!r} is outside [{minimum}, {maximum}]")
-            setattr(self, name, value)
-            self._initial_outputs_stale = True
-            if tunable and self.phase == PHASE_STEPPING:
-                self._tuned = True
-
-        if cast is float and settable is not None and PHASE_STEPPING in settable:
-            # a row of fmi2SetReal's per-reference tables while stepping (set_real)
-            self._stepping_real[name] = (
-                name, -math.inf if minimum is None else float(minimum),
-                math.inf if maximum is None else float(maximum), tunable, checked)
-        return setter
+        return _guarded_setter(self, name, causality, variability, minimum, maximum, cast=cast)
 
     # ------------------------------------------------------------------ errors
     def fail(self, message: str) -> NoReturn:
@@ -489,31 +467,7 @@ class FmuBase(Fmi2Slave):
 
     def _real_reader(self, vrs) -> Callable | None:
         """``read()`` for the Real variables ``vrs`` (None: not all Real, or unknown)."""
-        key = _key(vrs)
-        try:
-            variables = [self.vars[vr] for vr in key]
-        except (KeyError, TypeError):
-            return None
-        if not variables or not all(isinstance(v, Real) for v in variables):
-            return None
-        getters = [v.getter for v in variables]
-        names = [v.name for v in variables]
-        plain = all(n not in self._computed_on_read and not n.count(".") for n in names)
-        if plain and len(names) > 1:
-            values = operator.attrgetter(*names)
-
-            def read():
-                return list(map(float, values(self)))
-        elif plain:
-            name = names[0]
-
-            def read():
-                return [float(getattr(self, name))]
-        else:
-            def read():
-                return [float(g()) for g in getters]
-        self._real_readers[key] = read
-        return read
+        return _real_reader(self, vrs)
 
     def _check_read(self, vrs, values):
         if not all(map(math.isfinite, values)) and not self._describing:
@@ -542,19 +496,7 @@ class FmuBase(Fmi2Slave):
     def _boolean_reader(self, vrs) -> Callable | None:
         """``read()`` for the Boolean variables ``vrs``: pythonfmu's ``bool(getter())``
         of each (None: not all Boolean, or unknown: the generic path refuses)."""
-        key = _key(vrs)
-        try:
-            variables = [self.vars[vr] for vr in key]
-        except (KeyError, TypeError):
-            return None
-        if not variables or not all(isinstance(v, Boolean) for v in variables):
-            return None
-        getters = tuple(v.getter for v in variables)
-
-        def read():
-            return [bool(g()) for g in getters]
-        self._boolean_readers[key] = read
-        return read
+        return _boolean_reader(self, vrs)
 
     def get_integer(self, vrs):
         return self._read("fmi2GetInteger", super().get_integer, vrs)
@@ -698,6 +640,7 @@ class FmuBase(Fmi2Slave):
             if getter is None:
                 self._held_output_getter()
                 getter = self._output_values
+                assert getter is not None       # _held_output_getter built it
             held = getter(self)
             if not (_isfinite(sum(held)) or all(map(_isfinite, held))):
                 self._check_outputs("fmi2DoStep")     # refuses, naming them
@@ -737,9 +680,9 @@ class FmuBase(Fmi2Slave):
                for name in ("get_real", "set_real", "get_boolean", "do_step", "_fmi2_step",
                             "_check_outputs")):
             return (), ()
-        self._held_output_getter()
+        names = self._held_output_getter()
         by_name = {v.name: vr for vr, v in self.vars.items()}
-        return (tuple(by_name[n] for n in self._checked_outputs),
+        return (tuple(by_name[n] for n in names),
                 tuple(by_name[n] for n in self._held_booleans))
 
     def _fmi2_inputs(self, vrs) -> tuple | None:
@@ -788,9 +731,12 @@ class FmuBase(Fmi2Slave):
         from (its declared dependencies, or every input) with their values.
         """
         names = self._checked_outputs
-        if names is None:
+        getter = self._output_values
+        if names is None or getter is None:
             names = self._held_output_getter()
-        values = self._output_values(self)
+            getter = self._output_values
+            assert getter is not None       # _held_output_getter built it
+        values = getter(self)
         # A finite sum means every value is finite (NaN and inf propagate);
         # only a non-finite sum (or an overflow of large finite values)
         # needs the value-by-value look.
@@ -816,9 +762,17 @@ class FmuBase(Fmi2Slave):
             f"{n} = {getattr(self, n):.6g}" for n in inputs)
 
     # ------------------------------------------------------------------ hooks
+    # Abstract: every FMU implements both (a class without them cannot be
+    # instantiated).  Declared so for mypyc too: the compiled methods of a
+    # non-native class it believes to have no subclass check ``self`` by exact
+    # type, refusing every adapter ("fmu_common.base.FmuBase object expected;
+    # got HypersonicVehicle", mypy 2.4.1); an abstract class has no instances
+    # of its own, so they check isinstance (docs/compiled-runtime.md).
+    @abc.abstractmethod
     def initialize(self) -> None:  # pragma: no cover - every FMU overrides
         raise NotImplementedError
 
+    @abc.abstractmethod
     def step(self, t: float, dt: float) -> None:  # pragma: no cover - every FMU overrides
         raise NotImplementedError
 
@@ -859,7 +813,7 @@ class FmuBase(Fmi2Slave):
         if not isinstance(values, list) or len(values) != count:
             raise ValueError(f"internal state '{key}': expected a list of {count} numbers, "
                              f"got {values!r}")
-        out = []
+        out: list[float | None] = []
         for i, v in enumerate(values):
             if v is None and i in allow_none:
                 out.append(None)
@@ -961,6 +915,105 @@ class FmuBase(Fmi2Slave):
             raise FmuError(f"fmi2DeSerializeFMUstate: the bytes hold a {type(state).__name__}, "
                            "not an FMU state of this project")
         return state
+
+
+# ---------------------------------------------------------------------- closures of FmuBase
+# The setters and readers FmuBase builds per variable and per tuple of value
+# references close over the instance: module-level functions, because mypyc
+# (tooling/compiled.py) cannot compile a closure inside a method of a
+# non-native class (an internal error in its environment classes).
+
+def _guarded_setter(fmu: FmuBase, name: str, causality: str, variability, minimum, maximum,
+                    cast: Callable) -> Callable:
+    variability_name = variability.name if variability is not None else None
+    settable = (SETTABLE_STATES.get((causality, variability_name))
+                if variability_name is not None else None)
+    tunable = causality == "parameter" and variability_name == "tunable"
+    if causality == "parameter" and not tunable:
+        fixed_hint = " (it is fixed once initialization ends)"
+    else:
+        fixed_hint = ""
+
+    def setter(value):
+        if settable is None:
+            fmu.fail(f"{causality} {name} cannot be set (value {value!r})")
+        if fmu.phase not in settable:
+            fmu.fail(f"{causality} {name} cannot be set in state '{fmu.phase}'{fixed_hint}; "
+                     f"value {value!r} refused")
+        checked(value)
+
+    def checked(value):
+        # The value's checks and the store, in a state already allowed.
+        if cast is float:
+            value = float(value)
+            if not math.isfinite(value):
+                fmu.fail(f"{causality} {name} = {value!r} is not a finite number")
+            if minimum is not None and value < minimum:
+                fmu.fail(f"{causality} {name} = {value!r} is below its minimum {minimum!r}")
+            if maximum is not None and value > maximum:
+                fmu.fail(f"{causality} {name} = {value!r} is above its maximum {maximum!r}")
+        else:
+            value = cast(value)
+            if minimum is not None and value < minimum or maximum is not None and value > maximum:
+                fmu.fail(f"{causality} {name} = {value!r} is outside [{minimum}, {maximum}]")
+        setattr(fmu, name, value)
+        fmu._initial_outputs_stale = True
+        if tunable and fmu.phase == PHASE_STEPPING:
+            fmu._tuned = True
+
+    if cast is float and settable is not None and PHASE_STEPPING in settable:
+        # a row of fmi2SetReal's per-reference tables while stepping (set_real)
+        fmu._stepping_real[name] = (
+            name, -math.inf if minimum is None else float(minimum),
+            math.inf if maximum is None else float(maximum), tunable, checked)
+    return setter
+
+
+def _real_reader(fmu: FmuBase, vrs) -> Callable | None:
+    """``read()`` for the Real variables ``vrs`` (None: not all Real, or unknown)."""
+    key = _key(vrs)
+    try:
+        variables = [fmu.vars[vr] for vr in key]
+    except (KeyError, TypeError):
+        return None
+    if not variables or not all(isinstance(v, Real) for v in variables):
+        return None
+    getters = [v.getter for v in variables]
+    names = [v.name for v in variables]
+    plain = all(n not in fmu._computed_on_read and not n.count(".") for n in names)
+    if plain and len(names) > 1:
+        values = operator.attrgetter(*names)
+
+        def read():
+            return list(map(float, values(fmu)))
+    elif plain:
+        name = names[0]
+
+        def read():
+            return [float(getattr(fmu, name))]
+    else:
+        def read():
+            return [float(g()) for g in getters]
+    fmu._real_readers[key] = read
+    return read
+
+
+def _boolean_reader(fmu: FmuBase, vrs) -> Callable | None:
+    """``read()`` for the Boolean variables ``vrs``: pythonfmu's ``bool(getter())``
+    of each (None: not all Boolean, or unknown: the generic path refuses)."""
+    key = _key(vrs)
+    try:
+        variables = [fmu.vars[vr] for vr in key]
+    except (KeyError, TypeError):
+        return None
+    if not variables or not all(isinstance(v, Boolean) for v in variables):
+        return None
+    getters = tuple(v.getter for v in variables)
+
+    def read():
+        return [bool(g()) for g in getters]
+    fmu._boolean_readers[key] = read
+    return read
 
 
 # ---------------------------------------------------------------------- pythonfmu 0.7.0 workaround

@@ -73,7 +73,7 @@ def loaded_package_problem(resources) -> str | None:
                 return (f"package '{package}' is loaded from {origin}, which no longer exists, "
                         "so it cannot be compared with the one bundled in this FMU")
             loaded = package_hash(origin)
-            module.__bundle_hash__ = loaded
+            module.__bundle_hash__ = loaded  # type: ignore[attr-defined]  # our tag on a module
         if loaded != digest:
             return (f"package '{package}' already loaded in this process (from {origin}) differs "
                     f"from the one bundled in this FMU ({Path(resources) / package}): pythonfmu "

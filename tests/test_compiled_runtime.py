@@ -57,9 +57,11 @@ def test_every_fmu_bundles_each_compiled_module_beside_its_source(built_fmus):
         assert shared in names, name
         assert record["mypy"] == compiled.mypy_version()
         assert "-ffp-contract=off" in record["flags"] and "-ffast-math" not in record["flags"]
-        # the FMU adapters and FmuBase stay interpreted
+        # FmuBase is compiled; the FMU adapters (scripts) and fmu_common's
+        # other modules (bundle, the binary's bootstrap) stay interpreted
         assert not any(n.endswith(SUFFIX) for n in names
-                       if n.startswith("resources/fmu_common/") or "_fmu" in n), name
+                       if n.startswith("resources/fmu_common/") and n != f"resources/fmu_common/base{SUFFIX}"
+                       or "_fmu" in n), name
 
 
 _MASTER = r"""
@@ -162,7 +164,9 @@ print(json.dumps({m: sys.modules[m].__file__ for m in sys.argv[6:]}))
                                         ("density_step", 20.0)])
 def test_compiled_tree_direct_loop_equals_the_interpreted_one(built_fmus, tmp_path, name, stop):
     tree = compiled.compiled_tree(log=lambda *_: None)     # the built FMUs' own (cached)
-    modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
+    # the mathematics (the direct loop imports no fmu_common)
+    modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES
+               if not m.startswith("fmu_common/")]
     out = tmp_path / "tree.npy"
     files = _child(_TREE_DIRECT, str(ROOT), str(tree), name, str(stop), str(out), *modules,
                    cwd=tmp_path)
