@@ -1056,13 +1056,14 @@ def _callback_failed(self, name: str, exc: BaseException) -> None:
     _keep_referenced(self)
 
 
-def _balance_release_on_error(method):
+def _balance_release_on_error(method, name: str):
+    # ``name``: the callback's (a method compiled by mypyc has no __name__)
     @functools.wraps(method)
     def guarded(self, *args, **kwargs):
         try:
             return method(self, *args, **kwargs)
         except BaseException as exc:
-            _callback_failed(self, method.__name__, exc)
+            _callback_failed(self, name, exc)
             raise
     return guarded
 
@@ -1094,7 +1095,7 @@ def _guard_callbacks(cls) -> None:
         if cls is FmuBase and name in _SELF_GUARDED:
             continue
         if name in cls.__dict__ or cls is FmuBase:
-            setattr(cls, name, _balance_release_on_error(getattr(cls, name)))
+            setattr(cls, name, _balance_release_on_error(getattr(cls, name), name))
     for name in ("_fmu_state_to_bytes", "_fmu_state_from_bytes"):
         if name in cls.__dict__:
             setattr(cls, name, _balance_release_on_error_static(cls.__dict__[name].__func__))
