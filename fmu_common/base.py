@@ -55,14 +55,11 @@ from typing import Any, Callable, NoReturn, Optional
 
 from fmu_common import bundle
 
-try:
-    from mypy_extensions import mypyc_attr
-except ImportError:     # mypy (which brings it) is needed to compile, not to run an FMU
-    def mypyc_attr(*attrs: str, **kwattrs: object) -> Callable[[type], type]:  # type: ignore[misc]
-        """mypy_extensions.mypyc_attr: a marker for mypyc, the class itself at run time."""
-        return lambda cls: cls
-# pythonfmu ships no type information (no py.typed): its names are Any to mypy.
-# (from its defining module: mypyc loads a base class from there)
+
+# pythonfmu ships no type information (no py.typed): its names are Any to a
+# plain mypy run; the compile reads its sources (tooling.compiled.MYPY_OPTIONS),
+# so that mypyc knows Fmi2Slave as FmuBase's base, imported from its defining
+# module (mypyc loads a base class from there).
 from pythonfmu.fmi2slave import Fmi2Slave  # type: ignore[import-untyped]
 from pythonfmu.enums import Fmi2Status  # type: ignore[import-untyped]
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability  # type: ignore[import-untyped]
@@ -182,12 +179,110 @@ class VariableInfo:
     initial_dependencies: Optional[tuple[str, ...]] = None
 
 
-# A non-native class for mypyc (tooling/compiled.py compiles this module):
-# its base is pythonfmu's interpreted Fmi2Slave and the adapters subclass it
-# in interpreted scripts, so it stays an ordinary Python class whose methods
-# are compiled functions; a native class would refuse every interpreted
-# subclass ("interpreted classes cannot inherit from compiled").
-@mypyc_attr(native_class=False)
+# ---------------------------------------------------------------------- pythonfmu 0.7.0 workaround
+# When a callback raises, pythonfmu 0.7.0's C layer (PySlaveInstance::
+# handle_py_exception -> cleanPyObject) releases its references to the class,
+# the instance and the log queue without forgetting them, and releases them a
+# second time when the host frees the instance.  Measured: a failed setReal or
+# doStep followed by fmi2FreeInstance ended in a segmentation fault (in
+# freeInstance or at interpreter exit, GC visiting the freed log queue) in
+# about half the runs.  Each exception that reaches the C layer therefore
+# gives it one extra reference to each of the three, kept here for the life of
+# the process: a failed instance is leaked (a few kB) instead of freed twice.
+_RELEASED_TWICE_BY_PYTHONFMU: list = []
+_LIVE_INSTANCES: "weakref.WeakSet[FmuBase]" = weakref.WeakSet()
+
+# The methods pythonfmu's C layer calls on an instance.
+_PYTHONFMU_CALLBACKS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
+                        "do_step", "terminate", "set_real", "set_integer", "set_boolean",
+                        "set_string", "get_real", "get_integer", "get_boolean", "get_string",
+                        "_get_fmu_state", "_set_fmu_state")
+
+
+def _keep_referenced(instance) -> None:
+    # The project's own binary (fmu_common/native/fmi2_python.c) releases
+    # each reference once: its instances (``_fmi2_native``, set by its
+    # bootstrap) are freed normally.
+    if not getattr(instance, "_fmi2_native", False):
+        _RELEASED_TWICE_BY_PYTHONFMU.append((type(instance), instance, instance.log_queue))
+
+
+def _callback_failed(self, name: str, exc: BaseException) -> None:
+    """What every callback does when ``exc`` leaves it (the caller re-raises):
+    a refusal (FmuError, fail() set the error state) or not (the instance
+    cannot be trusted: fatal, logged), then the pythonfmu workaround."""
+    if not isinstance(exc, FmuError) and getattr(self, "phase", None) != PHASE_FATAL:
+        self.phase = PHASE_FATAL
+        if self.log_failures:
+            self.log(f"{self.modelName} '{self.instance_name}': internal error in "
+                     f"{name}: {type(exc).__name__}: {exc}", status=Fmi2Status.fatal)
+    _keep_referenced(self)
+
+
+def _balance_release_on_error(method, name: str):
+    # ``name``: the callback's (a method compiled by mypyc has no __name__)
+    @functools.wraps(method)
+    def guarded(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except BaseException as exc:
+            _callback_failed(self, name, exc)
+            raise
+    return guarded
+
+
+# The callbacks of the hot loop (some 10^5 calls per run) handle their
+# errors in their own body (try/except ... _callback_failed), which costs
+# nothing until something is raised, instead of through the wrapper above:
+# a wrapper's extra Python frame measured 0.28 us per call (issue 11).
+# (do_step is _fmi2_step, which the project's binary calls directly.)
+_SELF_GUARDED = ("do_step", "get_real", "set_real")
+
+
+def _balance_release_on_error_static(function):
+    # Called on the class (state serialization): the instance is unknown, so
+    # every live one is kept (over-keeping only leaks; under-keeping crashes).
+    @functools.wraps(function)
+    def guarded(*args, **kwargs):
+        try:
+            return function(*args, **kwargs)
+        except BaseException:
+            for instance in list(_LIVE_INSTANCES):
+                _keep_referenced(instance)
+            raise
+    return staticmethod(guarded)
+
+
+def _guard_callbacks(cls, base: bool = False) -> None:
+    """Wrap the callbacks ``cls`` defines (``base``: FmuBase, all of them but
+    :data:`_SELF_GUARDED`)."""
+    for name in _PYTHONFMU_CALLBACKS:
+        if base and name in _SELF_GUARDED:
+            continue
+        if name in cls.__dict__ or base:
+            setattr(cls, name, _balance_release_on_error(getattr(cls, name), name))
+    for name in ("_fmu_state_to_bytes", "_fmu_state_from_bytes"):
+        if name in cls.__dict__:
+            setattr(cls, name, _balance_release_on_error_static(cls.__dict__[name].__func__))
+
+
+
+def _guarded_base(cls):
+    """Class decorator of FmuBase: its callbacks wrapped (:func:`_guard_callbacks`).
+
+    Being a decorator also makes FmuBase a *non-native* class for mypyc
+    (``tooling/compiled.py`` compiles this module): mypyc compiles a class
+    with a decorator of its own as an ordinary Python class whose methods are
+    compiled, which is what a class with pythonfmu's interpreted base and
+    interpreted subclasses must be (a native class refuses every interpreted
+    subclass: "interpreted classes cannot inherit from compiled").
+    """
+    _guard_callbacks(cls, base=True)
+    return cls
+
+
+
+@_guarded_base        # and a non-native class for mypyc: see _guarded_base
 class FmuBase(Fmi2Slave):
     """Common FMI machinery: registration, the state machine, checks, state.
 
@@ -1015,90 +1110,3 @@ def _boolean_reader(fmu: FmuBase, vrs) -> Callable | None:
     fmu._boolean_readers[key] = read
     return read
 
-
-# ---------------------------------------------------------------------- pythonfmu 0.7.0 workaround
-# When a callback raises, pythonfmu 0.7.0's C layer (PySlaveInstance::
-# handle_py_exception -> cleanPyObject) releases its references to the class,
-# the instance and the log queue without forgetting them, and releases them a
-# second time when the host frees the instance.  Measured: a failed setReal or
-# doStep followed by fmi2FreeInstance ended in a segmentation fault (in
-# freeInstance or at interpreter exit, GC visiting the freed log queue) in
-# about half the runs.  Each exception that reaches the C layer therefore
-# gives it one extra reference to each of the three, kept here for the life of
-# the process: a failed instance is leaked (a few kB) instead of freed twice.
-_RELEASED_TWICE_BY_PYTHONFMU: list = []
-_LIVE_INSTANCES: "weakref.WeakSet[FmuBase]" = weakref.WeakSet()
-
-# The methods pythonfmu's C layer calls on an instance.
-_PYTHONFMU_CALLBACKS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
-                        "do_step", "terminate", "set_real", "set_integer", "set_boolean",
-                        "set_string", "get_real", "get_integer", "get_boolean", "get_string",
-                        "_get_fmu_state", "_set_fmu_state")
-
-
-def _keep_referenced(instance) -> None:
-    # The project's own binary (fmu_common/native/fmi2_python.c) releases
-    # each reference once: its instances (``_fmi2_native``, set by its
-    # bootstrap) are freed normally.
-    if not getattr(instance, "_fmi2_native", False):
-        _RELEASED_TWICE_BY_PYTHONFMU.append((type(instance), instance, instance.log_queue))
-
-
-def _callback_failed(self, name: str, exc: BaseException) -> None:
-    """What every callback does when ``exc`` leaves it (the caller re-raises):
-    a refusal (FmuError, fail() set the error state) or not (the instance
-    cannot be trusted: fatal, logged), then the pythonfmu workaround."""
-    if not isinstance(exc, FmuError) and getattr(self, "phase", None) != PHASE_FATAL:
-        self.phase = PHASE_FATAL
-        if self.log_failures:
-            self.log(f"{self.modelName} '{self.instance_name}': internal error in "
-                     f"{name}: {type(exc).__name__}: {exc}", status=Fmi2Status.fatal)
-    _keep_referenced(self)
-
-
-def _balance_release_on_error(method, name: str):
-    # ``name``: the callback's (a method compiled by mypyc has no __name__)
-    @functools.wraps(method)
-    def guarded(self, *args, **kwargs):
-        try:
-            return method(self, *args, **kwargs)
-        except BaseException as exc:
-            _callback_failed(self, name, exc)
-            raise
-    return guarded
-
-
-# The callbacks of the hot loop (some 10^5 calls per run) handle their
-# errors in their own body (try/except ... _callback_failed), which costs
-# nothing until something is raised, instead of through the wrapper above:
-# a wrapper's extra Python frame measured 0.28 us per call (issue 11).
-# (do_step is _fmi2_step, which the project's binary calls directly.)
-_SELF_GUARDED = ("do_step", "get_real", "set_real")
-
-
-def _balance_release_on_error_static(function):
-    # Called on the class (state serialization): the instance is unknown, so
-    # every live one is kept (over-keeping only leaks; under-keeping crashes).
-    @functools.wraps(function)
-    def guarded(*args, **kwargs):
-        try:
-            return function(*args, **kwargs)
-        except BaseException:
-            for instance in list(_LIVE_INSTANCES):
-                _keep_referenced(instance)
-            raise
-    return staticmethod(guarded)
-
-
-def _guard_callbacks(cls) -> None:
-    for name in _PYTHONFMU_CALLBACKS:
-        if cls is FmuBase and name in _SELF_GUARDED:
-            continue
-        if name in cls.__dict__ or cls is FmuBase:
-            setattr(cls, name, _balance_release_on_error(getattr(cls, name), name))
-    for name in ("_fmu_state_to_bytes", "_fmu_state_from_bytes"):
-        if name in cls.__dict__:
-            setattr(cls, name, _balance_release_on_error_static(cls.__dict__[name].__func__))
-
-
-_guard_callbacks(FmuBase)

@@ -442,6 +442,6 @@ print(json.dumps([c.__name__ for c in FmuBase.__mro__]))
 
 
 def test_interpreted_fmu_base_needs_no_mypy_extensions(tmp_path):
-    # fmu_common/base.py marks FmuBase for mypyc with mypy_extensions.mypyc_attr,
-    # which an FMU's interpreter need not have: a no-op stands in.
+    # mypyc's own marker (mypy_extensions.mypyc_attr) would make mypy a run-time
+    # dependency of every FMU: FmuBase is made non-native by its own decorator
     assert _child(_WITHOUT_MYPY_EXTENSIONS, str(ROOT), cwd=tmp_path)[:2] == ["FmuBase", "Fmi2Slave"]
