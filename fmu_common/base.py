@@ -44,23 +44,17 @@ the messages.
 
 from __future__ import annotations
 
-import abc
 import functools
 import json
 import math
 import operator
 import weakref
 from dataclasses import dataclass
-from typing import Any, Callable, NoReturn, Optional
+from typing import Callable, NoReturn, Optional
 
 from fmu_common import bundle
-
-
-# pythonfmu ships no type information (no py.typed): its names are Any to a
-# plain mypy run; the compile reads its sources (tooling.compiled.MYPY_OPTIONS),
-# so that mypyc knows Fmi2Slave as FmuBase's base, imported from its defining
-# module (mypyc loads a base class from there).
-from pythonfmu.fmi2slave import Fmi2Slave  # type: ignore[import-untyped]
+# pythonfmu ships no type information (no py.typed): its names are Any to mypy.
+from pythonfmu import Fmi2Slave  # type: ignore[import-untyped]
 from pythonfmu.enums import Fmi2Status  # type: ignore[import-untyped]
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability  # type: ignore[import-untyped]
 from pythonfmu.variables import Boolean, Integer, Real  # type: ignore[import-untyped]
@@ -167,7 +161,7 @@ class VariableInfo:
     type: str              # "Real" | "Boolean" | "Integer"
     unit: Optional[str]
     description: str
-    start: Any = None      # float (Real), bool (Boolean), int (Integer) or None
+    start: object = None
     minimum: Optional[float] = None
     maximum: Optional[float] = None
     variability: Optional[str] = None
@@ -179,110 +173,6 @@ class VariableInfo:
     initial_dependencies: Optional[tuple[str, ...]] = None
 
 
-# ---------------------------------------------------------------------- pythonfmu 0.7.0 workaround
-# When a callback raises, pythonfmu 0.7.0's C layer (PySlaveInstance::
-# handle_py_exception -> cleanPyObject) releases its references to the class,
-# the instance and the log queue without forgetting them, and releases them a
-# second time when the host frees the instance.  Measured: a failed setReal or
-# doStep followed by fmi2FreeInstance ended in a segmentation fault (in
-# freeInstance or at interpreter exit, GC visiting the freed log queue) in
-# about half the runs.  Each exception that reaches the C layer therefore
-# gives it one extra reference to each of the three, kept here for the life of
-# the process: a failed instance is leaked (a few kB) instead of freed twice.
-_RELEASED_TWICE_BY_PYTHONFMU: list = []
-_LIVE_INSTANCES: "weakref.WeakSet[FmuBase]" = weakref.WeakSet()
-
-# The methods pythonfmu's C layer calls on an instance.
-_PYTHONFMU_CALLBACKS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
-                        "do_step", "terminate", "set_real", "set_integer", "set_boolean",
-                        "set_string", "get_real", "get_integer", "get_boolean", "get_string",
-                        "_get_fmu_state", "_set_fmu_state")
-
-
-def _keep_referenced(instance) -> None:
-    # The project's own binary (fmu_common/native/fmi2_python.c) releases
-    # each reference once: its instances (``_fmi2_native``, set by its
-    # bootstrap) are freed normally.
-    if not getattr(instance, "_fmi2_native", False):
-        _RELEASED_TWICE_BY_PYTHONFMU.append((type(instance), instance, instance.log_queue))
-
-
-def _callback_failed(self, name: str, exc: BaseException) -> None:
-    """What every callback does when ``exc`` leaves it (the caller re-raises):
-    a refusal (FmuError, fail() set the error state) or not (the instance
-    cannot be trusted: fatal, logged), then the pythonfmu workaround."""
-    if not isinstance(exc, FmuError) and getattr(self, "phase", None) != PHASE_FATAL:
-        self.phase = PHASE_FATAL
-        if self.log_failures:
-            self.log(f"{self.modelName} '{self.instance_name}': internal error in "
-                     f"{name}: {type(exc).__name__}: {exc}", status=Fmi2Status.fatal)
-    _keep_referenced(self)
-
-
-def _balance_release_on_error(method, name: str):
-    # ``name``: the callback's (a method compiled by mypyc has no __name__)
-    @functools.wraps(method)
-    def guarded(self, *args, **kwargs):
-        try:
-            return method(self, *args, **kwargs)
-        except BaseException as exc:
-            _callback_failed(self, name, exc)
-            raise
-    return guarded
-
-
-# The callbacks of the hot loop (some 10^5 calls per run) handle their
-# errors in their own body (try/except ... _callback_failed), which costs
-# nothing until something is raised, instead of through the wrapper above:
-# a wrapper's extra Python frame measured 0.28 us per call (issue 11).
-# (do_step is _fmi2_step, which the project's binary calls directly.)
-_SELF_GUARDED = ("do_step", "get_real", "set_real")
-
-
-def _balance_release_on_error_static(function):
-    # Called on the class (state serialization): the instance is unknown, so
-    # every live one is kept (over-keeping only leaks; under-keeping crashes).
-    @functools.wraps(function)
-    def guarded(*args, **kwargs):
-        try:
-            return function(*args, **kwargs)
-        except BaseException:
-            for instance in list(_LIVE_INSTANCES):
-                _keep_referenced(instance)
-            raise
-    return staticmethod(guarded)
-
-
-def _guard_callbacks(cls, base: bool = False) -> None:
-    """Wrap the callbacks ``cls`` defines (``base``: FmuBase, all of them but
-    :data:`_SELF_GUARDED`)."""
-    for name in _PYTHONFMU_CALLBACKS:
-        if base and name in _SELF_GUARDED:
-            continue
-        if name in cls.__dict__ or base:
-            setattr(cls, name, _balance_release_on_error(getattr(cls, name), name))
-    for name in ("_fmu_state_to_bytes", "_fmu_state_from_bytes"):
-        if name in cls.__dict__:
-            setattr(cls, name, _balance_release_on_error_static(cls.__dict__[name].__func__))
-
-
-
-def _guarded_base(cls):
-    """Class decorator of FmuBase: its callbacks wrapped (:func:`_guard_callbacks`).
-
-    Being a decorator also makes FmuBase a *non-native* class for mypyc
-    (``tooling/compiled.py`` compiles this module): mypyc compiles a class
-    with a decorator of its own as an ordinary Python class whose methods are
-    compiled, which is what a class with pythonfmu's interpreted base and
-    interpreted subclasses must be (a native class refuses every interpreted
-    subclass: "interpreted classes cannot inherit from compiled").
-    """
-    _guard_callbacks(cls, base=True)
-    return cls
-
-
-
-@_guarded_base        # and a non-native class for mypyc: see _guarded_base
 class FmuBase(Fmi2Slave):
     """Common FMI machinery: registration, the state machine, checks, state.
 
@@ -312,7 +202,7 @@ class FmuBase(Fmi2Slave):
     # FmuError's message itself sets this False (the one switch).
     log_failures = True
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.variable_info: dict[str, VariableInfo] = {}
         self.phase = PHASE_INSTANTIATED
@@ -429,7 +319,48 @@ class FmuBase(Fmi2Slave):
 
     def _guarded_setter(self, name: str, causality: str, variability, minimum, maximum,
                         cast: Callable) -> Callable:
-        return _guarded_setter(self, name, causality, variability, minimum, maximum, cast=cast)
+        variability_name = variability.name if variability is not None else None
+        settable = (SETTABLE_STATES.get((causality, variability_name))
+                    if variability_name is not None else None)
+        tunable = causality == "parameter" and variability_name == "tunable"
+        if causality == "parameter" and not tunable:
+            fixed_hint = " (it is fixed once initialization ends)"
+        else:
+            fixed_hint = ""
+
+        def setter(value):
+            if settable is None:
+                self.fail(f"{causality} {name} cannot be set (value {value!r})")
+            if self.phase not in settable:
+                self.fail(f"{causality} {name} cannot be set in state '{self.phase}'{fixed_hint}; "
+                          f"value {value!r} refused")
+            checked(value)
+
+        def checked(value):
+            # The value's checks and the store, in a state already allowed.
+            if cast is float:
+                value = float(value)
+                if not math.isfinite(value):
+                    self.fail(f"{causality} {name} = {value!r} is not a finite number")
+                if minimum is not None and value < minimum:
+                    self.fail(f"{causality} {name} = {value!r} is below its minimum {minimum!r}")
+                if maximum is not None and value > maximum:
+                    self.fail(f"{causality} {name} = {value!r} is above its maximum {maximum!r}")
+            else:
+                value = cast(value)
+                if minimum is not None and value < minimum or maximum is not None and value > maximum:
+                    self.fail(f"{causality} {name} = {value!r} is outside [{minimum}, {maximum}]")
+            setattr(self, name, value)
+            self._initial_outputs_stale = True
+            if tunable and self.phase == PHASE_STEPPING:
+                self._tuned = True
+
+        if cast is float and settable is not None and PHASE_STEPPING in settable:
+            # a row of fmi2SetReal's per-reference tables while stepping (set_real)
+            self._stepping_real[name] = (
+                name, -math.inf if minimum is None else float(minimum),
+                math.inf if maximum is None else float(maximum), tunable, checked)
+        return setter
 
     # ------------------------------------------------------------------ errors
     def fail(self, message: str) -> NoReturn:
@@ -562,7 +493,31 @@ class FmuBase(Fmi2Slave):
 
     def _real_reader(self, vrs) -> Callable | None:
         """``read()`` for the Real variables ``vrs`` (None: not all Real, or unknown)."""
-        return _real_reader(self, vrs)
+        key = _key(vrs)
+        try:
+            variables = [self.vars[vr] for vr in key]
+        except (KeyError, TypeError):
+            return None
+        if not variables or not all(isinstance(v, Real) for v in variables):
+            return None
+        getters = [v.getter for v in variables]
+        names = [v.name for v in variables]
+        plain = all(n not in self._computed_on_read and not n.count(".") for n in names)
+        if plain and len(names) > 1:
+            values = operator.attrgetter(*names)
+
+            def read():
+                return list(map(float, values(self)))
+        elif plain:
+            name = names[0]
+
+            def read():
+                return [float(getattr(self, name))]
+        else:
+            def read():
+                return [float(g()) for g in getters]
+        self._real_readers[key] = read
+        return read
 
     def _check_read(self, vrs, values):
         if not all(map(math.isfinite, values)) and not self._describing:
@@ -591,7 +546,19 @@ class FmuBase(Fmi2Slave):
     def _boolean_reader(self, vrs) -> Callable | None:
         """``read()`` for the Boolean variables ``vrs``: pythonfmu's ``bool(getter())``
         of each (None: not all Boolean, or unknown: the generic path refuses)."""
-        return _boolean_reader(self, vrs)
+        key = _key(vrs)
+        try:
+            variables = [self.vars[vr] for vr in key]
+        except (KeyError, TypeError):
+            return None
+        if not variables or not all(isinstance(v, Boolean) for v in variables):
+            return None
+        getters = tuple(v.getter for v in variables)
+
+        def read():
+            return [bool(g()) for g in getters]
+        self._boolean_readers[key] = read
+        return read
 
     def get_integer(self, vrs):
         return self._read("fmi2GetInteger", super().get_integer, vrs)
@@ -857,17 +824,9 @@ class FmuBase(Fmi2Slave):
             f"{n} = {getattr(self, n):.6g}" for n in inputs)
 
     # ------------------------------------------------------------------ hooks
-    # Abstract: every FMU implements both (a class without them cannot be
-    # instantiated).  Declared so for mypyc too: the compiled methods of a
-    # non-native class it believes to have no subclass check ``self`` by exact
-    # type, refusing every adapter ("fmu_common.base.FmuBase object expected;
-    # got HypersonicVehicle", mypy 2.4.1); an abstract class has no instances
-    # of its own, so they check isinstance (docs/compiled-runtime.md).
-    @abc.abstractmethod
     def initialize(self) -> None:  # pragma: no cover - every FMU overrides
         raise NotImplementedError
 
-    @abc.abstractmethod
     def step(self, t: float, dt: float) -> None:  # pragma: no cover - every FMU overrides
         raise NotImplementedError
 
@@ -1012,101 +971,88 @@ class FmuBase(Fmi2Slave):
         return state
 
 
-# ---------------------------------------------------------------------- closures of FmuBase
-# The setters and readers FmuBase builds per variable and per tuple of value
-# references close over the instance: module-level functions, because mypyc
-# (tooling/compiled.py) cannot compile a closure inside a method of a
-# non-native class (an internal error in its environment classes).
+# ---------------------------------------------------------------------- pythonfmu 0.7.0 workaround
+# When a callback raises, pythonfmu 0.7.0's C layer (PySlaveInstance::
+# handle_py_exception -> cleanPyObject) releases its references to the class,
+# the instance and the log queue without forgetting them, and releases them a
+# second time when the host frees the instance.  Measured: a failed setReal or
+# doStep followed by fmi2FreeInstance ended in a segmentation fault (in
+# freeInstance or at interpreter exit, GC visiting the freed log queue) in
+# about half the runs.  Each exception that reaches the C layer therefore
+# gives it one extra reference to each of the three, kept here for the life of
+# the process: a failed instance is leaked (a few kB) instead of freed twice.
+_RELEASED_TWICE_BY_PYTHONFMU: list = []
+_LIVE_INSTANCES: "weakref.WeakSet[FmuBase]" = weakref.WeakSet()
 
-def _guarded_setter(fmu: FmuBase, name: str, causality: str, variability, minimum, maximum,
-                    cast: Callable) -> Callable:
-    variability_name = variability.name if variability is not None else None
-    settable = (SETTABLE_STATES.get((causality, variability_name))
-                if variability_name is not None else None)
-    tunable = causality == "parameter" and variability_name == "tunable"
-    if causality == "parameter" and not tunable:
-        fixed_hint = " (it is fixed once initialization ends)"
-    else:
-        fixed_hint = ""
-
-    def setter(value):
-        if settable is None:
-            fmu.fail(f"{causality} {name} cannot be set (value {value!r})")
-        if fmu.phase not in settable:
-            fmu.fail(f"{causality} {name} cannot be set in state '{fmu.phase}'{fixed_hint}; "
-                     f"value {value!r} refused")
-        checked(value)
-
-    def checked(value):
-        # The value's checks and the store, in a state already allowed.
-        if cast is float:
-            value = float(value)
-            if not math.isfinite(value):
-                fmu.fail(f"{causality} {name} = {value!r} is not a finite number")
-            if minimum is not None and value < minimum:
-                fmu.fail(f"{causality} {name} = {value!r} is below its minimum {minimum!r}")
-            if maximum is not None and value > maximum:
-                fmu.fail(f"{causality} {name} = {value!r} is above its maximum {maximum!r}")
-        else:
-            value = cast(value)
-            if minimum is not None and value < minimum or maximum is not None and value > maximum:
-                fmu.fail(f"{causality} {name} = {value!r} is outside [{minimum}, {maximum}]")
-        setattr(fmu, name, value)
-        fmu._initial_outputs_stale = True
-        if tunable and fmu.phase == PHASE_STEPPING:
-            fmu._tuned = True
-
-    if cast is float and settable is not None and PHASE_STEPPING in settable:
-        # a row of fmi2SetReal's per-reference tables while stepping (set_real)
-        fmu._stepping_real[name] = (
-            name, -math.inf if minimum is None else float(minimum),
-            math.inf if maximum is None else float(maximum), tunable, checked)
-    return setter
+# The methods pythonfmu's C layer calls on an instance.
+_PYTHONFMU_CALLBACKS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
+                        "do_step", "terminate", "set_real", "set_integer", "set_boolean",
+                        "set_string", "get_real", "get_integer", "get_boolean", "get_string",
+                        "_get_fmu_state", "_set_fmu_state")
 
 
-def _real_reader(fmu: FmuBase, vrs) -> Callable | None:
-    """``read()`` for the Real variables ``vrs`` (None: not all Real, or unknown)."""
-    key = _key(vrs)
-    try:
-        variables = [fmu.vars[vr] for vr in key]
-    except (KeyError, TypeError):
-        return None
-    if not variables or not all(isinstance(v, Real) for v in variables):
-        return None
-    getters = [v.getter for v in variables]
-    names = [v.name for v in variables]
-    plain = all(n not in fmu._computed_on_read and not n.count(".") for n in names)
-    if plain and len(names) > 1:
-        values = operator.attrgetter(*names)
-
-        def read():
-            return list(map(float, values(fmu)))
-    elif plain:
-        name = names[0]
-
-        def read():
-            return [float(getattr(fmu, name))]
-    else:
-        def read():
-            return [float(g()) for g in getters]
-    fmu._real_readers[key] = read
-    return read
+def _keep_referenced(instance) -> None:
+    # The project's own binary (fmu_common/native/fmi2_python.c) releases
+    # each reference once: its instances (``_fmi2_native``, set by its
+    # bootstrap) are freed normally.
+    if not getattr(instance, "_fmi2_native", False):
+        _RELEASED_TWICE_BY_PYTHONFMU.append((type(instance), instance, instance.log_queue))
 
 
-def _boolean_reader(fmu: FmuBase, vrs) -> Callable | None:
-    """``read()`` for the Boolean variables ``vrs``: pythonfmu's ``bool(getter())``
-    of each (None: not all Boolean, or unknown: the generic path refuses)."""
-    key = _key(vrs)
-    try:
-        variables = [fmu.vars[vr] for vr in key]
-    except (KeyError, TypeError):
-        return None
-    if not variables or not all(isinstance(v, Boolean) for v in variables):
-        return None
-    getters = tuple(v.getter for v in variables)
+def _callback_failed(self, name: str, exc: BaseException) -> None:
+    """What every callback does when ``exc`` leaves it (the caller re-raises):
+    a refusal (FmuError, fail() set the error state) or not (the instance
+    cannot be trusted: fatal, logged), then the pythonfmu workaround."""
+    if not isinstance(exc, FmuError) and getattr(self, "phase", None) != PHASE_FATAL:
+        self.phase = PHASE_FATAL
+        if self.log_failures:
+            self.log(f"{self.modelName} '{self.instance_name}': internal error in "
+                     f"{name}: {type(exc).__name__}: {exc}", status=Fmi2Status.fatal)
+    _keep_referenced(self)
 
-    def read():
-        return [bool(g()) for g in getters]
-    fmu._boolean_readers[key] = read
-    return read
 
+def _balance_release_on_error(method):
+    @functools.wraps(method)
+    def guarded(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except BaseException as exc:
+            _callback_failed(self, method.__name__, exc)
+            raise
+    return guarded
+
+
+# The callbacks of the hot loop (some 10^5 calls per run) handle their
+# errors in their own body (try/except ... _callback_failed), which costs
+# nothing until something is raised, instead of through the wrapper above:
+# a wrapper's extra Python frame measured 0.28 us per call (issue 11).
+# (do_step is _fmi2_step, which the project's binary calls directly.)
+_SELF_GUARDED = ("do_step", "get_real", "set_real")
+
+
+def _balance_release_on_error_static(function):
+    # Called on the class (state serialization): the instance is unknown, so
+    # every live one is kept (over-keeping only leaks; under-keeping crashes).
+    @functools.wraps(function)
+    def guarded(*args, **kwargs):
+        try:
+            return function(*args, **kwargs)
+        except BaseException:
+            for instance in list(_LIVE_INSTANCES):
+                _keep_referenced(instance)
+            raise
+    return staticmethod(guarded)
+
+
+def _guard_callbacks(cls) -> None:
+    for name in _PYTHONFMU_CALLBACKS:
+        if cls is FmuBase and name in _SELF_GUARDED:
+            continue
+        if name in cls.__dict__ or cls is FmuBase:
+            setattr(cls, name, _balance_release_on_error(getattr(cls, name)))
+    for name in ("_fmu_state_to_bytes", "_fmu_state_from_bytes"):
+        if name in cls.__dict__:
+            setattr(cls, name, _balance_release_on_error_static(cls.__dict__[name].__func__))
+
+
+_guard_callbacks(FmuBase)

@@ -57,11 +57,9 @@ def test_every_fmu_bundles_each_compiled_module_beside_its_source(built_fmus):
         assert shared in names, name
         assert record["mypy"] == compiled.mypy_version()
         assert "-ffp-contract=off" in record["flags"] and "-ffast-math" not in record["flags"]
-        # FmuBase is compiled; the FMU adapters (scripts) and fmu_common's
-        # other modules (bundle, the binary's bootstrap) stay interpreted
+        # the FMU adapters and FmuBase stay interpreted
         assert not any(n.endswith(SUFFIX) for n in names
-                       if n.startswith("resources/fmu_common/") and n != f"resources/fmu_common/base{SUFFIX}"
-                       or "_fmu" in n), name
+                       if n.startswith("resources/fmu_common/") or "_fmu" in n), name
 
 
 _MASTER = r"""
@@ -164,9 +162,7 @@ print(json.dumps({m: sys.modules[m].__file__ for m in sys.argv[6:]}))
                                         ("density_step", 20.0)])
 def test_compiled_tree_direct_loop_equals_the_interpreted_one(built_fmus, tmp_path, name, stop):
     tree = compiled.compiled_tree(log=lambda *_: None)     # the built FMUs' own (cached)
-    # the mathematics (the direct loop imports no fmu_common)
-    modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES
-               if not m.startswith("fmu_common/")]
+    modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
     out = tmp_path / "tree.npy"
     files = _child(_TREE_DIRECT, str(ROOT), str(tree), name, str(stop), str(out), *modules,
                    cwd=tmp_path)
@@ -349,99 +345,3 @@ def test_first_error_line_of_a_failed_compile():
            "Found 2 errors in 1 file (checked 7 source files)\n")
     assert compiled._first_error(out) == ("controllers/smc.py:12: error: Incompatible types in "
                                           "assignment  [assignment] (and 1 more)")
-
-
-# Refusals of the four adapters on FmuBase, in a fresh process whose first
-# path entry is either the source tree or the compiled tree (FmuBase compiled,
-# fmu_common/base.py): every call's result or refusal, type and message.
-_REFUSALS = r"""
-import json, math, sys
-sys.path.insert(0, sys.argv[1])
-import fmu_common.base
-from plant.hsv_plant_fmu import HypersonicVehicle
-from controllers.hsv_command_fmu import CommandGenerator
-from controllers.hsv_outer_loop_fmu import OuterLoop
-from controllers.hsv_inner_loop_fmu import InnerLoop
-
-def outcome(call):
-    try:
-        value = call()
-    except Exception as exc:
-        return [type(exc).__name__, str(exc)]
-    return ["ok", repr(value)]
-
-def stepping(cls):
-    fmu = cls(instance_name="probe", resources="/nonexistent")
-    fmu.setup_experiment(0.0, 10.0)
-    fmu.enter_initialization_mode()
-    fmu.exit_initialization_mode()
-    return fmu
-
-results = {"base": "python" if fmu_common.base.__file__.endswith(".py") else "compiled",
-           "bases": [c.__name__ for c in fmu_common.base.FmuBase.__mro__]}
-for cls in (HypersonicVehicle, CommandGenerator, OuterLoop, InnerLoop):
-    fresh = lambda: cls(instance_name="probe", resources="/nonexistent")
-    vr = {v.name: r for r, v in fresh().vars.items()}
-    info = fresh().variable_info
-    inputs = [vr[n] for n, i in info.items() if i.causality == "input"]
-    fixed = next(vr[n] for n, i in info.items() if i.causality == "parameter"
-                 and i.type == "Real" and i.variability == "fixed")
-    outputs = [vr[n] for n, i in info.items() if i.causality == "output" and i.type == "Real"]
-    cases = {
-        "step before init": lambda: fresh().do_step(0.0, 0.01),
-        "read before init": lambda: fresh().get_real([outputs[0]]),
-        "nan start": lambda: fresh().setup_experiment(math.nan),
-        "stop before start": lambda: fresh().setup_experiment(1.0, 0.5),
-        "enter before setup": lambda: fresh().enter_initialization_mode(),
-        "unknown reference": lambda: fresh().set_real([99999], [1.0]),
-        "held outputs": lambda: stepping(cls)._fmi2_held_outputs(),
-        "buffered inputs": lambda: stepping(cls)._fmi2_inputs(tuple(inputs)),
-        "a step": lambda: stepping(cls)._fmi2_step(0.0, 0.01, None, None),
-        "step at the wrong time": lambda: stepping(cls)._fmi2_step(5.0, 0.01, None, None),
-        "negative step": lambda: stepping(cls)._fmi2_step(0.0, -1.0, None, None),
-        "fixed parameter while stepping": lambda: stepping(cls).set_real([fixed], [1.0]),
-        "infinite input while stepping": lambda: stepping(cls).set_real(inputs[:1], [math.inf]),
-        "read outputs": lambda: stepping(cls).get_real(outputs),
-        "unknown reference while stepping": lambda: stepping(cls).get_real([99999]),
-        "bad FMU state": lambda: stepping(cls)._set_fmu_state({"phase": "x"}),
-        "state round trip": lambda: (lambda f: f._set_fmu_state(f._get_fmu_state()))(stepping(cls)),
-        "bad state bytes": lambda: cls._fmu_state_from_bytes(b"not json"),
-        "terminate twice": lambda: (lambda f: (f.terminate(), f.terminate()))(stepping(cls)),
-    }
-    results[cls.__name__] = {name: outcome(call) for name, call in cases.items()}
-print(json.dumps(results))
-"""
-
-
-def test_compiled_fmu_base_refuses_and_answers_as_the_interpreted_one(built_fmus, tmp_path):
-    """FmuBase compiled (a non-native mypyc class under the interpreted adapters):
-    Fmi2Slave still its base, the binary's fast path still offered, and every
-    answer and refusal, with its message, the interpreted one's."""
-    tree = compiled.compiled_tree(log=lambda *_: None)
-    interpreted = _child(_REFUSALS, str(ROOT), cwd=tmp_path)
-    on_tree = _child(_REFUSALS, str(tree), cwd=tmp_path)
-    assert interpreted.pop("base") == "python" and on_tree.pop("base") == "compiled"
-    assert on_tree == interpreted
-    assert on_tree["bases"][:3] == ["FmuBase", "Fmi2Slave", "ABC"]
-    for name in ("HypersonicVehicle", "CommandGenerator", "OuterLoop", "InnerLoop"):
-        assert on_tree[name]["held outputs"][0] == "ok" and on_tree[name]["held outputs"][1] != "((), ())"
-        assert on_tree[name]["step at the wrong time"][0] == "FmuError", name
-    for name in ("HypersonicVehicle", "OuterLoop", "InnerLoop"):     # the command has no input
-        assert "is not a finite number" in on_tree[name]["infinite input while stepping"][1], name
-
-
-_WITHOUT_MYPY_EXTENSIONS = r"""
-import json, sys
-sys.modules["mypy_extensions"] = None        # an interpreter without mypy
-sys.path.insert(0, sys.argv[1])
-from fmu_common.base import FmuBase
-from plant.hsv_plant_fmu import HypersonicVehicle
-fmu = HypersonicVehicle(instance_name="probe", resources="/nonexistent")
-print(json.dumps([c.__name__ for c in FmuBase.__mro__]))
-"""
-
-
-def test_interpreted_fmu_base_needs_no_mypy_extensions(tmp_path):
-    # mypyc's own marker (mypy_extensions.mypyc_attr) would make mypy a run-time
-    # dependency of every FMU: FmuBase is made non-native by its own decorator
-    assert _child(_WITHOUT_MYPY_EXTENSIONS, str(ROOT), cwd=tmp_path)[:2] == ["FmuBase", "Fmi2Slave"]

@@ -65,7 +65,6 @@ COMPILED_MODULES: tuple[str, ...] = (
     "controllers/inner_loop.py",
     "controllers/outer_loop.py",
     "controllers/command.py",
-    "fmu_common/base.py",
 )
 
 # The run-time packages copied into the tree (tooling.build.RUNTIME; not
@@ -73,11 +72,6 @@ COMPILED_MODULES: tuple[str, ...] = (
 PACKAGES: tuple[str, ...] = ("fmu_common", "plant", "controllers")
 
 OPT_LEVEL = "3"
-# mypy's own options for the compile.  pythonfmu ships no type information;
-# mypy reads its sources instead of taking its names as Any, so that mypyc
-# knows FmuBase's base class: a base mypy sees as Any is left out of a
-# compiled non-native class's bases (fmu_common/base.py would lose Fmi2Slave).
-MYPY_OPTIONS: tuple[str, ...] = ("--follow-untyped-imports",)
 # After mypyc's flags (the last flag wins): bit-identical results (module docstring).
 EXTRA_CFLAGS: tuple[str, ...] = ("-ffp-contract=off", "-fno-fast-math")
 
@@ -143,7 +137,7 @@ def fingerprint() -> str:
                                  "requirements.txt installs the pinned mypy, whose mypyc "
                                  "compiles the runtime)")
     digest = hashlib.sha256()
-    for part in (json.dumps(COMPILED_MODULES), json.dumps(MYPY_OPTIONS), version, flags_text(),
+    for part in (json.dumps(COMPILED_MODULES), version, flags_text(),
                  sys.version, EXTENSION_SUFFIX,
                  *(f"{p}={bundle.package_hash(ROOT / p)}" for p in PACKAGES)):
         digest.update(part.encode())
@@ -158,8 +152,7 @@ def group_name(digest: str) -> str:
 
 # Run in a child interpreter with the tree as its working folder: setuptools
 # and mypy keep process-wide state, and a failed compile must not take the
-# build down.  argv: JSON of modules (then mypy's options), group, C folder,
-# object folder, flags.
+# build down.  argv: JSON of modules, group, C folder, object folder, flags.
 _COMPILE = r"""
 import json, sys
 from setuptools import setup
@@ -236,8 +229,7 @@ def compiled_tree(log=print) -> Path:
         _copy_sources(tree)
         env = dict(os.environ, MYPY_CACHE_DIR=str(Path(tmp) / "mypy-cache"))
         env.pop("PYTHONPATH", None)     # mypy must see the tree's packages only
-        arguments = json.dumps([list(COMPILED_MODULES) + list(MYPY_OPTIONS), group_name(digest),
-                                str(Path(tmp) / "c"),
+        arguments = json.dumps([list(COMPILED_MODULES), group_name(digest), str(Path(tmp) / "c"),
                                 str(Path(tmp) / "obj"), list(EXTRA_CFLAGS), OPT_LEVEL])
         done = subprocess.run([sys.executable, "-c", _COMPILE, arguments], cwd=tree, env=env,
                               capture_output=True, text=True)
