@@ -53,10 +53,11 @@ from dataclasses import dataclass
 from typing import Callable, NoReturn, Optional
 
 from fmu_common import bundle
-from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Status
-from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
-from pythonfmu.variables import Boolean, Integer, Real
+# pythonfmu ships no type information (no py.typed): its names are Any to mypy.
+from pythonfmu import Fmi2Slave  # type: ignore[import-untyped]
+from pythonfmu.enums import Fmi2Status  # type: ignore[import-untyped]
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Variability  # type: ignore[import-untyped]
+from pythonfmu.variables import Boolean, Integer, Real  # type: ignore[import-untyped]
 
 # ---------------------------------------------------------------------- the state machine
 PHASE_INSTANTIATED = "instantiated"
@@ -250,14 +251,15 @@ class FmuBase(Fmi2Slave):
         if getter is not None:
             self._computed_on_read.add(name)
         var_kwargs = self._causality_kwargs(causality, variability)
-        setter = self._guarded_setter(name, causality, var_kwargs.get("variability"),
+        fmi_variability = var_kwargs.get("variability")
+        setter = self._guarded_setter(name, causality, fmi_variability,
                                       minimum, maximum, cast=float)
         self.register_variable(Real(name, description=description, setter=setter,
                                     getter=getter, **var_kwargs))
         self.variable_info[name] = VariableInfo(name, causality, "Real", unit, description,
                                                 start, minimum, maximum,
-                                                var_kwargs.get("variability").name
-                                                if var_kwargs.get("variability") else None,
+                                                fmi_variability.name
+                                                if fmi_variability else None,
                                                 dependencies, initial_dependencies)
 
     def add_boolean(self, name: str, causality: str, description: str,
@@ -295,7 +297,8 @@ class FmuBase(Fmi2Slave):
     def _causality_kwargs(causality: str, variability: str | None) -> dict:
         if causality not in _CAUSALITY:
             raise ValueError(f"unknown causality {causality!r}")
-        kwargs = {"causality": _CAUSALITY[causality]}
+        kwargs: dict[str, Fmi2Causality | Fmi2Variability | Fmi2Initial] = {
+            "causality": _CAUSALITY[causality]}
         if causality == "parameter":
             kwargs["variability"] = Fmi2Variability[variability or "fixed"]
         elif causality == "input":
@@ -317,7 +320,8 @@ class FmuBase(Fmi2Slave):
     def _guarded_setter(self, name: str, causality: str, variability, minimum, maximum,
                         cast: Callable) -> Callable:
         variability_name = variability.name if variability is not None else None
-        settable = SETTABLE_STATES.get((causality, variability_name))
+        settable = (SETTABLE_STATES.get((causality, variability_name))
+                    if variability_name is not None else None)
         tunable = causality == "parameter" and variability_name == "tunable"
         if causality == "parameter" and not tunable:
             fixed_hint = " (it is fixed once initialization ends)"
@@ -698,6 +702,7 @@ class FmuBase(Fmi2Slave):
             if getter is None:
                 self._held_output_getter()
                 getter = self._output_values
+                assert getter is not None       # _held_output_getter built it
             held = getter(self)
             if not (_isfinite(sum(held)) or all(map(_isfinite, held))):
                 self._check_outputs("fmi2DoStep")     # refuses, naming them
@@ -737,9 +742,9 @@ class FmuBase(Fmi2Slave):
                for name in ("get_real", "set_real", "get_boolean", "do_step", "_fmi2_step",
                             "_check_outputs")):
             return (), ()
-        self._held_output_getter()
+        names = self._held_output_getter()
         by_name = {v.name: vr for vr, v in self.vars.items()}
-        return (tuple(by_name[n] for n in self._checked_outputs),
+        return (tuple(by_name[n] for n in names),
                 tuple(by_name[n] for n in self._held_booleans))
 
     def _fmi2_inputs(self, vrs) -> tuple | None:
@@ -788,9 +793,12 @@ class FmuBase(Fmi2Slave):
         from (its declared dependencies, or every input) with their values.
         """
         names = self._checked_outputs
-        if names is None:
+        getter = self._output_values
+        if names is None or getter is None:
             names = self._held_output_getter()
-        values = self._output_values(self)
+            getter = self._output_values
+            assert getter is not None       # _held_output_getter built it
+        values = getter(self)
         # A finite sum means every value is finite (NaN and inf propagate);
         # only a non-finite sum (or an overflow of large finite values)
         # needs the value-by-value look.
@@ -859,7 +867,7 @@ class FmuBase(Fmi2Slave):
         if not isinstance(values, list) or len(values) != count:
             raise ValueError(f"internal state '{key}': expected a list of {count} numbers, "
                              f"got {values!r}")
-        out = []
+        out: list[float | None] = []
         for i, v in enumerate(values):
             if v is None and i in allow_none:
                 out.append(None)
