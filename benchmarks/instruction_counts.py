@@ -3,17 +3,18 @@
 
 Wall and CPU times on this shared 2-core machine move by 30 % or more from
 one run to the next when other work runs. The number of machine instructions
-a run executes does not: ``valgrind --tool=callgrind`` counts them, nearly
-the same for the same code and inputs whatever else the machine is doing:
-with ``PYTHONHASHSEED=0`` in the children, two runs of this script on the
-same code (the interpreted runtime) gave 59.8 and 60.8 M instructions per
-simulated second through the FMUs, 35.5 and 36.1 M for the direct loop
-(within 2 %; memory addresses and the garbage collector's timing still
-vary), while wall times on the loaded machine varied by 30 %. An instruction
-count is not a time (cache misses and branch mispredictions cost cycles that
-it does not see), so this complements ``benchmarks/bench_cosim.py``'s wall
-and CPU times; it does not replace them. It is what shows a change of a few
-per cent of the work on a noisy machine.
+a run executes moves much less: ``valgrind --tool=callgrind`` counts them
+whatever else the machine is doing. With ``PYTHONHASHSEED=0`` in the
+children, repeated runs of this script on the same code gave, per simulated
+second: interpreted runtime, 59.8 and 60.8 M through the FMUs, 35.5 and 36.1
+M for the direct loop (2 %); compiled runtime, 23.3-24.2 M through the FMUs
+and 8.4-12.7 M for the direct loop (memory addresses and the garbage
+collector's timing still vary, and the compiled direct loop's count is
+small, so the same absolute scatter is a larger share). Compare differences
+larger than that scatter only. An instruction count is not a time (cache
+misses and branch mispredictions cost cycles that it does not see), so this
+complements ``benchmarks/bench_cosim.py``'s wall and CPU times; it does not
+replace them.
 
 For the paper scenario shortened to ``--seconds`` (default 5 s simulated)
 and to twice that, each side runs in a child Python under callgrind: the
