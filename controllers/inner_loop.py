@@ -268,7 +268,7 @@ class InnerLoopOutput:
 def measured_state_violation(V: float, h: float, gamma: float, alpha: float, q: float) -> str | None:
     """Describe a measured state outside the model's validity (plant.model), or None."""
     x = (V, h, gamma, alpha, q, 0.0, 0.0)
-    return None if model.is_valid(x) else model.validity_violation(x)
+    return None if model.state_is_valid(x) else model.validity_violation(x)
 
 
 def inner_loop_control(t: float, V: float, h: float, gamma: float, alpha: float, q: float,

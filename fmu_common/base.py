@@ -697,15 +697,7 @@ class FmuBase(Fmi2Slave):
                 raise
             except ValueError as exc:
                 self.fail(str(exc))
-            # _check_outputs, inline: a finite sum means every value is finite
-            getter = self._output_values
-            if getter is None:
-                self._held_output_getter()
-                getter = self._output_values
-                assert getter is not None       # _held_output_getter built it
-            held = getter(self)
-            if not (_isfinite(sum(held)) or all(map(_isfinite, held))):
-                self._check_outputs("fmi2DoStep")     # refuses, naming them
+            held = self._check_outputs("fmi2DoStep")
             self.time = t + dt
             return held
         except BaseException as exc:    # see _SELF_GUARDED
@@ -793,11 +785,10 @@ class FmuBase(Fmi2Slave):
         from (its declared dependencies, or every input) with their values.
         """
         names = self._checked_outputs
-        getter = self._output_values
-        if names is None or getter is None:
+        if names is None:                   # the first check: build the getter
             names = self._held_output_getter()
-            getter = self._output_values
-            assert getter is not None       # _held_output_getter built it
+        getter = self._output_values
+        assert getter is not None           # _held_output_getter built it with names
         values = getter(self)
         # A finite sum means every value is finite (NaN and inf propagate);
         # only a non-finite sum (or an overflow of large finite values)

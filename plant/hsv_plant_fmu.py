@@ -174,10 +174,7 @@ class HypersonicVehicle(FmuBase):
             x = model.integrate(self.state, u, dt, self.max_step, self.params)
         except ValueError as exc:
             self.fail(f"in the step of {dt:.6g} s, the state leaves the model's validity: {exc}")
-        # _set_state, inline (the one per-step call of the adapter, issue 11)
-        self.state = x
-        self.V, self.h, self.gamma, self.alpha, self.q, self.beta, self.beta_dot = x
-        self.theta = x[model.ALPHA] + x[model.GAMMA]
+        self._set_state(x)
 
     def max_communication_step(self) -> float:
         return self.max_step * MAX_SUBSTEPS
