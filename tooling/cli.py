@@ -57,13 +57,25 @@ def add_build_parser(sub) -> None:
                         "docs/compiled-runtime.md), or the sources interpreted.  Without mypy "
                         "or a C compiler, or when the compile fails, the build says why in one "
                         "line and builds the pure-Python FMUs (exit code 0: they are correct)")
+    p.add_argument("--self-contained", action="store_true",
+                   help="also write fmus/self-contained/: each FMU with the CPython that runs it "
+                        "(its libpython and the standard-library modules it imports), for machines "
+                        "with no Python at all (docs/fmi-notes.md), and their system SSP")
     p.set_defaults(func=cmd_build)
 
 
 def cmd_build(args) -> int:
     from tooling.build import build_all
 
-    build_all(force=args.force, binary=args.binary, runtime=args.runtime)
+    paths = build_all(force=args.force, binary=args.binary, runtime=args.runtime)
+    if args.self_contained:
+        from tooling import self_contained
+
+        try:
+            self_contained.build_system(paths)
+        except self_contained.SelfContainedError as exc:
+            _err(f"self-contained FMUs not built: {exc}")
+            return EXIT_USAGE
     return EXIT_OK
 
 

@@ -73,7 +73,7 @@ PACKAGES: tuple[str, ...] = ("fmu_common", "plant", "controllers")
 
 OPT_LEVEL = "3"
 # After mypyc's flags (the last flag wins): bit-identical results (module docstring).
-EXTRA_CFLAGS: tuple[str, ...] = ("-ffp-contract=off", "-fno-fast-math")
+EXTRA_CFLAGS: tuple[str, ...] = ("-ffp-contract=off", "-fno-fast-math", "-g0")
 
 RUNTIME_CHOICES = ("compiled", "python")
 # The extension-module file name ending of this interpreter (".cpython-311-x86_64-linux-gnu.so").
@@ -166,6 +166,13 @@ setup(name=group, ext_modules=extensions, script_name="setup.py",
 """
 
 
+def _without_run_path(command: str) -> str:
+    """A link command without ``-Wl,-rpath,...``, ``-Wl,-R...`` and ``-L<dir>`` options."""
+    kept = [w for w in command.split()
+            if not (w.startswith(("-Wl,-rpath", "-Wl,-R", "-Wl,--enable-new-dtags")) or w.startswith("-L"))]
+    return " ".join(kept)
+
+
 def _copy_sources(dest: Path) -> None:
     for package in PACKAGES:
         for path in sorted((ROOT / package).rglob("*.py")):
@@ -229,6 +236,10 @@ def compiled_tree(log=print) -> Path:
         _copy_sources(tree)
         env = dict(os.environ, MYPY_CACHE_DIR=str(Path(tmp) / "mypy-cache"))
         env.pop("PYTHONPATH", None)     # mypy must see the tree's packages only
+        # The extensions leave this machine inside the FMUs: no run path of
+        # this interpreter (pyenv's LDSHARED carries -Wl,-rpath,<prefix>/lib)
+        # and, with -g0 above, no debug information naming the build folders.
+        env["LDSHARED"] = _without_run_path(sysconfig.get_config_var("LDSHARED") or "cc -shared")
         arguments = json.dumps([list(COMPILED_MODULES), group_name(digest), str(Path(tmp) / "c"),
                                 str(Path(tmp) / "obj"), list(EXTRA_CFLAGS), OPT_LEVEL])
         done = subprocess.run([sys.executable, "-c", _COMPILE, arguments], cwd=tree, env=env,

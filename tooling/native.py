@@ -4,13 +4,22 @@ The binary (``fmu_common/native/fmi2_python.c``, ``docs/fmi-notes.md``) is
 compiled with the machine's C compiler against the running interpreter's
 headers (``sysconfig``) and fmpy's shipped FMI 2.0 headers
 (``fmpy/c-code``), warning-free with ``-Wall -Wextra -Werror``.  It links no
-libpython: it finds Python in the process or loads the one recorded here.
+libpython: it finds any CPython 3.9+ at run time (the host's, or one it
+loads: ``docs/fmi-notes.md``).
+
+It loads on glibc 2.17 and newer: the only symbols a current glibc versions
+later than that are ``dlopen``, ``dlsym``, ``dladdr``, ``dlclose`` and
+``dlerror`` (moved into libc at 2.34), so the binary is linked against a stub
+``libdl.so.2`` (:func:`dl_stub`) that defines them at their first version,
+GLIBC_2.2.5, as every binary linked before 2.34 does (glibc keeps those
+versions).  :func:`glibc_floor` reads the result back from the binary.
 
 Each FMU gets ``binaries/linux64/<modelIdentifier>.so`` (replacing
-pythonfmu's) and ``resources/fmi2_python.txt``, the record of what the binary
-needs on a machine with no environment at all: the libpython to load, the
-standard library's home (``sys.base_prefix``), the site-packages holding
-numpy and pythonfmu, the Python version, the adapter module and class.
+pythonfmu's; no other platform's binary: pythonfmu's win64 DLL is removed),
+``resources/fmi2_python.txt`` (the adapter module and class, the GUID, the
+refusal class; no path of the build machine), the bootstrap, and pythonfmu's
+pure-Python part (``resources/pythonfmu/``, its authoring API): what runs in
+the FMU needs nothing but a CPython and the standard library.
 """
 
 from __future__ import annotations
@@ -32,9 +41,14 @@ BOOTSTRAP = ROOT / "fmu_common" / "native" / "bootstrap.py"
 BUILD_DIR = ROOT / "fmus" / ".native"
 RECORD = "fmi2_python.txt"
 BINARY_CHOICES = ("native", "pythonfmu")
-CFLAGS = ("-std=c99", "-D_GNU_SOURCE", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+CFLAGS = ("-std=c99", "-D_GNU_SOURCE", "-DNDEBUG", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Werror")
-LIBS = ("-ldl", "-lpthread")
+LIBS = ("-Wl,--no-as-needed", "-l:libdl.so.2", "-lpthread")
+# The functions glibc 2.34 moved from libdl into libc (new versions there).
+DL_FUNCTIONS = ("dlopen", "dlsym", "dladdr", "dlclose", "dlerror")
+DL_STUB_VERSION = "GLIBC_2.2.5"
+# Oldest glibc the binary needs at most (checked on every build).
+GLIBC_FLOOR = (2, 17)
 # fmi2Error means a refusal of the project's own (fmu_common.base.FmuError).
 ERROR_CLASS = "fmu_common.base:FmuError"
 
@@ -80,10 +94,46 @@ def fingerprint() -> str:
     digest = hashlib.sha256()
     digest.update(SOURCE.read_bytes())
     digest.update(BOOTSTRAP.read_bytes())
-    digest.update(" ".join(CFLAGS + LIBS).encode())
+    digest.update(" ".join(CFLAGS + LIBS + DL_FUNCTIONS).encode())
     digest.update(sys.version.encode())
     digest.update(str(Path(sysconfig.get_paths()["include"])).encode())
     return digest.hexdigest()
+
+
+def dl_stub(dest_dir: Path) -> Path:
+    """A link-time stand-in for ``libdl.so.2`` defining :data:`DL_FUNCTIONS` at
+    :data:`DL_STUB_VERSION` (never loaded: at run time the system's libdl or
+    libc answers)."""
+    folder = Path(dest_dir) / "dl-stub"
+    target = folder / "libdl.so.2"
+    if target.exists():
+        return folder
+    folder.mkdir(parents=True, exist_ok=True)
+    source, script = folder / "stub.c", folder / "stub.map"
+    source.write_text("".join(f"void {name}(void) {{}}\n" for name in DL_FUNCTIONS))
+    script.write_text(f"{DL_STUB_VERSION} {{ global: {'; '.join(DL_FUNCTIONS)}; local: *; }};\n")
+    tmp = folder / f".libdl.so.2.{os.getpid()}"
+    done = subprocess.run([compiler(), "-shared", "-fPIC", "-nostdlib", "-Wl,-soname,libdl.so.2",
+                           f"-Wl,--version-script={script}", str(source), "-o", str(tmp)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
+        raise NativeBuildError(f"building the libdl link stub failed: {first}")
+    os.replace(tmp, target)
+    return folder
+
+
+def glibc_floor(binary: Path) -> tuple[int, int]:
+    """The newest ``GLIBC_x.y`` symbol version ``binary`` needs (``objdump -T``)."""
+    import re
+
+    done = subprocess.run(["objdump", "-T", str(binary)], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise NativeBuildError(f"objdump -T {binary} failed: {done.stderr.strip()[:200]}")
+    versions = {tuple(int(x) for x in m.groups())
+                for m in re.finditer(r"GLIBC_(\d+)\.(\d+)(?:\.\d+)?", done.stdout)}
+    return max(versions) if versions else (0, 0)
 
 
 def compile_binary(dest_dir: Path = BUILD_DIR) -> Path:
@@ -92,8 +142,9 @@ def compile_binary(dest_dir: Path = BUILD_DIR) -> Path:
     Raises
     ------
     NativeBuildError
-        No compiler, no Python headers, no FMI headers, or a compiler error
-        (its first line).
+        No compiler, no Python headers, no FMI headers, a compiler error
+        (its first line), or a binary that needs a glibc newer than
+        :data:`GLIBC_FLOOR`.
     """
     cc, include, fmi = compiler(), python_include(), fmi2_include()
     dest_dir = Path(dest_dir)
@@ -101,60 +152,70 @@ def compile_binary(dest_dir: Path = BUILD_DIR) -> Path:
     if target.exists():
         return target
     dest_dir.mkdir(parents=True, exist_ok=True)
+    stub = dl_stub(dest_dir)
     tmp = dest_dir / f".{target.name}.{os.getpid()}"
-    command = [cc, *CFLAGS, f"-I{fmi}", f"-I{include}", str(SOURCE), "-o", str(tmp), *LIBS]
+    command = [cc, *CFLAGS, f"-I{fmi}", f"-I{include}", str(SOURCE), "-o", str(tmp), f"-L{stub}", *LIBS]
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
         tmp.unlink(missing_ok=True)
         first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
         raise NativeBuildError(f"compiling {SOURCE.relative_to(ROOT)} failed: {first}")
+    if shutil.which("objdump"):
+        floor = glibc_floor(tmp)
+        if floor > GLIBC_FLOOR:
+            tmp.unlink(missing_ok=True)
+            raise NativeBuildError(f"the binary needs glibc {floor[0]}.{floor[1]}, newer than the "
+                                   f"{GLIBC_FLOOR[0]}.{GLIBC_FLOOR[1]} it must load on (objdump -T)")
     os.replace(tmp, target)
     return target
 
 
-def libpython() -> Path:
-    """The shared libpython of this interpreter (what a non-Python host loads)."""
-    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
-    candidates = [Path(libdir) / soname] if libdir and soname else []
-    for path in candidates:
-        if path.is_file() and path.suffix != ".a" and ".so" in path.name:
-            return path.resolve()
-    raise NativeBuildError(
-        f"no shared libpython for this interpreter ({', '.join(map(str, candidates)) or 'INSTSONAME unset'}): "
-        "non-Python hosts need one; use a Python built with --enable-shared "
-        "(pyenv: PYTHON_CONFIGURE_OPTS=--enable-shared)")
-
-
-def site_folders() -> list[Path]:
-    """The site-packages folders holding the FMUs' run-time imports (numpy, pythonfmu)."""
-    import importlib.metadata
-
-    folders = []
-    for dist in ("numpy", "pythonfmu"):
-        try:
-            folder = Path(importlib.metadata.distribution(dist).locate_file("")).resolve()
-        except importlib.metadata.PackageNotFoundError as exc:
-            raise NativeBuildError(f"{dist} is not installed: pip install -r requirements.txt") from exc
-        if folder not in folders:
-            folders.append(folder)
-    return folders
-
-
-def record_text(module: str, class_name: str, guid: str, error_class: str | None = ERROR_CLASS) -> str:
+def record_text(module: str, class_name: str, guid: str, error_class: str | None = ERROR_CLASS,
+                python: str | None = None) -> str:
     """The text of ``resources/fmi2_python.txt`` (``key=value`` lines).
 
     ``error_class`` (``module:name``) is the exception that means fmi2Error;
     None for a slave without one (every exception is then fmi2Fatal).
+    ``python``: the libpython a self-contained FMU carries, relative to
+    ``resources/``.  No path of the build machine is recorded.
     """
-    lines = [f"libpython={libpython()}",
-             f"home={sys.base_prefix}",
-             f"python_version={sys.version_info.major}.{sys.version_info.minor}",
-             *(f"site={folder}" for folder in site_folders()),
-             f"module={module}",
+    lines = [f"module={module}",
              f"class={class_name}",
              f"guid={guid}",
-             *([f"error_class={error_class}"] if error_class else [])]
+             *([f"error_class={error_class}"] if error_class else []),
+             *([f"python={python}"] if python else [])]
     return "\n".join(lines) + "\n"
+
+
+def pythonfmu_files() -> dict[str, bytes]:
+    """pythonfmu's pure-Python part, as ``resources/`` entries: the authoring
+    API the adapters import (its tests, prebuilt binaries and C++ sources stay
+    out)."""
+    import pythonfmu
+
+    folder = Path(pythonfmu.__file__).parent
+    return {f"resources/pythonfmu/{path.relative_to(folder).as_posix()}": path.read_bytes()
+            for path in sorted(folder.rglob("*.py"))
+            if path.relative_to(folder).parts[0] not in ("tests", "resources")}
+
+
+def write_archive(path: Path, entries: dict[str, bytes]) -> None:
+    """Write a zip archive atomically (temporary name, then rename), readable
+    by every user as any build output (0666 less the umask: 0644)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name, data in entries.items():
+                zf.writestr(name, data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def install(fmu: Path, binary: Path) -> None:
@@ -185,20 +246,27 @@ def install(fmu: Path, binary: Path) -> None:
     closing = "/>" if text[end - 1] == "/" else ">"
     entries["modelDescription.xml"] = (text[:start] + f"<CoSimulation {attributes}" + closing
                                        + text[end + 1:]).encode("utf-8")
+    for name in [n for n in entries if n.startswith("binaries/")]:
+        del entries[name]  # pythonfmu's, for every platform: ours is built and tested for linux64 only
     entries[f"binaries/linux64/{identifier}.so"] = Path(binary).read_bytes()
     error_class = ERROR_CLASS if "resources/fmu_common/base.py" in entries else None
     entries[f"resources/{RECORD}"] = record_text(module, root.get("modelName"), root.get("guid"),
                                                  error_class).encode()
     entries["resources/fmi2_python_bootstrap.py"] = BOOTSTRAP.read_bytes()
-    fd, tmp = tempfile.mkstemp(suffix=".fmu", dir=fmu.parent)
-    os.close(fd)
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name, data in entries.items():
-            zf.writestr(name, data)
-    os.replace(tmp, fmu)
+    entries.update(pythonfmu_files())
+    write_archive(fmu, entries)
 
 
 def binary_kind(fmu: Path) -> str:
     """``native`` when ``fmu`` carries this project's binary, else ``pythonfmu``."""
     with zipfile.ZipFile(fmu) as zf:
         return "native" if f"resources/{RECORD}" in zf.namelist() else "pythonfmu"
+
+
+def record_guid(text: str) -> str:
+    """The ``guid=`` of a record's text (:func:`record_text`)."""
+    for line in text.splitlines():
+        key, _, value = line.partition("=")
+        if key == "guid":
+            return value
+    raise ValueError("the record names no guid")

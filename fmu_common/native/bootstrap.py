@@ -27,14 +27,19 @@ The FMU's adapter script (``resources/<slavemodule>.py``) is imported under
 its own name when that name is free or holds the same file, else under a
 name carrying the file's hash, so a rebuilt adapter is never replaced by a
 stale one.  ``sys.path`` is extended only while a module is imported (no
-growth per instance); in an interpreter the binary started itself, the
-build's site-packages (numpy, pythonfmu) are added once.
+growth per instance).  Nothing here needs a package outside the standard
+library and the FMU's resources (pythonfmu's pure-Python part included).
+
+Which runtime runs: the compiled extension modules an FMU may bundle
+(``*.cpython-3XY-<platform>.so`` beside the sources) are imported by Python's
+own finder only where their tag matches the interpreter; anywhere else the
+sources beside them run, with the same results.  :func:`runtime_line` says
+which, and why, in the FMU's log.
 """
 
 import hashlib
 import json
 import os
-import site
 import sys
 import traceback
 
@@ -54,7 +59,6 @@ if _registry is None:
     import types
     _registry = types.SimpleNamespace(
         classes={},          # (resources, script hash) -> (class, error class)
-        site_added=False,
         # instantiations in several host threads at once: one loads a
         # module while the others wait (imports release the GIL)
         lock=threading.RLock())
@@ -77,16 +81,45 @@ def _file_hash(path):
         return hashlib.sha256(f.read()).hexdigest()
 
 
-def _add_build_site_packages(record):
-    # Only in an interpreter this binary started: a Python host keeps its own
-    # environment (mixing in another installation's packages would be worse
-    # than an ImportError naming the missing module).
-    if _registry.site_added or not STARTED_BY_BINARY:
+def _add_bundled_python(resources, record):
+    # A self-contained FMU's standard library (zipped) and extension modules,
+    # for the interpreter it carries: the first FMU that started it may have
+    # been unloaded and its folder deleted since, so each FMU of the same
+    # Python version adds its own copy.
+    bundled = record.get("python", [None])[0]
+    if not bundled or not STARTED_BY_BINARY:  # a host's own interpreter keeps its sys.path
         return
-    for folder in record.get("site", []):
-        if folder not in sys.path:
-            site.addsitedir(folder)
-    _registry.site_added = True
+    lib = os.path.dirname(os.path.join(resources, bundled))
+    tag = f"{sys.version_info.major}{sys.version_info.minor}"
+    for folder in (os.path.join(lib, f"python{tag}.zip"),
+                   os.path.join(lib, f"python{sys.version_info.major}.{sys.version_info.minor}",
+                                "lib-dynload")):
+        if os.path.exists(folder) and folder not in sys.path:
+            sys.path.append(folder)
+
+
+def runtime_line(resources):
+    """One line: which runtime this FMU runs in this interpreter, and why."""
+    import importlib.machinery
+
+    version = sys.version.split()[0]
+    bundled = []
+    for package in ("plant", "controllers"):
+        folder = os.path.join(resources, package)
+        if os.path.isdir(folder):
+            bundled += [n for n in os.listdir(folder) if n.endswith(".so")]
+    module = sys.modules.get("plant.model")
+    origin = getattr(module, "__file__", "") or ""
+    if any(origin.endswith(s) for s in importlib.machinery.EXTENSION_SUFFIXES):
+        return f"runtime: compiled (mypyc extensions) in Python {version}"
+    if not bundled:
+        return f"runtime: Python sources in Python {version} (this FMU bundles no compiled runtime)"
+    if module is not None and not origin.startswith(resources):
+        return (f"runtime: Python sources in Python {version} (the host imported the project's "
+                f"modules first, from {os.path.dirname(os.path.dirname(origin))})")
+    tags = sorted({n.split(".")[-2] for n in bundled if n.count(".") >= 2})
+    return (f"runtime: Python sources in Python {version} (the bundled compiled runtime is for "
+            f"{', '.join(tags)}; this interpreter loads {importlib.machinery.EXTENSION_SUFFIXES[0]})")
 
 
 class _OnPath:
@@ -158,7 +191,7 @@ def _load_class_locked(resources):
     import importlib.util
 
     record = read_record(resources)
-    _add_build_site_packages(record)
+    _add_bundled_python(resources, record)
     module_name = record["module"][0]
     class_name = record["class"][0]
     script = os.path.join(resources, module_name + ".py")
@@ -198,6 +231,11 @@ def _load_class_locked(resources):
     return cls, error_class
 
 
+class FmuUnavailable(RuntimeMismatch):
+    """The FMU cannot run in this interpreter (a missing module, an old Python):
+    fmi2Error at fmi2Instantiate, the cause in the first line."""
+
+
 def instantiate(resources, instance_name, guid, visible, logging_on):
     """Create the FMU's slave object.
 
@@ -208,13 +246,43 @@ def instantiate(resources, instance_name, guid, visible, logging_on):
         codes are one character per value reference (``R``, ``I``, ``B``,
         ``S``), so the binary can refuse a wrong reference without calling
         Python.
+
+    Raises
+    ------
+    RuntimeMismatch
+        Another build's packages are loaded, or the GUID is not this FMU's.
+    FmuUnavailable
+        The FMU's code cannot be loaded here: one line, the cause first
+        (the traceback follows on further lines only with logging on).
     """
     check_guid(resources, guid)
-    cls, error_class = _load_class(resources)
+    try:
+        cls, error_class = _load_class(resources)
+    except RuntimeMismatch:
+        raise
+    except Exception as exc:
+        raise FmuUnavailable(_unavailable_line(exc, logging_on)) from None
     slave = cls(instance_name=instance_name, resources=resources, visible=visible)
     slave._fmi2_native = True
+    slave.log(runtime_line(resources), category="logAll")
     codes = "".join(_TYPE_CODES[type(var).__name__] for var in slave.vars.values())
     return slave, error_class, codes, tuple(slave.log_categories)
+
+
+def _unavailable_line(exc, logging_on):
+    version = sys.version.split()[0]
+    if isinstance(exc, ModuleNotFoundError):
+        line = (f"fmi2Instantiate: module '{exc.name}' not found in Python {version} "
+                f"({sys.executable or sys.prefix}); what runs in this FMU needs only the standard "
+                "library and its own resources, so a missing one means an incomplete Python "
+                "installation or FMU")
+    else:
+        line = (f"fmi2Instantiate: the FMU's code did not load in Python {version}: "
+                f"{type(exc).__name__}: {exc}")
+    line = " ".join(line.split())  # one line, whatever the exception's text holds
+    if logging_on:
+        line += "\n" + format_exception(type(exc), exc, exc.__traceback__)
+    return line
 
 
 def check_guid(resources, guid):
