@@ -57,7 +57,8 @@ def every_python() -> list[Path]:
     for pattern in ("/usr/lib/python3*", "/usr/local/lib/python3*", "/usr/lib/x86_64-linux-gnu/libpython3*",
                     "/usr/local/lib/libpython3*", "/usr/lib64/libpython3*"):
         hidden += sorted(Path("/").glob(pattern.lstrip("/")))
-    return [p for p in dict.fromkeys(hidden) if p.exists()]
+    # a link needs no mount: its target is hidden (or it dangles once the target's folder is)
+    return [p for p in dict.fromkeys(hidden) if p.exists() and not p.is_symlink()]
 
 
 def hidden_command(command: list[str], hide: list[Path], empty: Path) -> list[str]:
@@ -65,6 +66,7 @@ def hidden_command(command: list[str], hide: list[Path], empty: Path) -> list[st
     empty_dir, empty_file = Path(empty) / "dir", Path(empty) / "file"
     empty_dir.mkdir(parents=True, exist_ok=True)
     empty_file.touch()
+    hide = [p for p in hide if not any(p != q and p.is_relative_to(q) for q in hide)]  # nested: gone anyway
     mounts = " && ".join(f"mount --bind {empty_dir if p.is_dir() else empty_file} {p}" for p in hide)
     script = (mounts + " && " if mounts else "") + 'exec "$@"'
     return ["unshare", "-m", "sh", "-c", script, "sh", *command]

@@ -142,7 +142,8 @@ def test_pyconfig_layout_table_matches_the_headers_of_every_python_here(tmp_path
     includes = sorted(ph.PYENV_VERSIONS.glob("3.*/include/python3.*")) + sorted(Path("/usr/include").glob("python3.*"))
     measured = {}
     for include in includes:
-        if not (include / "Python.h").is_file() or include.name.endswith("t"):
+        version = re.fullmatch(r"python3\.(\d+)", include.name)
+        if not (include / "Python.h").is_file() or not version or int(version[1]) < 9:
             continue
         exe = tmp_path / include.parent.parent.name
         subprocess.run([native.compiler(), f"-I{include}", str(probe), "-o", str(exe)], check=True,
@@ -271,7 +272,7 @@ def test_no_python_findable_is_one_fmi2error_line_naming_the_setting(host, unzip
                       hide=ph.every_python(), empty=tmp_path)
     assert run.returncode != 0
     lines = ph.logged(run)
-    assert len(lines) == 1 and "status=3 category=logStatusError" in lines[0], run.stdout
+    assert len(lines) == 1 and "status=3 category=logStatusError" in lines[0], (run.stdout, run.stderr)
     assert "fmi2Instantiate: no Python 3.9 or newer found" in lines[0] and "HSV_FMU_PYTHON" in lines[0], lines
     assert "tried:" in lines[0]
 

@@ -4,7 +4,8 @@
 each FMU of ``fmus/`` with, under ``resources/python/``, the build's
 interpreter as the binary expects a Python home (``docs/fmi-notes.md``):
 
-* ``lib/libpython3.X.so.1.0``, stripped, its run path replaced by ``$ORIGIN``;
+* ``lib/libpython3.X.so.1.0``, stripped, its run path replaced by ``$ORIGIN``
+  and its configure-time prefix anonymous (no folder of this machine);
 * ``lib/python3X.zip``: the standard-library modules the FMU's runtime
   imports (traced by running the FMU's Python side in a child interpreter,
   closed over their own imports, plus the ``encodings`` package and what an
@@ -105,6 +106,22 @@ def replace_run_path(data: bytes) -> bytes:
             replacement = b"$ORIGIN"[:end - start]
             out[start:end] = replacement + b"\0" * (end - start - len(replacement))
     return bytes(out)
+
+
+def replace_build_prefix(data: bytes) -> bytes:
+    """``data`` with the interpreter's configure-time prefixes (compiled into
+    libpython as the fallback ``sys.prefix``, unused once the binary sets the
+    home) made anonymous: every folder but the last becomes ``/usr/local/___``
+    of the same length.  The last folder and the length stay, because the
+    linker shares a string's tail with others (``3.11.7``, the version
+    string ``Py_GetVersion`` returns, is the tail of ``<pyenv>/3.11.7``)."""
+    for prefix in {sysconfig.get_config_var("prefix"), sysconfig.get_config_var("exec_prefix")}:
+        if not prefix or prefix in ("/usr", "/usr/local") or "/" not in prefix.strip("/"):
+            continue
+        head, _, tail = prefix.rstrip("/").rpartition("/")
+        filler = ("/usr/local/" + "_" * len(head))[:len(head)]
+        data = data.replace(f"{head}/{tail}\0".encode(), f"{filler}/{tail}\0".encode())
+    return data
 
 
 def _stripped(path: Path) -> bytes:
@@ -217,7 +234,7 @@ def python_files(modules: dict[str, str | None]) -> dict[str, bytes]:
     stdlib = Path(sysconfig.get_paths()["stdlib"]).resolve()
     dynload = stdlib / "lib-dynload"
     lib = libpython()
-    entries = {f"{PREFIX}/lib/{lib.name}": replace_run_path(_stripped(lib))}
+    entries = {f"{PREFIX}/lib/{lib.name}": replace_build_prefix(replace_run_path(_stripped(lib)))}
     archive = io.BytesIO()
     skipped: dict[str, list[str]] = {}
     # Stored, not deflated: zipimport then needs no zlib (an extension module

@@ -227,19 +227,6 @@ static char *record_value(const char *record, const char *key) {
     return NULL;
 }
 
-static int bind_python(void *handle, char *why, size_t why_size) {
-#define BIND(name)                                                                  \
-    p_##name = (__typeof__(name) *)dlsym(handle, #name);                            \
-    if (!p_##name) {                                                                \
-        snprintf(why, why_size, "Python %.20s lacks the function %s", p_Py_GetVersion ? p_Py_GetVersion() : "?", #name); \
-        return 0;                                                                   \
-    }
-    p_Py_GetVersion = (__typeof__(Py_GetVersion) *)dlsym(handle, "Py_GetVersion");
-    PY_FUNCTIONS(BIND)
-#undef BIND
-    return 1;
-}
-
 /* ------------------------------------------------------------------ finding a Python (docs/fmi-notes.md) */
 /* In a Python host (the process exports Py_IsInitialized) its interpreter is
  * used, whatever its version from 3.9 on.  Otherwise a libpython is looked
@@ -473,6 +460,26 @@ static int load_libpython(const char *resources, const char *record, void **hand
     return *handle != NULL;
 }
 
+static int bind_python(void *handle, char *why, size_t why_size) {
+#define BIND(name)                                                                  \
+    p_##name = (__typeof__(name) *)dlsym(handle, #name);                            \
+    if (!p_##name) {                                                                \
+        snprintf(why, why_size, "Python %.20s lacks the function %s", p_Py_GetVersion ? p_Py_GetVersion() : "?", #name); \
+        return 0;                                                                   \
+    }
+    int major = 0, minor = 0;
+    p_Py_GetVersion = (__typeof__(Py_GetVersion) *)dlsym(handle, "Py_GetVersion");
+    if (!p_Py_GetVersion || !parse_version(p_Py_GetVersion(), &major, &minor) || major != 3 ||
+        minor < OLDEST_MINOR) {
+        snprintf(why, why_size, "the process runs Python %.20s; this FMU needs CPython 3.%d or newer",
+                 p_Py_GetVersion ? p_Py_GetVersion() : "(no Py_GetVersion)", OLDEST_MINOR);
+        return 0;
+    }
+    PY_FUNCTIONS(BIND)
+#undef BIND
+    return 1;
+}
+
 /* ------------------------------------------------------------------ starting Python */
 /* PyConfig's layout differs between minor versions: the offsets of the four
  * fields set here, per minor, for x86-64 Linux (default, non-debug builds),
@@ -666,13 +673,8 @@ static int ensure_python(const char *resources, char *why, size_t why_size) {
     if (!dlsym(RTLD_DEFAULT, "Py_IsInitialized") &&
         !load_libpython(resources, record, &handle, home, sizeof home, why, why_size))
         goto done;
-    p_Py_GetVersion = NULL;
     if (!bind_python(handle, why, why_size)) goto done;
-    if (!parse_version(p_Py_GetVersion(), &major, &minor) || major != 3 || minor < OLDEST_MINOR) {
-        snprintf(why, why_size, "the process runs Python %.20s; this FMU needs CPython 3.%d or newer",
-                 p_Py_GetVersion(), OLDEST_MINOR);
-        goto done;
-    }
+    parse_version(p_Py_GetVersion(), &major, &minor);
     if (!p_Py_IsInitialized()) {
         if (!home[0]) { /* a libpython the host loaded but did not start */
             Dl_info info;
