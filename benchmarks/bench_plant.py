@@ -50,7 +50,7 @@ def bench_model(dt: float, max_step: float, n_steps: int, runs: int) -> float:
     trim = model.trim(15060.0, 110000.0, p)
     best = float("inf")
     for _ in range(runs):
-        x = tuple(trim.state.tolist())
+        x = trim.state
         command = (trim.delta_e, trim.beta)
         start = time.perf_counter()
         for _ in range(n_steps):

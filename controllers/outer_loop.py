@@ -252,7 +252,7 @@ def evaluate(meas: Measurement, ref: Reference, integ: Integrators, gains: Outer
     and the commanded throttle.  V'': unsaturated, eq. (7) makes
     V' - V_d' = -k1V e_V - k2V int(e_V), so V'' = -k1V (V' - V_d') - k2V e_V
     (V_d'' is not an input and is taken as 0: exact for a held V_d); with
-    the throttle limited (held), V'' is the model's dV'/dx x' (``plant.model.jacobian``).
+    the throttle limited (held), V'' is the model's dV'/dx x' (``plant.model.linearization``).
 
     If |u| > 1 (a climb rate faster than V) gamma_d is +-pi/2 with zero
     derivatives and ``gamma_limit`` = sign(u): the caller logs it.
@@ -286,10 +286,10 @@ def evaluate(meas: Measurement, ref: Reference, integ: Integrators, gains: Outer
         v_ddot = -gains.k1V * (v_dot - ref.V_d_dot) - gains.k2V * e_v
     else:
         x = (V, meas.h, gamma, meas.alpha, meas.q, beta_c, 0.0)
-        a, _ = model.jacobian(x, (0.0, beta_c), p)
+        a, _ = model.linearization(x, 0.0, p)
         row = a[model.V]
-        v_ddot = float(row[model.V] * v_dot + row[model.H] * h_dot
-                       + row[model.GAMMA] * gamma_dot + row[model.ALPHA] * alpha_dot)
+        v_ddot = (row[model.V] * v_dot + row[model.H] * h_dot
+                  + row[model.GAMMA] * gamma_dot + row[model.ALPHA] * alpha_dot)
     n_dot = ref.h_d_ddot - gains.k1h * (h_dot - ref.h_d_dot) - gains.k2h * e_h
     h_ddot = v_dot * sg + V * cg * gamma_dot
     n_ddot = ref.h_d_dddot - gains.k1h * (h_ddot - ref.h_d_ddot) - gains.k2h * (h_dot - ref.h_d_dot)

@@ -129,7 +129,7 @@ class HypersonicVehicle(FmuBase):
                 ("delta_e_trim", "rad", "trim elevator deflection at V0, h0 (at initialization)",
                  trim.delta_e)):
             self.add_real(name, "calculatedParameter", unit, text, start=value)
-        self.state: tuple[float, ...] = tuple(trim.state.tolist())
+        self.state: tuple[float, ...] = trim.state
         self.params = defaults
         self._computed_key = self._applied_key = None
         self._computed_values = self._applied_values = ()

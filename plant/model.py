@@ -23,7 +23,12 @@ the dimensionally consistent ``/ m`` and ``eq1_as_printed`` keeps the printed
 form reachable.  See ``docs/plant.md``.
 
 Everything here is scalar Python arithmetic on floats (``math``), because the
-FMU calls it thousands of times per simulated second.  The hot path is
+FMU calls it thousands of times per simulated second, and because what runs
+inside an FMU imports only the standard library and what the FMU carries: the
+trim's linear solve is :func:`solve_3x3`, not ``numpy.linalg``.  numpy is
+imported only inside the array API that tests, docs and the master use
+(:func:`derivatives`, :func:`jacobian`, :func:`rk4_step`), which wraps the
+scalar functions (one definition of each equation).  The hot path is
 annotated precisely (``float``, the 7-float :data:`State` tuple, ``Final``
 constants): mypyc compiles this module for the FMUs (``tooling/compiled.py``,
 ``docs/compiled-runtime.md``) into C on unboxed doubles, with the same
@@ -36,9 +41,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
-import numpy as np
+if TYPE_CHECKING:  # the array API's annotations; numpy is imported only by it (below)
+    import numpy as np
 
 # Indices into the state vector.
 V, H, GAMMA, ALPHA, Q, BETA, BETA_DOT = range(7)
@@ -436,14 +442,113 @@ def derivatives(x, u, p: VehicleParameters) -> np.ndarray:
     -------
     ndarray, shape (7,)
         dx/dt in the units of ``x`` per second; the equations are those of
-        :func:`rates`.
+        :func:`rates`.  numpy is imported here, never on the FMUs' path.
     """
+    import numpy as np
+
     v, h, gamma, alpha, q, beta, beta_dot = (float(c) for c in x)
     return np.array(rates(v, h, gamma, alpha, q, beta, beta_dot, float(u[0]), float(u[1]), p))
 
 
+# A 7 x 7 (A) or 7 x 2 (B) matrix as rows of floats.
+Rows = tuple[tuple[float, ...], ...]
+
+
+def linearization(x: State, delta_e: float, p: VehicleParameters) -> tuple[Rows, Rows]:
+    """Analytic linearization of :func:`rates`: A = df/dx, B = df/du, as rows of floats.
+
+    The one definition of the Jacobian: :func:`jacobian` (the array API),
+    the trim's Newton step and the outer loop's V'' all use it.
+
+    Parameters
+    ----------
+    x : State
+        (V, h, gamma, alpha, q, beta, beta_dot), see :func:`rates`.
+    delta_e : float
+        Elevator [rad].
+    p : VehicleParameters
+
+    Returns
+    -------
+    A : tuple of 7 rows of 7 floats
+    B : tuple of 7 rows of 2 floats (columns delta_e, beta_c)
+
+    Notes
+    -----
+    At beta = 1 the thrust law's slope is taken from the lower branch.
+    Entries no equation fills are 0.0; row alpha is minus row gamma (so
+    -0.0 where row gamma is 0.0) plus 1 at q, eq. (4).
+    """
+    v, h, gamma, alpha, q, beta, _ = x
+    r = h + p.Re
+    rho = air_density(h, p)
+    drho = air_density_slope(h, p)
+    S, m = p.S, p.m
+    qs = 0.5 * rho * v * v * S
+    qs_v = rho * v * S            # d(qbar S)/dV
+    qs_h = 0.5 * drho * v * v * S  # d(qbar S)/dh
+    ct = thrust_coefficient(beta)
+    ct_b = CT_LOW_SLOPE if beta <= 1.0 else CT_HIGH_SLOPE
+    cl, cl_a = lift_coefficient(alpha), CL_ALPHA
+    cd, cd_a = drag_coefficient(alpha), 2.0 * CD_ALPHA2 * alpha + CD_ALPHA
+    sa, ca = math.sin(alpha), math.cos(alpha)
+    sg, cg = math.sin(gamma), math.cos(gamma)
+    mu = p.mu
+
+    A = [[0.0] * 7 for _ in range(7)]
+    B = [[0.0] * 2 for _ in range(7)]
+
+    # (1) V_dot = qs (ct ca - cd) / den - mu sg / r^2, den = m (or m v as printed)
+    fv_num = ct * ca - cd
+    den = m * v if p.eq1_as_printed else m
+    A[V][V] = (qs_v * fv_num) / den - (qs * fv_num / (m * v * v) if p.eq1_as_printed else 0.0)
+    A[V][H] = qs_h * fv_num / den + 2.0 * mu * sg / r**3
+    A[V][GAMMA] = -mu * cg / (r * r)
+    A[V][ALPHA] = qs * (-ct * sa - cd_a) / den
+    A[V][BETA] = qs * ct_b * ca / den
+
+    # (2) h_dot = v sg
+    A[H][V] = sg
+    A[H][GAMMA] = v * cg
+
+    # (3) gamma_dot = qs (cl + ct sa) / (m v) - mu cg / (v r^2) + v cg / r
+    fg_num = cl + ct * sa
+    A[GAMMA][V] = (qs_v * fg_num / (m * v) - qs * fg_num / (m * v * v)
+                   + mu * cg / (v * v * r * r) + cg / r)
+    A[GAMMA][H] = qs_h * fg_num / (m * v) + 2.0 * mu * cg / (v * r**3) - v * cg / (r * r)
+    A[GAMMA][GAMMA] = mu * sg / (v * r * r) - v * sg / r
+    A[GAMMA][ALPHA] = qs * (cl_a + ct * ca) / (m * v)
+    A[GAMMA][BETA] = qs * ct_b * sa / (m * v)
+
+    # (4) alpha_dot = q - gamma_dot
+    A[ALPHA] = [-a for a in A[GAMMA]]
+    A[ALPHA][Q] += 1.0
+
+    # (5) q_dot = qs cbar cm / Iyy
+    cm = moment_coefficient(v, alpha, q, delta_e, p)
+    damp = pitch_damping_polynomial(alpha)
+    cm_v = -p.cbar / (2.0 * v * v) * q * damp
+    cm_a = (2.0 * p.cm_alpha2 * alpha + CM_ALPHA - p.ce
+            + p.cbar / (2.0 * v) * q * (2.0 * CMQ_ALPHA2 * alpha + CMQ_ALPHA))
+    cm_q = p.cbar / (2.0 * v) * damp
+    k = p.cbar / p.Iyy
+    A[Q][V] = k * (qs_v * cm + qs * cm_v)
+    A[Q][H] = k * qs_h * cm
+    A[Q][ALPHA] = k * qs * cm_a
+    A[Q][Q] = k * qs * cm_q
+    B[Q][DELTA_E] = k * qs * p.ce
+
+    # (21)
+    wn = p.omega_n
+    A[BETA][BETA_DOT] = 1.0
+    A[BETA_DOT][BETA] = -wn * wn
+    A[BETA_DOT][BETA_DOT] = -2.0 * p.zeta * wn
+    B[BETA_DOT][BETA_C] = wn * wn
+    return tuple(tuple(row) for row in A), tuple(tuple(row) for row in B)
+
+
 def jacobian(x, u, p: VehicleParameters) -> tuple[np.ndarray, np.ndarray]:
-    """Analytic linearization of :func:`derivatives`: A = df/dx, B = df/du.
+    """:func:`linearization` as arrays: A = df/dx, B = df/du.
 
     Parameters
     ----------
@@ -457,78 +562,132 @@ def jacobian(x, u, p: VehicleParameters) -> tuple[np.ndarray, np.ndarray]:
     -------
     A : ndarray, shape (7, 7)
     B : ndarray, shape (7, 2)
-
-    Notes
-    -----
-    At beta = 1 the thrust law's slope is taken from the lower branch.
+        numpy is imported here, never on the FMUs' path.
     """
-    v, h, gamma, alpha, q, beta, _ = (float(c) for c in x)
-    delta_e = float(u[0])
-    r = h + p.Re
-    rho = float(air_density(h, p))
-    drho = float(air_density_slope(h, p))
-    S, m = p.S, p.m
-    qs = 0.5 * rho * v * v * S
-    qs_v = rho * v * S            # d(qbar S)/dV
-    qs_h = 0.5 * drho * v * v * S  # d(qbar S)/dh
-    ct = thrust_coefficient(beta)
-    ct_b = CT_LOW_SLOPE if beta <= 1.0 else CT_HIGH_SLOPE
-    cl, cl_a = lift_coefficient(alpha), CL_ALPHA
-    cd, cd_a = drag_coefficient(alpha), 2.0 * CD_ALPHA2 * alpha + CD_ALPHA
-    sa, ca = math.sin(alpha), math.cos(alpha)
-    sg, cg = math.sin(gamma), math.cos(gamma)
-    mu = p.mu
+    import numpy as np
 
-    A = np.zeros((7, 7))
-    B = np.zeros((7, 2))
+    A, B = linearization(as_state(x), float(u[0]), p)
+    return np.array(A), np.array(B)
 
-    # (1) V_dot = qs (ct ca - cd) / den - mu sg / r^2, den = m (or m v as printed)
-    fv_num = ct * ca - cd
-    den = m * v if p.eq1_as_printed else m
-    A[V, V] = (qs_v * fv_num) / den - (qs * fv_num / (m * v * v) if p.eq1_as_printed else 0.0)
-    A[V, H] = qs_h * fv_num / den + 2.0 * mu * sg / r**3
-    A[V, GAMMA] = -mu * cg / (r * r)
-    A[V, ALPHA] = qs * (-ct * sa - cd_a) / den
-    A[V, BETA] = qs * ct_b * ca / den
 
-    # (2) h_dot = v sg
-    A[H, V] = sg
-    A[H, GAMMA] = v * cg
+# ---------------------------------------------------------------------------
+# The trim's linear algebra, on floats
 
-    # (3) gamma_dot = qs (cl + ct sa) / (m v) - mu cg / (v r^2) + v cg / r
-    fg_num = cl + ct * sa
-    A[GAMMA, V] = (qs_v * fg_num / (m * v) - qs * fg_num / (m * v * v)
-                   + mu * cg / (v * v * r * r) + cg / r)
-    A[GAMMA, H] = qs_h * fg_num / (m * v) + 2.0 * mu * cg / (v * r**3) - v * cg / (r * r)
-    A[GAMMA, GAMMA] = mu * sg / (v * r * r) - v * sg / r
-    A[GAMMA, ALPHA] = qs * (cl_a + ct * ca) / (m * v)
-    A[GAMMA, BETA] = qs * ct_b * sa / (m * v)
+_TWO_POW_53: Final = 1 << 53
 
-    # (4) alpha_dot = q - gamma_dot
-    A[ALPHA] = -A[GAMMA]
-    A[ALPHA, Q] += 1.0
 
-    # (5) q_dot = qs cbar cm / Iyy
-    cm = moment_coefficient(v, alpha, q, delta_e, p)
-    damp = pitch_damping_polynomial(alpha)
-    cm_v = -p.cbar / (2.0 * v * v) * q * damp
-    cm_a = (2.0 * p.cm_alpha2 * alpha + CM_ALPHA - p.ce
-            + p.cbar / (2.0 * v) * q * (2.0 * CMQ_ALPHA2 * alpha + CMQ_ALPHA))
-    cm_q = p.cbar / (2.0 * v) * damp
-    k = p.cbar / p.Iyy
-    A[Q, V] = k * (qs_v * cm + qs * cm_v)
-    A[Q, H] = k * qs_h * cm
-    A[Q, ALPHA] = k * qs * cm_a
-    A[Q, Q] = k * qs * cm_q
-    B[Q, DELTA_E] = k * qs * p.ce
+def fma(a: float, b: float, c: float) -> float:
+    """a * b + c with a single rounding (IEEE 754 fusedMultiplyAdd, to nearest even).
 
-    # (21)
-    wn = p.omega_n
-    A[BETA, BETA_DOT] = 1.0
-    A[BETA_DOT, BETA] = -wn * wn
-    A[BETA_DOT, BETA_DOT] = -2.0 * p.zeta * wn
-    B[BETA_DOT, BETA_C] = wn * wn
-    return A, B
+    Exact integer arithmetic on the three doubles (``float.as_integer_ratio``),
+    rounded once to 53 bits, subnormal results included, +-inf beyond the
+    largest double; ``math.fma`` exists only from Python 3.13.  A non-finite
+    operand gives ``a * b + c``.
+    """
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        return a * b + c
+    na, da = a.as_integer_ratio()
+    nb, db = b.as_integer_ratio()
+    nc, dc = c.as_integer_ratio()
+    # a * b = na nb 2^ep, c = nc 2^ec (the denominators are powers of two)
+    ep = 2 - da.bit_length() - db.bit_length()
+    ec = 1 - dc.bit_length()
+    e = min(ep, ec)
+    n = ((na * nb) << (ep - e)) + (nc << (ec - e))
+    if n == 0:
+        # an exact zero: a * b is then exactly -c, and the rounded sum has
+        # the sign IEEE 754 gives it (+0.0, or -0.0 when both are -0.0)
+        return a * b + c
+    mag = -n if n < 0 else n
+    shift = mag.bit_length() - 53
+    if e + shift < -1074:           # below the normal range: a subnormal's ulp
+        shift = -1074 - e
+    if shift > 0:
+        low = mag & ((1 << shift) - 1)
+        mag >>= shift
+        half = 1 << (shift - 1)
+        if low > half or (low == half and mag & 1):
+            mag += 1
+        e += shift
+    # mag <= 2^53: float(mag) is exact and so is the scaling, unless beyond
+    # the largest double: then infinity, as IEEE 754 (and a float product) gives
+    try:
+        result = math.ldexp(float(mag), e)
+    except OverflowError:
+        result = _INF
+    return -result if n < 0 else result
+
+
+def solve_3x3(m: tuple[tuple[float, float, float], tuple[float, float, float],
+                       tuple[float, float, float]],
+              rhs: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Solve m x = rhs by LU factorization with partial pivoting, as numpy does.
+
+    The operations, in their order, of LAPACK's ``dgesv`` as the OpenBLAS of
+    numpy's wheels performs it for a 3 x 3 system with one right-hand side
+    (``getf2``: left-looking columns, the pivot the first of largest
+    magnitude, the multipliers times the pivot's reciprocal; ``getrs``:
+    forward substitution with unit L, back substitution with U, column by
+    column), including the fused multiply-adds of OpenBLAS's x86-64 FMA
+    kernels (``gemv`` for U[2][2], ``axpy`` in both substitutions).  So the
+    result is ``numpy.linalg.solve(m, rhs)`` bit for bit there
+    (``tests/test_plant_model.py``), without numpy.
+
+    Raises
+    ------
+    ValueError
+        If a pivot is zero (m is singular).
+    """
+    r0, r1, r2 = list(m[0]), list(m[1]), list(m[2])
+    rows = [r0, r1, r2]
+    # column 0: pivot, multipliers
+    p0 = 0
+    if abs(rows[1][0]) > abs(rows[p0][0]):
+        p0 = 1
+    if abs(rows[2][0]) > abs(rows[p0][0]):
+        p0 = 2
+    rows[0], rows[p0] = rows[p0], rows[0]
+    u00 = rows[0][0]
+    if u00 == 0.0:
+        raise ValueError("singular 3 x 3 system (zero pivot in column 1)")
+    inv = 1.0 / u00
+    l10 = rows[1][0] * inv
+    l20 = rows[2][0] * inv
+    # column 1: update, pivot, multiplier
+    u01 = rows[0][1]
+    a11 = rows[1][1] - l10 * u01
+    a21 = rows[2][1] - l20 * u01
+    p1 = 1
+    if abs(a21) > abs(a11):
+        p1 = 2
+        rows[1], rows[2] = rows[2], rows[1]
+        l10, l20 = l20, l10
+        a11, a21 = a21, a11
+    u11 = a11
+    if u11 == 0.0:
+        raise ValueError("singular 3 x 3 system (zero pivot in column 2)")
+    l21 = a21 * (1.0 / u11)
+    # column 2: U[0][2], U[1][2], U[2][2] (gemv: one fused multiply-add)
+    u02 = rows[0][2]
+    u12 = rows[1][2] - l10 * u02
+    u22 = rows[2][2] - fma(l21, u12, l20 * u02)
+    if u22 == 0.0:
+        raise ValueError("singular 3 x 3 system (zero pivot in column 3)")
+    # right-hand side: the row interchanges, then L y = b, U x = y (axpy: fused)
+    b = [rhs[0], rhs[1], rhs[2]]
+    b[0], b[p0] = b[p0], b[0]
+    b[1], b[p1] = b[p1], b[1]
+    b0, b1, b2 = b
+    b1 = fma(-b0, l10, b1)
+    b2 = fma(-b0, l20, b2)
+    b2 = fma(-b1, l21, b2)
+    b2 = b2 / u22
+    b0 = fma(-b2, u02, b0)
+    b1 = fma(-b2, u12, b1)
+    b1 = b1 / u11
+    b0 = fma(-b1, u01, b0)
+    b0 = b0 / u00
+    return (b0, b1, b2)
 
 
 # ---------------------------------------------------------------------------
@@ -539,14 +698,14 @@ def jacobian(x, u, p: VehicleParameters) -> tuple[np.ndarray, np.ndarray]:
 class Trim:
     """Trimmed level flight: state, elevator and throttle, and the residual norm."""
 
-    state: np.ndarray
+    state: State
     delta_e: float
     beta: float
     residual: float
 
     @property
     def alpha(self) -> float:
-        return float(self.state[ALPHA])
+        return self.state[ALPHA]
 
 
 def cruise_trim(p: VehicleParameters | None = None) -> Trim:
@@ -568,9 +727,10 @@ def trim(V_trim: float, h_trim: float, p: VehicleParameters, *, tol: float = 1e-
          max_iterations: int = 50) -> Trim:
     """Trim at (V, h, gamma = 0, q = 0): solve V_dot = gamma_dot = q_dot = 0.
 
-    Newton's method on (alpha, beta, delta_e) with the analytic Jacobian; the
-    residual is the max-norm of (V_dot [ft/s^2], gamma_dot [rad/s],
-    q_dot [rad/s^2]).
+    Newton's method on (alpha, beta, delta_e) with the analytic Jacobian
+    (:func:`linearization`) and :func:`solve_3x3`; the residual is the
+    max-norm of (V_dot [ft/s^2], gamma_dot [rad/s], q_dot [rad/s^2]),
+    eqs. (1), (3), (5).
 
     Parameters
     ----------
@@ -589,22 +749,36 @@ def trim(V_trim: float, h_trim: float, p: VehicleParameters, *, tol: float = 1e-
     Raises
     ------
     ValueError
-        If the trim does not converge, or lands outside the model's validity.
+        If the trim does not converge, meets a singular Jacobian, or lands
+        outside the model's validity.
     """
     if not (math.isfinite(V_trim) and math.isfinite(h_trim)):
         raise ValueError(f"trim point V = {V_trim!r}, h = {h_trim!r} is not finite")
+    v, h = float(V_trim), float(h_trim)
     alpha, beta, delta_e = 0.03, 0.2, 0.0
-    rows = (V, GAMMA, Q)
+    residual = math.inf
+    x: State = (v, h, 0.0, alpha, 0.0, beta, 0.0)
     for _ in range(max_iterations):
-        x = np.array([V_trim, h_trim, 0.0, alpha, 0.0, beta, 0.0])
-        u = (delta_e, beta)
-        f = derivatives(x, u, p)[list(rows)]
-        residual = float(np.max(np.abs(f)))
+        x = (v, h, 0.0, alpha, 0.0, beta, 0.0)
+        d = rates(v, h, 0.0, alpha, 0.0, beta, 0.0, delta_e, beta, p)
+        f0, f1, f2 = d[V], d[GAMMA], d[Q]
+        # the max-norm; NaN if any component is NaN
+        if f0 != f0 or f1 != f1 or f2 != f2:
+            residual = math.nan
+        else:
+            residual = max(abs(f0), abs(f1), abs(f2))
         if residual < tol:
             break
-        A, B = jacobian(x, u, p)
-        J = np.column_stack([A[list(rows), ALPHA], A[list(rows), BETA], B[list(rows), DELTA_E]])
-        step = np.linalg.solve(J, -f)
+        a, b = linearization(x, delta_e, p)
+        try:
+            step = solve_3x3(((a[V][ALPHA], a[V][BETA], b[V][DELTA_E]),
+                              (a[GAMMA][ALPHA], a[GAMMA][BETA], b[GAMMA][DELTA_E]),
+                              (a[Q][ALPHA], a[Q][BETA], b[Q][DELTA_E])),
+                             (-f0, -f1, -f2))
+        except ValueError as exc:
+            raise ValueError(f"trim at V = {V_trim} ft/s, h = {h_trim} ft: the Newton step "
+                             f"at alpha = {alpha!r}, beta = {beta!r}, delta_e = {delta_e!r} "
+                             f"meets a {exc}") from None
         alpha, beta, delta_e = alpha + step[0], beta + step[1], delta_e + step[2]
     else:
         raise ValueError(f"trim at V = {V_trim} ft/s, h = {h_trim} ft did not converge "
@@ -614,7 +788,7 @@ def trim(V_trim: float, h_trim: float, p: VehicleParameters, *, tol: float = 1e-
         raise ValueError(f"trim at V = {V_trim} ft/s, h = {h_trim} ft: {violation}")
     if beta < 0.0:
         raise ValueError(f"trim at V = {V_trim} ft/s, h = {h_trim} ft needs negative throttle beta = {beta:.4g}")
-    return Trim(state=x, delta_e=float(delta_e), beta=float(beta), residual=residual)
+    return Trim(state=x, delta_e=delta_e, beta=beta, residual=residual)
 
 
 # ---------------------------------------------------------------------------
@@ -661,7 +835,10 @@ def rk4_step_scalar(x: State, delta_e: float, beta_c: float, h: float,
 
 
 def rk4_step(x, u, h: float, p: VehicleParameters) -> np.ndarray:
-    """One classical Runge-Kutta step of size ``h`` [s] with ``u`` held (array API)."""
+    """One classical Runge-Kutta step of size ``h`` [s] with ``u`` held (array API;
+    numpy is imported here, never on the FMUs' path)."""
+    import numpy as np
+
     return np.array(rk4_step_scalar(as_state(x), float(u[0]), float(u[1]), h, p))
 
 

@@ -147,6 +147,180 @@ def test_open_loop_has_one_positive_real_pole(cm_alpha2, unstable):
     assert np.allclose(np.abs(engine), 20.0) and np.allclose(-engine.real / 20.0, 0.7)
 
 
+def test_cruise_trim_is_bit_for_bit_the_reference():
+    """The cruise trim every FMU starts from, to the last bit (as numpy's solve gave it)."""
+    t = model.cruise_trim()
+    assert [c.hex() for c in t.state] == [
+        "0x1.d6a0000000000p+13", "0x1.adb0000000000p+16", "0x0.0p+0", "0x1.ffa0abfdb8d98p-6",
+        "0x0.0p+0", "0x1.68d5f47764420p-3", "0x0.0p+0"]
+    assert (t.delta_e.hex(), t.beta.hex(), t.residual.hex()) == (
+        "-0x1.3030ee84f2f2ap-7", "0x1.68d5f47764420p-3", "0x1.bf647612f3696p-50")
+    assert all(type(c) is float for c in (*t.state, t.delta_e, t.beta, t.residual))
+
+
+# ---------------------------------------------------------------------------- the trim's solve
+
+def _exact_fma(a, b, c):
+    """a * b + c in exact rational arithmetic, rounded once; an exact zero has
+    IEEE 754's sign (that of a * b + c, a * b being then exactly -c)."""
+    from fractions import Fraction
+    exact = Fraction(a) * Fraction(b) + Fraction(c)
+    if exact == 0:
+        return a * b + c
+    try:
+        return float(exact)
+    except OverflowError:
+        return math.inf if exact > 0 else -math.inf
+
+
+def _bits(values):
+    return [float(v).hex() for v in values]
+
+
+def test_fma_rounds_once():
+    rng = np.random.default_rng(7)
+    tiny = math.ulp(0.0)
+    cases = [(1.0 + 2.0**-52, 1.0 - 2.0**-53, -1.0),      # a*b + c cancels: fused keeps the low bits
+             (0.1, 10.0, -1.0), (3.0, 1.0 / 3.0, -1.0),
+             (1.0 + 2.0**-30, 1.0 + 2.0**-30, 0.0),       # a tie of a plain product's rounding
+             (tiny, 0.5, 0.0), (tiny, 0.5, tiny), (2.0**-1000, 2.0**-70, -2.0**-1070),  # subnormal
+             (2.0**-537, 2.0**-537, 0.0), (1.5, 2.0**-1074, 0.0),
+             (-0.0, 1.0, -0.0), (0.0, -1.0, 0.0), (2.0, 3.0, -6.0), (-2.0, 3.0, 6.0),
+             (1e300, 1e10, -1e300), (-1e300, 1e10, 1.0)]                      # beyond the largest double
+    for _ in range(3000):
+        a, b, c = rng.standard_normal(3) * 10.0 ** rng.uniform(-150, 150, size=3)
+        cases.append((float(a), float(b), float(c)))
+        cases.append((float(a), float(b), float(-a * b)))        # near-cancellation
+    for a, b, c in cases:
+        got = model.fma(a, b, c)
+        want = _exact_fma(a, b, c)
+        assert got.hex() == want.hex(), (a, b, c)
+        if hasattr(math, "fma"):                                  # Python 3.13
+            assert got.hex() == math.fma(a, b, c).hex(), (a, b, c)
+    assert model.fma(-0.0, 1.0, -0.0).hex() == "-0x0.0p+0"
+    assert model.fma(0.0, -1.0, 0.0).hex() == "0x0.0p+0"
+    assert math.isnan(model.fma(math.inf, 0.0, 1.0)) and model.fma(1.0, 2.0, math.inf) == math.inf
+
+
+def _random_systems(n, seed):
+    """n well-conditioned systems with rows and columns scaled over 12 decades, then small-integer ones."""
+    rng = np.random.default_rng(seed)
+    found = 0
+    while found < n:
+        scale = 10.0 ** rng.uniform(-6, 6, size=(3, 1)) * 10.0 ** rng.uniform(-6, 6, size=(1, 3))
+        J = rng.standard_normal((3, 3)) * scale
+        if np.linalg.cond(J) < 1e12:
+            found += 1
+            yield J, rng.standard_normal(3) * 10.0 ** rng.uniform(-8, 8, size=3)
+    for _ in range(n // 10):   # small integers: exact ties in the pivot search
+        yield rng.integers(-3, 4, size=(3, 3)).astype(float), rng.integers(-5, 6, size=3).astype(float)
+
+
+def test_solve_3x3_is_numpys_solve_bit_for_bit():
+    """numpy.linalg.solve (OpenBLAS dgesv, with its FMA kernels) and the pure solve
+    agree to the last bit; a plain LU in textbook order differs in most cases."""
+    checked = 0
+    for J, b in _random_systems(4000, 11):
+        try:
+            want = np.linalg.solve(J, b)
+        except np.linalg.LinAlgError:
+            with pytest.raises(ValueError, match="singular 3 x 3 system"):
+                model.solve_3x3(tuple(map(tuple, J.tolist())), tuple(b.tolist()))
+            continue
+        got = model.solve_3x3(tuple(map(tuple, J.tolist())), tuple(b.tolist()))
+        assert _bits(got) == _bits(want), (J.tolist(), b.tolist())
+        checked += 1
+    assert checked >= 4000
+
+
+def _numpy_trim(V, h, p, tol=1e-12, max_iterations=50):
+    """The trim as it was written with numpy (np.linalg.solve); every Newton
+    system is also solved by model.solve_3x3 and compared bit for bit."""
+    rows = [model.V, model.GAMMA, model.Q]
+    alpha, beta, delta_e = 0.03, 0.2, 0.0
+    for _ in range(max_iterations):
+        x = np.array([V, h, 0.0, alpha, 0.0, beta, 0.0])
+        u = (delta_e, beta)
+        f = model.derivatives(x, u, p)[rows]
+        residual = float(np.max(np.abs(f)))
+        if residual < tol:
+            return x, float(delta_e), float(beta), residual
+        A, B = model.jacobian(x, u, p)
+        J = np.column_stack([A[rows, model.ALPHA], A[rows, model.BETA], B[rows, model.DELTA_E]])
+        step = np.linalg.solve(J, -f)
+        assert _bits(model.solve_3x3(tuple(map(tuple, J.tolist())), tuple((-f).tolist()))) \
+            == _bits(step), (V, h, p)
+        alpha, beta, delta_e = alpha + step[0], beta + step[1], delta_e + step[2]
+    raise AssertionError(f"no trim at {V}, {h}")
+
+
+def _trim_points():
+    """(V, h, VehicleParameters) of the trims the scenarios, campaigns and tests use."""
+    from dataclasses import fields
+
+    from cosim import campaign as cmp
+    from cosim.scenario import list_scenarios, load_scenario
+
+    names = {f.name for f in fields(VehicleParameters)}
+    points = [(V_CRUISE, H_CRUISE, VehicleParameters()),
+              (14000.0, 110000.0, VehicleParameters()), (13000.0, 110000.0, VehicleParameters()),
+              (15000.0, 110000.0, VehicleParameters()), (14760.0, 110000.0, VehicleParameters()),
+              (14000.0, 105000.0, VehicleParameters(atmosphere="exponential")),
+              (16500.0, 115000.0, VehicleParameters(atmosphere="exponential")),
+              (V_CRUISE, H_CRUISE, VehicleParameters(cm_alpha2=-0.035)),
+              (V_CRUISE, H_CRUISE, VehicleParameters(eq1_as_printed=True)),
+              (V_CRUISE, H_CRUISE, VehicleParameters(eq1_as_printed=True, cm_alpha2=-0.035))]
+    for path in list_scenarios():
+        s = load_scenario(path)
+        plant = dict(s.parameters.get("plant", {}))
+        V0, h0 = plant.pop("V0", V_CRUISE), plant.pop("h0", H_CRUISE)
+        if plant.pop("exponential_atmosphere", False):
+            plant["atmosphere"] = "exponential"
+        changes = {**s.vehicle, **{k: v for k, v in plant.items() if k in names}}
+        points.append((V0, h0, VehicleParameters(**changes)))
+    # the Monte Carlo campaigns' plant dispersions, drawn as cosim.campaign.plan draws them
+    nominal = VehicleParameters()
+    for path in cmp.list_campaigns():
+        c = cmp.load_campaign(path)
+        if c.kind != "monte_carlo":
+            continue
+        plant = [d for d in c.dispersions if d.target.component == "plant" and d.target.name in names]
+        for i in range(c.runs):
+            rng = np.random.default_rng(cmp.run_seed(c.seed, i))
+            values = {d.target.name: d.draw(rng, getattr(nominal, d.target.name)) for d in c.dispersions
+                      if d in plant}
+            points.append((V_CRUISE, H_CRUISE, nominal.replace(**values)))
+    return points
+
+
+def test_trim_equals_the_numpy_trim_bit_for_bit_at_every_trim_point_used():
+    points = _trim_points()
+    assert len(points) >= 200 + 10
+    for V, h, p in points:
+        x, delta_e, beta, residual = _numpy_trim(V, h, p)
+        t = model.trim(V, h, p)
+        assert _bits(t.state) == _bits(x) and _bits((t.delta_e, t.beta, t.residual)) \
+            == _bits((delta_e, beta, residual)), (V, h, p)
+
+
+def test_trim_refuses_a_singular_jacobian_by_name():
+    """A vehicle without elevator (ce = 0) cannot balance the moment: the Newton
+    system is singular, refused as a ValueError naming the point."""
+    with pytest.raises(ValueError, match=r"trim at V = 15060.0 ft/s, h = 110000.0 ft: the Newton "
+                                         r"step .* singular 3 x 3 system"):
+        model.trim(V_CRUISE, H_CRUISE, VehicleParameters(ce=0.0))
+
+
+def test_jacobian_arrays_are_the_linearization():
+    x = (15000.0, 108000.0, 0.01, 0.04, 0.002, 0.3, 0.1)
+    p = VehicleParameters(atmosphere="exponential")
+    A, B = model.jacobian(np.array(x), (-0.01, 0.5), p)
+    a, b = model.linearization(x, -0.01, p)
+    assert A.shape == (7, 7) and B.shape == (7, 2)
+    assert A.tobytes() == np.array(a).tobytes() and B.tobytes() == np.array(b).tobytes()
+    assert all(type(v) is float for row in a + b for v in row)
+
+
 # ---------------------------------------------------------------------------- equations
 
 

@@ -221,7 +221,7 @@ def paper_scenario(params, seconds=200.0, estimate=False):
     cs = command.initial_state(0.0, cp)
     og = outer_loop.OuterLoopGains()
     integ = outer_loop.Integrators()
-    x = tuple(TRIM.state.tolist())
+    x = TRIM.state
     est = inner_loop.CommandRateEstimator()
     ratio = round(DT_OUTER / DT)
     cols = {k: [] for k in ("t", "h", "h_d", "gamma", "gamma_d", "gamma_d_dot", "alpha", "e1", "s",
@@ -410,7 +410,7 @@ def jerk_table():
     rows = []
     for label, kwargs in (("neglected (shipped)", {}), ("estimated from samples", {"estimate": True}),
                           ("exact (smooth command only)", {"jerk_fn": smooth_jerk})):
-        t, s, e1, _ = inner_only(SHIPPED, tuple(TRIM.state.tolist()), 40.0, smooth, **kwargs)
+        t, s, e1, _ = inner_only(SHIPPED, TRIM.state, 40.0, smooth, **kwargs)
         late = t >= 30.0
         rows.append(["gamma_d = 0.02 sin(0.5 t), inner loop alone", label, g(np.abs(e1[late]).max()),
                      g(np.abs(s[late]).max())])
