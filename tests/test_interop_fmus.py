@@ -41,12 +41,12 @@ def test_fmu_state_round_trips_are_bit_identical(fmus, model):
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_runtime_imports_are_declared_and_scipy_free(fmus, model):
+def test_runtime_imports_are_declared_and_numpy_and_scipy_free(fmus, model):
     with zipfile.ZipFile(fmus[model]) as zf:
         assert zf.read("resources/requirements.txt").decode() == runtime_requirements()
     ok, modules = check.runtime_imports(fmus[model])
     assert ok
-    assert "numpy" in modules and "scipy" not in modules
+    assert "numpy" not in modules and "scipy" not in modules, modules   # issue 18 item 3
     assert check.import_problems(fmus[model]) == []
 
 
