@@ -230,7 +230,7 @@ class CommandRateEstimator:
         return self.rate
 
 
-@dataclass(slots=True)
+@dataclass
 class InnerLoopOutput:
     """One evaluation of the inner loop.
 

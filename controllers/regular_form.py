@@ -44,7 +44,7 @@ from plant import model
 from plant.model import CL_ALPHA, CM_ALPHA, CMQ_ALPHA, CMQ_ALPHA2, VehicleParameters
 
 
-@dataclass(slots=True)
+@dataclass
 class FastModel:
     """Constants of the nominal fast dynamics at frozen slow states (V, h).
 

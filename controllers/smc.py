@@ -126,7 +126,7 @@ def switching(gains: SlidingModeGains, s: float) -> float:
     return 0.0
 
 
-@dataclass(slots=True)
+@dataclass
 class SlidingModeControl:
     """One evaluation of (17)-(20).
 

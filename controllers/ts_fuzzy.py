@@ -183,7 +183,7 @@ def local_models(fm: FastModel, y_fd, memberships, gamma_d_dddot: float = 0.0) -
     return rules
 
 
-@dataclass(slots=True)
+@dataclass
 class BlendedModel:
     """The T-S model (14) at one instant: e_dot = A e + B u + d.
 

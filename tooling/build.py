@@ -84,10 +84,10 @@ FMU_SOURCES: tuple[FmuSource, ...] = (
 
 
 # What the FMUs import at run time beyond the standard library and what they
-# bundle (measured: interop.check.import_problems).  Each FMU carries these
-# lines of the project's requirements.txt as resources/requirements.txt, for
-# `pythonfmu deploy` on a target machine.
-RUNTIME_PACKAGES: tuple[str, ...] = ("numpy",)
+# bundle (measured: interop.check.import_problems): nothing (issue 18).  Each
+# FMU carries these lines of the project's requirements.txt as
+# resources/requirements.txt, for `pythonfmu deploy` on a target machine.
+RUNTIME_PACKAGES: tuple[str, ...] = ()
 
 
 def runtime_requirements() -> str:
@@ -101,6 +101,8 @@ def runtime_requirements() -> str:
         if not match:
             raise ValueError(f"runtime package {package!r} is not in {ROOT / 'requirements.txt'}")
         found.append(match[0])
+    if not found:
+        return "# nothing to install: this FMU needs a CPython 3.9+ and its standard library only\n"
     return "\n".join(found) + "\n"
 
 
