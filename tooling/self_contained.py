@@ -11,7 +11,7 @@ interpreter as the binary expects a Python home (``docs/fmi-notes.md``):
   closed over their own imports, plus the ``encodings`` package and what an
   error's traceback needs), as bytecode of this interpreter;
 * ``lib/python3.X/lib-dynload/``: the extension modules among them, only
-  those that need nothing but glibc's own libraries;
+  those that need nothing but glibc's own libraries and zlib;
 
 and ``python=python/lib/libpython3.X.so.1.0`` in ``resources/fmi2_python.txt``.
 On a machine with no Python the binary loads that library; in a host that
@@ -48,9 +48,11 @@ ERROR_PATH_MODULES = ("traceback", "linecache", "tokenize", "token", "encodings"
 # hashlib's own implementations, which it imports when OpenSSL's _hashlib is
 # left out (it links libcrypto): the names of 3.9-3.13 (3.12 merged _sha2).
 HASH_FALLBACKS = ("_md5", "_sha1", "_sha256", "_sha512", "_sha2", "_sha3", "_blake2")
-# The libraries a bundled extension module may need: glibc's own.
+# The libraries a bundled extension module may need: glibc's own, and zlib,
+# which every Linux base system has (Debian's zlib1g is of required priority)
+# and binascii links (base64, zipfile and the FMU state's bytes need it).
 SYSTEM_LIBRARIES = frozenset({"libc.so.6", "libm.so.6", "libpthread.so.0", "libdl.so.2", "librt.so.1",
-                              "libutil.so.1", "ld-linux-x86-64.so.2"})
+                              "libutil.so.1", "ld-linux-x86-64.so.2", "libz.so.1"})
 # What the FMU itself carries (not the standard library's).
 OWN_PACKAGES = ("fmu_common", "plant", "controllers", "pythonfmu")
 
