@@ -81,26 +81,17 @@ print(json.dumps({"complete": result.complete, "error": str(result.error), "file
 """
 
 
-@pytest.mark.parametrize("name, stop, first", [("paper_square_wave", 10.0, ""),
-                                               ("literature_cm_sign", 5.0, ""),
-                                               ("paper_square_wave", 5.0, "plant")])
+@pytest.mark.parametrize("name, stop", [("paper_square_wave", 10.0),
+                                        ("literature_cm_sign", 5.0)])
 def test_master_on_compiled_fmus_equals_the_interpreted_direct_loop(built_fmus, tmp_path, name,
-                                                                     stop, first):
+                                                                     stop):
     """The FMUs supply their own runtime in a fresh process: the compiled modules from
-    their extraction folders; the run equals the interpreted direct loop bit for bit.
-
-    ``first``: a host that imported ``plant`` (not ``controllers``) from the source
-    tree: the FMUs import ``controllers`` compiled, whose shared library imports
-    ``plant.model`` natively and replaces the interpreted one in ``sys.modules``
-    (mypyc's import of a module of its own group); the same bits either way."""
+    their extraction folders; the run equals the interpreted direct loop bit for bit."""
     modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
     out = tmp_path / "master.npy"
-    child = _child(_MASTER, str(ROOT), name, str(stop), str(out), first, *modules, cwd=tmp_path)
+    child = _child(_MASTER, str(ROOT), name, str(stop), str(out), "", *modules, cwd=tmp_path)
     assert child["complete"], child["error"]
-    if first:
-        assert child["preloaded"] == ["plant", "plant.model"]
-    else:
-        assert child["preloaded"] == []    # nothing of the runtime came from the source tree
+    assert child["preloaded"] == []    # nothing of the runtime came from the source tree
     for module, file in child["files"].items():
         assert file.endswith(SUFFIX), (module, file)
         assert "/resources/" in file and str(ROOT) not in file, (module, file)
@@ -112,6 +103,69 @@ def test_master_on_compiled_fmus_equals_the_interpreted_direct_loop(built_fmus, 
     assert len(fmi) == len(direct)
     for column in ("time",) + COLUMNS:
         np.testing.assert_array_equal(fmi[column], direct[column], err_msg=column)
+
+
+def _runtime_modules() -> list[str]:
+    """Every module of the run-time packages in the source tree, by dotted name."""
+    names = []
+    for package in build.RUNTIME:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            names.append(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return names
+
+
+@pytest.fixture(scope="module")
+def direct_paper_2s():
+    return run_direct(dataclasses.replace(load_scenario("paper_square_wave"), stop_time=2.0))[0]
+
+
+@pytest.mark.parametrize("first", _runtime_modules())
+def test_fmus_run_whatever_runtime_module_the_host_imported_first(built_fmus, tmp_path, first,
+                                                                  direct_paper_2s):
+    """A host that imported a module of the run-time packages from the source tree
+    before loading the FMUs (``build.py docs`` imports ``plant.hsv_plant_fmu``):
+    compiled and interpreted classes never mix (mypyc code refuses the other's
+    objects: fmi2Fatal "VehicleParameters object expected").  The FMUs run their
+    compiled modules while nothing of ``plant`` and ``controllers`` is loaded,
+    else every module interpreted; the same bits as the direct loop either way."""
+    modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
+    out = tmp_path / "master.npy"
+    child = _child(_MASTER, str(ROOT), "paper_square_wave", "2.0", str(out), first, *modules,
+                   cwd=tmp_path)
+    assert child["complete"], child["error"]
+    assert first in child["preloaded"]
+    can_compile = all(m.startswith("fmu_common") for m in child["preloaded"])
+    for module, file in child["files"].items():
+        assert file.endswith(SUFFIX if can_compile else ".py"), (first, module, file)
+    fmi = np.load(out)
+    assert len(fmi) == len(direct_paper_2s)
+    for column in ("time",) + COLUMNS:
+        np.testing.assert_array_equal(fmi[column], direct_paper_2s[column], err_msg=column)
+
+
+_MIXED = r"""
+import dataclasses, json, sys
+sys.path.insert(0, sys.argv[2])            # plant from the compiled tree ...
+import plant
+sys.path[0] = sys.argv[1]                  # ... controllers from the source tree
+import controllers
+from cosim.runner import prepare, run
+from cosim.scenario import load_scenario
+result = run(prepare(dataclasses.replace(load_scenario("paper_square_wave"), stop_time=1.0)))
+print(json.dumps({"complete": result.complete, "error": str(result.error),
+                  "files": [sys.modules[m].__file__ for m in ("plant.model", "controllers.smc")]}))
+"""
+
+
+def test_a_host_holding_compiled_and_interpreted_runtime_modules_is_refused(built_fmus, tmp_path):
+    tree = compiled.compiled_tree(log=lambda *_: None)
+    child = _child(_MIXED, str(ROOT), str(tree), cwd=tmp_path)
+    assert child["files"][0].endswith(SUFFIX) and child["files"][1].endswith(".py"), child
+    assert not child["complete"]
+    assert ("module 'plant.model' is loaded compiled and 'controllers.command' interpreted in "
+            "this process") in child["error"], child["error"]
+    assert "Traceback" not in child["error"]
 
 
 _REBUILD_THEN_RUN = r"""

@@ -113,12 +113,107 @@ class RuntimeMismatch(Exception):
     """A bundled package is loaded in this process from another build."""
 
 
+def _bundled_extensions(resources, packages):
+    """The extension modules of this FMU that this interpreter would load: the
+    dotted names under ``resources/<package>`` and the top-level ones (mypyc's
+    shared library)."""
+    import importlib.machinery
+
+    suffixes = importlib.machinery.EXTENSION_SUFFIXES   # longest first: the first match names it
+
+    def names(folder):
+        for entry in os.listdir(folder):
+            for suffix in suffixes:
+                if entry.endswith(suffix):
+                    if entry[:-len(suffix)].isidentifier():   # not another interpreter's build
+                        yield entry[:-len(suffix)]
+                    break
+
+    modules = set()
+    for package in packages:
+        for folder, dirs, _ in os.walk(os.path.join(resources, package)):
+            dirs[:] = [d for d in dirs if d != "__pycache__"]
+            prefix = os.path.relpath(folder, resources).replace(os.sep, ".")
+            modules.update(f"{prefix}.{name}" for name in names(folder))
+    return modules, set(names(resources))
+
+
+def _is_extension(module):
+    import importlib.machinery
+
+    return str(getattr(module, "__file__", None) or "").endswith(
+        tuple(importlib.machinery.EXTENSION_SUFFIXES))
+
+
+def _interpreted_here(name, fresh):
+    """Whether module ``name`` is loaded, or would be imported, interpreted in this
+    process (before this FMU's folder joins its package)."""
+    import importlib.machinery
+
+    if name in sys.modules:
+        return not _is_extension(sys.modules[name])
+    parent = sys.modules.get(name.rpartition(".")[0])
+    if name.partition(".")[0] in fresh or parent is None:
+        return False
+    spec = importlib.machinery.PathFinder.find_spec(
+        name, [p for p in getattr(parent, "__path__", []) if os.path.isdir(p)])
+    return spec is not None and not isinstance(spec.loader, importlib.machinery.ExtensionFileLoader)
+
+
+def _runtime_mode(resources, manifest, fresh):
+    """``"compiled"`` or ``"python"``: how this FMU's runtime is loaded, so that no
+    process ever mixes compiled and interpreted classes of one module.
+
+    mypyc's code checks the exact class of its arguments, and a module of its
+    group replaces an interpreted one in ``sys.modules`` when it is imported:
+    interpreted modules loaded before (the host's ``plant.hsv_plant_fmu``)
+    would hand their classes to compiled code.  So: compiled when nothing of
+    the runtime is loaded yet, or it is loaded compiled; interpreted as soon as
+    one of this FMU's compiled modules is loaded (or would be found)
+    interpreted; a process holding both is refused.
+    """
+    compiled, shared = _bundled_extensions(resources, manifest)
+    native = sorted(n for n in sys.modules if n.partition(".")[0] in manifest
+                    and _is_extension(sys.modules[n]))
+    interpreted = sorted(n for n in compiled if _interpreted_here(n, fresh))
+    if native and interpreted:
+        raise RuntimeMismatch(
+            f"module '{native[0]}' is loaded compiled and '{interpreted[0]}' interpreted in this "
+            "process: compiled and interpreted classes of the runtime cannot be mixed; load the "
+            "FMUs before importing the runtime's modules from another place")
+    if interpreted:
+        return "python"
+    if native and fresh and not shared & set(sys.modules):
+        raise RuntimeMismatch(
+            f"module '{native[0]}' is loaded from another compiled runtime than the one bundled "
+            f"in this FMU ({resources}), and packages {', '.join(fresh)} are not loaded yet: "
+            "they cannot be joined to it; rebuild the FMUs together (python build.py build)")
+    return "compiled" if native or compiled else "python"
+
+
+def _sources_only(resources, packages):
+    """Make every folder of this FMU's packages import its ``.py`` files, never the
+    extension modules beside them (a finder per folder in ``sys.path_importer_cache``,
+    which the import system consults before creating its own)."""
+    import importlib.machinery as m
+
+    for package in packages:
+        for folder, dirs, _ in os.walk(os.path.join(resources, package)):
+            dirs[:] = [d for d in dirs if d != "__pycache__"]
+            sys.path_importer_cache[folder] = m.FileFinder(
+                folder, (m.SourceFileLoader, m.SOURCE_SUFFIXES),
+                (m.SourcelessFileLoader, m.BYTECODE_SUFFIXES))
+
+
 def _attach_runtime(resources, manifest):
     import importlib
 
     # Packages not loaded yet come from this FMU's copy (importing one may
-    # import the others: all of them are on the path while it runs).
+    # import the others: all of them are on the path while it runs),
+    # compiled or interpreted as _runtime_mode decides for the whole process.
     fresh = [package for package in manifest if package not in sys.modules]
+    if _runtime_mode(resources, manifest, fresh) == "python":
+        _sources_only(resources, manifest)
     with _OnPath(resources):
         for package in fresh:
             importlib.import_module(package)
