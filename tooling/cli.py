@@ -290,7 +290,9 @@ def add_docs_parser(sub) -> None:
                                    "tables in README.md from the built modelDescriptions and "
                                    "the generated tables of docs/plant.md, run "
                                    "the paper scenario and write its criteria into README.md "
-                                   "and its figures into docs/figures/.")
+                                   "and its figures into docs/figures/.  Everything is computed "
+                                   "before anything is written: a run that stops writes "
+                                   "nothing (exit 1).")
     p.add_argument("--check", action="store_true",
                    help="only report whether the generated tables are up to date "
                         "(exit 1 if not); runs nothing")
@@ -300,7 +302,8 @@ def add_docs_parser(sub) -> None:
 def cmd_docs(args) -> int:
     from tooling import doc_tables
     from tooling.build import build_all
-    from tooling.docs import FIGURE_DIR, update_readme, write_paper_figures
+    from tooling.docs import (FIGURE_DIR, README, DocsError, paper_figures, readme_text,
+                              replace_files, update_readme)
 
     build_all(log=lambda m: print(m, file=sys.stderr))
     plant_doc = doc_tables.DOC.read_text(encoding="utf-8")
@@ -311,12 +314,25 @@ def cmd_docs(args) -> int:
         print(f"{doc_tables.DOC.name} tables are "
               + ("out of date" if plant_new != plant_doc else "up to date"))
         return EXIT_FAILED if changed or plant_new != plant_doc else EXIT_OK
+    # Everything is computed before anything is written (a run that stops writes nothing).
+    try:
+        metrics, figures = paper_figures()
+    except DocsError as exc:
+        _err(f"docs: {exc}; nothing written")
+        return EXIT_FAILED
+    readme_old, readme_new = readme_text(paper_metrics=metrics)
+    contents = {path: data for path, data in figures.items()
+                if not path.exists() or path.read_bytes() != data}
     if plant_new != plant_doc:
-        doc_tables.DOC.write_text(plant_new, encoding="utf-8")
-    metrics = write_paper_figures()
-    changed = update_readme(paper_metrics=metrics)
-    print(f"paper scenario figures written to {_shown(FIGURE_DIR)}/")
-    print("README.md " + ("rewritten" if changed else "already up to date"))
+        contents[doc_tables.DOC] = plant_new.encode("utf-8")
+    if readme_new != readme_old:
+        contents[README] = readme_new.encode("utf-8")
+    replace_files(contents)
+    print(f"paper scenario figures: {len([p for p in contents if p in figures])} of "
+          f"{len(figures)} rewritten in {_shown(FIGURE_DIR)}/")
+    print(f"{doc_tables.DOC.name} " + ("rewritten" if doc_tables.DOC in contents
+                                        else "already up to date"))
+    print("README.md " + ("rewritten" if README in contents else "already up to date"))
     return EXIT_OK if metrics["passed"] else EXIT_FAILED
 
 

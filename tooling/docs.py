@@ -4,7 +4,9 @@
 ``<!-- fmu-interfaces:begin ... -->`` and ``<!-- fmu-interfaces:end -->``,
 and the paper scenario's results block), and writes the paper scenario's
 figures into ``docs/figures/``; a test checks that the README's tables match
-the built FMUs.
+the built FMUs.  Everything is computed in memory first and then each file
+replaced by a rename (:func:`replace_files`): a run that stops, or any
+error before, writes nothing.
 """
 
 from __future__ import annotations
@@ -116,7 +118,8 @@ def paper_results_markdown(metrics: dict) -> str:
         bound = " and ".join(b for b in (
             f">= {c['at_least']:g}" if c["at_least"] is not None else "",
             f"<= {c['at_most']:g}" if c["at_most"] is not None else "") if b)
-        lines.append(f"| {c['name']} (`{c['signal']}`) | {c['value']:.4g} {c['unit']} | "
+        value = "n/a" if c["value"] is None else f"{c['value']:.4g} {c['unit']}"
+        lines.append(f"| {c['name']} (`{c['signal']}`) | {value} | "
                      f"{bound} {c['unit']} | "
                      f"{'pass' if c['passed'] else 'FAIL'} |")
     s = metrics["summary"]
@@ -128,9 +131,24 @@ def paper_results_markdown(metrics: dict) -> str:
     return "\n".join(lines)
 
 
-def write_paper_figures(fmu_dir: Path = ROOT / "fmus") -> dict:
-    """Run the paper scenario, copy its figures into docs/figures/; return its metrics."""
-    import shutil
+class DocsError(RuntimeError):
+    """The docs cannot be written (one line saying why); nothing was written."""
+
+
+def paper_figures(fmu_dir: Path = ROOT / "fmus") -> tuple[dict, dict[Path, bytes]]:
+    """Run the paper scenario and return its metrics and its figures, in memory.
+
+    Returns
+    -------
+    tuple
+        ``(metrics, {docs/figures/paper_square_wave_<figure>.png: PNG bytes})``.
+
+    Raises
+    ------
+    DocsError
+        The run stopped before its stop time (an FMU error): its figures
+        would be partial, so none is returned.
+    """
     import tempfile
 
     from cosim import results
@@ -140,27 +158,59 @@ def write_paper_figures(fmu_dir: Path = ROOT / "fmus") -> dict:
 
     scenario = load_scenario(PAPER)
     result = run(prepare(scenario, fmu_dir))
+    if not result.complete:
+        first = (str(result.error).strip().splitlines() or [""])[0]
+        raise DocsError(f"the {PAPER} run stopped at t = "
+                        f"{scenario.start_time + result.simulated_time:.6g} s: {first}")
     verdicts = results.evaluate(scenario, result)
     with tempfile.TemporaryDirectory() as tmp:
         folder = results.write(scenario, result, verdicts, Path(tmp))
-        FIGURE_DIR.mkdir(parents=True, exist_ok=True)
-        for name in FIGURES:
-            shutil.copyfile(folder / name, FIGURE_DIR / f"{PAPER}_{name}")
-    return results.metrics(scenario, result, verdicts)
+        figures = {FIGURE_DIR / f"{PAPER}_{name}": (folder / name).read_bytes()
+                   for name in FIGURES}
+    return results.metrics(scenario, result, verdicts), figures
 
 
-def update_readme(readme: Path = README, fmu_dir: Path = ROOT / "fmus", write: bool = True,
-                  paper_metrics: dict | None = None) -> bool:
-    """Rewrite the generated blocks of ``readme``; return whether it changed.
-
-    The FMU interface tables always; the paper scenario's results block when
-    ``paper_metrics`` is given.
-    """
+def readme_text(readme: Path = README, fmu_dir: Path = ROOT / "fmus",
+                paper_metrics: dict | None = None) -> tuple[str, str]:
+    """``(current, regenerated)`` text of ``readme``: the FMU interface tables
+    always, the paper scenario's results block when ``paper_metrics`` is given."""
     text = readme.read_text(encoding="utf-8")
     new = replace_block(text, "fmu-interfaces", interfaces_markdown(fmu_dir), str(readme))
     if paper_metrics is not None:
         new = replace_block(new, "paper-results", paper_results_markdown(paper_metrics),
                             str(readme))
+    return text, new
+
+
+def update_readme(readme: Path = README, fmu_dir: Path = ROOT / "fmus", write: bool = True,
+                  paper_metrics: dict | None = None) -> bool:
+    """Rewrite the generated blocks of ``readme`` (:func:`readme_text`); return whether it changed."""
+    text, new = readme_text(readme, fmu_dir, paper_metrics)
     if new != text and write:
-        readme.write_text(new, encoding="utf-8")
+        replace_files({readme: new.encode("utf-8")})
     return new != text
+
+
+def replace_files(contents: dict[Path, bytes]) -> None:
+    """Write every file of ``contents``: each to a temporary name beside it, then all
+    renamed over the targets (a failure while writing leaves every target as it was)."""
+    import os
+    import tempfile
+
+    umask = os.umask(0)
+    os.umask(umask)
+    staged = []
+    try:
+        for path, data in contents.items():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            staged.append((tmp, path))
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.chmod(tmp, path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~umask)
+        for tmp, path in staged:
+            os.replace(tmp, path)
+    finally:
+        for tmp, _ in staged:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
