@@ -158,6 +158,8 @@ def test_build_hash_covers_the_c_source_and_the_binary_choice(tmp_path, monkeypa
 
 
 def test_missing_compiler_and_headers_are_one_line(monkeypatch, tmp_path):
+    from tooling import build
+
     monkeypatch.setenv("CC", "no-such-cc")
     with pytest.raises(native.NativeBuildError, match=r"^no C compiler: 'no-such-cc' is not on the PATH"):
         native.compile_binary(tmp_path)
@@ -174,8 +176,8 @@ def test_missing_compiler_and_headers_are_one_line(monkeypatch, tmp_path):
                             text=True, env={**os.environ, "CC": "no-such-cc"})
     assert done.returncode == 0, done.stderr
     assert forced.returncode == 2 and forced.stderr.strip().splitlines() == [
-        "build: no C compiler: 'no-such-cc' is not on the PATH (install gcc, or set CC); or build "
-        "with pythonfmu's binary: python build.py build --binary pythonfmu"]
+        "build: no C compiler: 'no-such-cc' is not on the PATH (install gcc, or set CC); "
+        + build.NO_COMPILER]
 
 
 # ---------------------------------------------------------------- statuses through fmpy

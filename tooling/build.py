@@ -8,9 +8,10 @@ pythonfmu 0.7.0's prebuilt one (for comparison).
 The runtime (``runtime="compiled"``, the default) bundles, beside the
 sources in each FMU's ``resources/``, the extension modules that mypyc
 compiled from them (:mod:`tooling.compiled`, ``docs/compiled-runtime.md``):
-the same mathematics, bit for bit, faster.  Without mypy or a C compiler, or
-when the compile fails, the build says why in one line and builds the
-pure-Python FMUs (``runtime="python"``), which compute the same results.
+the same mathematics, bit for bit, faster.  Without mypy, or when the
+compile fails, the build says why in one line and builds the pure-Python
+FMUs (``runtime="python"``), which compute the same results.  The binary is
+C too: without a C compiler no FMU with it can be built (:data:`NO_COMPILER`).
 
 Idempotent: an FMU is rebuilt only when a source it bundles, the C source,
 the binary choice or the runtime (compiled or not, and then mypy's version
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import sys
 import zipfile
@@ -279,19 +281,23 @@ def build_all(force: bool = False, log=print, binary: str = "native",
     ``"python"``; both are part of the build hash, so switching rebuilds.
     The compiled tree is made (or taken from its cache) only when an FMU is
     built: up-to-date FMUs need neither mypyc nor a compiler.  A compiled
-    runtime that cannot be built here (no mypy, no compiler, a compile
-    error) gives the pure-Python FMUs and one line to ``warn`` (default:
-    stderr, also when ``log`` is silenced): they compute the same results,
-    so every command that builds on the way (``run``, ``check``) still
-    works; ``tests/test_compiled_runtime.py`` fails instead.
+    runtime that cannot be built here (no mypy, a compile error; no compiler
+    with ``binary="pythonfmu"``) gives the pure-Python FMUs and one line to
+    ``warn`` (default: stderr, also when ``log`` is silenced): they compute
+    the same results, so every command that builds on the way (``run``,
+    ``check``) still works; ``tests/test_compiled_runtime.py`` fails instead.
+    The project's binary is C: without a compiler, an FMU that needs
+    building is refused before anything is built or announced.
 
     Raises
     ------
+    BuildError
+        No C compiler and an FMU to build with the project's binary
+        (:func:`require_c_compiler`), or an extension module inside the
+        source tree's packages (:func:`check_source_tree`).
     tooling.native.NativeBuildError
         The project's binary cannot be compiled here (one line naming what
-        is missing: compiler, Python headers, shared libpython).
-    BuildError
-        An extension module inside the source tree's packages (:func:`check_source_tree`).
+        is missing: Python headers, shared libpython, a compile error).
     """
     from tooling import compiled
 
@@ -299,20 +305,27 @@ def build_all(force: bool = False, log=print, binary: str = "native",
     if runtime not in compiled.RUNTIME_CHOICES:
         raise ValueError(f"runtime {runtime!r}: expected one of "
                          f"{', '.join(compiled.RUNTIME_CHOICES)}")
+    no_mypy = None
     if runtime == "compiled":
         try:
             compiled.fingerprint()             # mypy installed? (the hash needs its version)
         except compiled.CompileUnavailable as exc:
-            _unavailable(warn, exc)
-            runtime = "python"
-    tree = None
+            no_mypy, runtime = exc, "python"
     hashes = _load_hashes()
+    digests = {s.name: build_hash(s, binary, runtime) for s in available_sources()}
+    stale = {s.name for s in available_sources()
+             if force or not s.fmu_path.exists() or hashes.get(s.name) != digests[s.name]}
+    if stale and binary == "native":
+        require_c_compiler()                   # before any line promising FMUs
+    if no_mypy is not None:
+        _unavailable(warn, no_mypy)
+    tree = None
     paths = []
     modules_before, path_before = set(sys.modules), list(sys.path)
     try:
         for source in available_sources():
-            digest = build_hash(source, binary, runtime)
-            if not force and source.fmu_path.exists() and hashes.get(source.name) == digest:
+            digest = digests[source.name]
+            if source.name not in stale:
                 log(f"{source.name}: up to date ({_shown(source.fmu_path)}, {runtime} runtime)")
             else:
                 if runtime == "compiled" and tree is None:
@@ -327,6 +340,31 @@ def build_all(force: bool = False, log=print, binary: str = "native",
         _forget_build_imports(modules_before, path_before)
     write_system_ssp(log=log)
     return paths
+
+
+# What a machine without a C compiler gets (README.md, "Build"); the one line
+# of every verb that would have to build an FMU there.
+NO_COMPILER = ("the FMUs' FMI binary is C and is compiled by the build, so no FMU can be built "
+               "here; FMUs in fmus/ that are up to date need no compiler (run uses them), and "
+               "list, plot and figures use no FMU")
+
+
+def require_c_compiler() -> None:
+    """Refuse to build the project's binary without a C compiler, in one line.
+
+    Raises
+    ------
+    BuildError
+        ``$CC`` (else ``cc``) is not on the PATH.
+    """
+    from tooling import native
+
+    try:
+        native.compiler()
+    except native.NativeBuildError:
+        name = (os.environ.get("CC") or "cc").split()[0]
+        raise BuildError(f"no C compiler: '{name}' is not on the PATH (install gcc, or set CC); "
+                         f"{NO_COMPILER}") from None
 
 
 def _forget_build_imports(modules_before: set, path_before: list) -> None:

@@ -54,9 +54,11 @@ def add_build_parser(sub) -> None:
     p.add_argument("--runtime", choices=("compiled", "python"), default="compiled",
                    help="the FMUs' mathematics: compiled with mypyc from the same Python sources "
                         "and bundled beside them (default; bit-identical results, faster; "
-                        "docs/compiled-runtime.md), or the sources interpreted.  Without mypy "
-                        "or a C compiler, or when the compile fails, the build says why in one "
-                        "line and builds the pure-Python FMUs (exit code 0: they are correct)")
+                        "docs/compiled-runtime.md), or the sources interpreted.  Without mypy, "
+                        "or when the compile fails, the build says why in one line and builds "
+                        "the pure-Python FMUs (exit code 0: they are correct).  Without a C "
+                        "compiler the FMUs' binary (C, --binary native) cannot be built, so "
+                        "nothing is: one line, exit code 2; up-to-date FMUs need no compiler")
     p.set_defaults(func=cmd_build)
 
 
