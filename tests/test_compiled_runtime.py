@@ -144,6 +144,41 @@ def test_fmus_run_whatever_runtime_module_the_host_imported_first(built_fmus, tm
         np.testing.assert_array_equal(fmi[column], direct_paper_2s[column], err_msg=column)
 
 
+_FMPY = r"""
+import importlib, json, sys
+sys.path.insert(0, sys.argv[1])
+for module in filter(None, sys.argv[3].split(",")):
+    importlib.import_module(module)
+import numpy as np
+from fmpy import simulate_fmu
+result = simulate_fmu(sys.argv[2], stop_time=2.0, output_interval=0.1,
+                      start_values={"delta_e": 0.0, "beta_c": 0.3})
+np.save(sys.argv[4], result)
+print(json.dumps({"file": sys.modules["plant.model"].__file__}))
+"""
+
+
+def test_one_fmu_through_fmpy_gives_the_same_bits_whatever_the_host_imported(built_fmus,
+                                                                             tmp_path):
+    """fmpy's simulate_fmu on the plant alone, off its trim (elevator 0, throttle 0.3):
+    compiled in a host that imported nothing, interpreted after an adapter's sources."""
+    runs = {}
+    for first in ("", "fmu_common", "plant.hsv_plant_fmu", "controllers.hsv_inner_loop_fmu"):
+        out = tmp_path / f"fmpy-{first or 'none'}.npy"
+        child = _child(_FMPY, str(ROOT), str(built_fmus["HypersonicVehicle"]), first, str(out),
+                       cwd=tmp_path)
+        compiled_expected = first in ("", "fmu_common")
+        assert child["file"].endswith(SUFFIX if compiled_expected else ".py"), (first, child)
+        runs[first] = np.load(out)
+    reference = runs.pop("")
+    assert reference["h"][-1] != reference["h"][0]       # the plant moved
+    for first, data in runs.items():
+        assert data.dtype == reference.dtype
+        for column in reference.dtype.names:
+            np.testing.assert_array_equal(data[column], reference[column],
+                                          err_msg=f"{first}: {column}")
+
+
 _MIXED = r"""
 import dataclasses, json, sys
 sys.path.insert(0, sys.argv[2])            # plant from the compiled tree ...

@@ -21,7 +21,10 @@ one interpreter and so one ``sys.modules``; for each bundled package
   can therefore never make a later FMU fail;
 * when it is loaded with another hash (another build of the project, or a
   changed source tree), the FMU is refused with a message naming the
-  package: two builds cannot share one ``sys.modules``.
+  package: two builds cannot share one ``sys.modules``;
+* compiled or interpreted for the whole process (:func:`_runtime_mode`):
+  once any of the FMU's compiled modules is loaded interpreted (a host that
+  imported the sources), every module comes from the ``.py`` files.
 
 The FMU's adapter script (``resources/<slavemodule>.py``) is imported under
 its own name when that name is free or holds the same file, else under a
