@@ -106,20 +106,16 @@ def runtime_line(resources):
     import importlib.machinery
 
     version = sys.version.split()[0]
-    bundled = []
-    for package in ("plant", "controllers"):
-        folder = os.path.join(resources, package)
-        if os.path.isdir(folder):
-            bundled += [n for n in os.listdir(folder) if n.endswith(".so")]
-    module = sys.modules.get("plant.model")
-    origin = getattr(module, "__file__", "") or ""
-    if any(origin.endswith(s) for s in importlib.machinery.EXTENSION_SUFFIXES):
+    if _is_extension(sys.modules.get("plant.model")):
         return f"runtime: compiled (mypyc extensions) in Python {version}"
+    bundled = [n for package in ("plant", "controllers")
+               if os.path.isdir(os.path.join(resources, package))
+               for n in os.listdir(os.path.join(resources, package)) if n.endswith(".so")]
     if not bundled:
         return f"runtime: Python sources in Python {version} (this FMU bundles no compiled runtime)"
-    if module is not None and not origin.startswith(resources):
-        return (f"runtime: Python sources in Python {version} (the host imported the project's "
-                f"modules first, from {os.path.dirname(os.path.dirname(origin))})")
+    if _bundled_extensions(resources, ("plant", "controllers"))[0]:
+        return (f"runtime: Python sources in Python {version} (this process had the runtime's "
+                "modules interpreted already, and compiled and interpreted classes cannot mix)")
     tags = sorted({n.split(".")[-2] for n in bundled if n.count(".") >= 2})
     return (f"runtime: Python sources in Python {version} (the bundled compiled runtime is for "
             f"{', '.join(tags)}; this interpreter loads {importlib.machinery.EXTENSION_SUFFIXES[0]})")
