@@ -464,9 +464,9 @@ def test_resources_found_without_a_uri_and_from_a_percent_encoded_one(c_host, ex
 
 
 @pytest.mark.parametrize("key, wrong, expected", [
-    ("libpython", "/nowhere/libpython3.11.so.1.0", "cannot load libpython /nowhere/libpython3.11.so.1.0"),
-    ("python_version", "3.99", "this FMU was built for Python 3.99, the process runs Python 3.11"),
-    ("home", "/nowhere", "Python (home /nowhere) did not start"),
+    ("module", "no_such_adapter", "fmi2Instantiate: the FMU's code did not load in Python 3."),
+    ("class", "NoSuchClass", "AttributeError: module 'hsv_command_fmu' has no attribute 'NoSuchClass'"),
+    ("guid", "{not-this-one}", "is not this FMU's ({not-this-one})"),
 ])
 def test_c_host_reports_a_wrong_record_in_one_line(c_host, extracted, tmp_path, key, wrong, expected):
     import re
