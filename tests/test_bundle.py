@@ -47,8 +47,8 @@ def test_every_fmu_instantiates_after_the_others_folders_are_gone(built_fmus, tm
     # find every submodule they need.
     order = ["HypersonicVehicle", "OuterLoop", "InnerLoop", "CommandGenerator"]
     out = _run([built_fmus[n] for n in order], tmp_path)
-    assert [line.split()[:2] for line in out.strip().splitlines()[-4:]] == \
-        [[n, "ok"] for n in order], out
+    said = [line for line in out.strip().splitlines() if not line.startswith("log: runtime:")]
+    assert [line.split()[:2] for line in said[-4:]] == [[n, "ok"] for n in order], out
 
 
 def test_fmus_from_two_builds_are_refused_by_package_name(built_fmus, tmp_path):
