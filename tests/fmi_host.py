@@ -14,6 +14,17 @@ from fmpy.logging import addLoggerProxy
 
 FMI2_WARNING = 1
 FMI2_ERROR_OR_FATAL = (3, 4)
+# The header of a state serialized by the project's binary (fmu_common/native/fmi2_python.c).
+STATE_MAGIC = b"fmi2_python FMU state 1\n"
+
+
+def split_serialized_state(blob) -> tuple[bytes, bytes]:
+    """A state serialized by the project's binary: (its header naming the
+    FMU's GUID and build, the slave's own bytes)."""
+    data = bytes(blob)
+    assert data.startswith(STATE_MAGIC), data[:60]
+    end = data.index(b"\n\n") + 2
+    return data[:end], data[end:]
 
 
 class LoggedInstance:

@@ -18,7 +18,7 @@ from fmpy.validation import validate_fmu
 
 from controllers import command
 from controllers.inner_loop import COMMAND_NOT_CONNECTED
-from fmi_host import FMI2_ERROR_OR_FATAL, LoggedInstance
+from fmi_host import FMI2_ERROR_OR_FATAL, LoggedInstance, split_serialized_state
 from fmu_common import ALLOWED_STATES, FmuError
 from plant import model
 from plant.fmu_interface import TUNABLE_IN_FLIGHT
@@ -300,9 +300,10 @@ def test_a_plant_step_beyond_its_substep_bound_is_refused_at_once(make):
 
 # ---------------------------------------------------------------------------- item 6
 def _tampered(blob, change):
-    state = json.loads(bytes(blob).decode())
+    header, payload = split_serialized_state(blob)
+    state = json.loads(payload.decode())
     change(state)
-    return json.dumps(state).encode()                    # NaN and Infinity as JSON tokens
+    return header + json.dumps(state).encode()           # NaN and Infinity as JSON tokens
 
 
 @pytest.mark.parametrize("change, fragment", [

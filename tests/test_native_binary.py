@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 
+from fmi_host import split_serialized_state
 from tooling import native
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -76,7 +77,7 @@ def probe(tmp_path_factory):
 class Probe:
     """An fmpy FMU2Slave of the probe FMU, with a logger that records (status, category, message)."""
 
-    def __init__(self, fmu: Path, logging_on: bool = True, name: str = "probe"):
+    def __init__(self, fmu: Path, logging_on: bool = True, name: str = "probe", unzip: str | None = None):
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
         from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, calloc, free
@@ -93,7 +94,8 @@ class Probe:
         self.callbacks = fmi2CallbackFunctions(logger=self._logger,
                                                allocateMemory=fmi2CallbackAllocateMemoryTYPE(calloc),
                                                freeMemory=fmi2CallbackFreeMemoryTYPE(free))
-        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+        self.unzip = unzip or extract(str(fmu))     # the same folder: the same loaded library
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip,
                                modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.slave.instantiate(callbacks=self.callbacks, loggingOn=logging_on)
 
@@ -307,7 +309,7 @@ def test_all_types_state_serialization_and_unsupported_functions(probe):
     assert s.getInteger([p.vr["n"]]) == [1]
     state = s.getFMUstate()
     data = s.serializeFMUstate(state)
-    assert json.loads(bytes(data))["x"] == 0.2
+    assert json.loads(split_serialized_state(data)[1])["x"] == 0.2
     p.step(0.1)
     restored = s.deSerializeFMUstate(data)
     s.setFMUstate(restored)
@@ -365,7 +367,7 @@ def test_get_fmu_state_into_a_used_pointer_replaces_it(probe):
         assert p.status("SerializedFMUstateSize", state, ctypes.byref(size)) == 0
         buffer = (ctypes.c_char * size.value)()
         assert p.status("SerializeFMUstate", state, buffer, size) == 0
-        return json.loads(bytes(buffer))
+        return json.loads(split_serialized_state(buffer)[1])
 
     assert p.status("GetFMUstate", ctypes.byref(state)) == 0
     assert serialized()["n"] == 0
@@ -374,6 +376,81 @@ def test_get_fmu_state_into_a_used_pointer_replaces_it(probe):
     assert serialized()["n"] == 1                               # not the bytes cached for the old one
     assert p.status("FreeFMUstate", ctypes.byref(state)) == 0 and state.value is None
     p.slave.freeInstance()
+
+
+# ---------------------------------------------------------------- FMU states of other builds (issue 23 item 13)
+@pytest.fixture(scope="module")
+def other_probe(tmp_path_factory):
+    """A second build of the probe: the same sources, another GUID."""
+    return build_probe(tmp_path_factory.mktemp("other_probe"))
+
+
+def _serialized(p: Probe, state) -> bytes:
+    size = ctypes.c_size_t()
+    assert p.status("SerializedFMUstateSize", state, ctypes.byref(size)) == 0
+    buffer = (ctypes.c_char * size.value)()
+    assert p.status("SerializeFMUstate", state, buffer, size) == 0
+    return bytes(buffer)
+
+
+def _deserialize(p: Probe, data: bytes) -> tuple[int, ctypes.c_void_p]:
+    state = ctypes.c_void_p()
+    buffer = (ctypes.c_char * len(data)).from_buffer_copy(data)
+    return p.status("DeSerializeFMUstate", buffer, ctypes.c_size_t(len(data)), ctypes.byref(state)), state
+
+
+def test_a_state_of_another_build_or_fmu_is_refused_naming_both(probe, other_probe, built_fmus):
+    from fmpy import read_model_description
+
+    guids = {fmu: read_model_description(str(fmu)).guid for fmu in (probe, other_probe,
+                                                                    built_fmus["CommandGenerator"])}
+    p = Probe(probe).start()
+    p.step(0.0)
+    state = p.slave.getFMUstate()
+    data = _serialized(p, state)
+    header, payload = split_serialized_state(data)
+    build = [l for l in header.decode().splitlines() if l.startswith("build=")][0][len("build="):]
+    assert f"guid={guids[probe]}\n".encode() in header and len(build) == 16
+    for fmu, name in ((other_probe, "another build"), (built_fmus["CommandGenerator"], "another FMU")):
+        other = Probe(fmu, name=name).start()
+        status, into = _deserialize(other, data)
+        assert status == 3 and into.value is None, name
+        assert other.messages[-1][:2] == (3, "logStatusError")
+        assert other.messages[-1][2] == (
+            f"fmi2DeSerializeFMUstate: the state was saved by the FMU with GUID {guids[probe]} (binary build "
+            f"{build}), this is the FMU with GUID {guids[fmu]} (binary build {build}): a state is restored "
+            "only by the FMU and build that saved it")
+        # the in-memory state is another library's pointer: refused, never read
+        assert other.status("SetFMUstate", state) == 3
+        assert "is not a live FMU state of this FMU's binary" in other.messages[-1][2]
+        assert other.step(0.0) == 0                           # refusals leave the instance working
+        other.slave.freeInstance()
+    # the same FMU, another binary build; bytes without the header
+    status, _ = _deserialize(p, data.replace(f"build={build}".encode(), b"build=0123456789abcdef"))
+    assert status == 3 and f"(binary build 0123456789abcdef), this is the FMU with GUID {guids[probe]} " \
+                               f"(binary build {build})" in p.messages[-1][2]
+    status, _ = _deserialize(p, payload)
+    assert status == 3 and p.messages[-1][2].startswith(
+        f"fmi2DeSerializeFMUstate: the {len(payload)} bytes are not an FMU state serialized by this "
+        "project's binary (no 'fmi2_python FMU state 1' header")
+    status, restored = _deserialize(p, data)                  # its own FMU and build: restored
+    assert status == 0 and p.status("SetFMUstate", restored) == 0
+    for s in (state, restored):
+        assert p.status("FreeFMUstate", ctypes.byref(s)) == 0
+    p.slave.freeInstance()
+
+
+def test_an_fmu_state_survives_only_as_long_as_its_instance(probe):
+    """fmi2FreeInstance frees the instance's states (FMI 2.0: all its memory):
+    a state kept after it is unknown to another instance (no crash)."""
+    p = Probe(probe, name="p").start()
+    q = Probe(probe, name="q", unzip=p.unzip).start()
+    state = p.slave.getFMUstate()
+    assert q.status("SetFMUstate", state) == 0                # another instance of the same loaded FMU
+    p.slave.freeInstance()
+    assert q.status("SetFMUstate", state) == 3
+    assert "is not a live FMU state of this FMU's binary" in q.messages[-1][2]
+    q.slave.freeInstance()
 
 
 # ---------------------------------------------------------------- threads
@@ -459,6 +536,37 @@ def test_resources_found_without_a_uri_and_from_a_percent_encoded_one(c_host, ex
     assert s.getReal([p.vr["x"]]) == [0.5]
     s.terminate()
     s.freeInstance()
+
+
+def test_c_host_foreign_freed_and_stale_pointers_are_refused_not_a_crash(c_host, extracted):
+    """Issue 23 item 14: foreign pointers as FMU states and instances, a freed
+    state, calls after fmi2FreeInstance and a second fmi2FreeInstance."""
+    run = _host(c_host, extracted["HypersonicVehicle"], "HypersonicVehicle", 10, 0.01, ("V", "h"), "--misuse")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "misuse refused" in run.stdout.splitlines()
+    logged = [l for l in run.stdout.splitlines() if l.startswith("log ")]
+    # the states are refused with a line (the instance is known); the unknown
+    # instances have no logger to say so
+    assert len(logged) == 7 and all("status=3 category=logStatusError" in l and
+                                    "is not a live FMU state of this FMU's binary" in l for l in logged), logged
+
+
+def test_c_host_another_build_of_the_fmu_refuses_the_state_in_memory_and_serialized(
+        c_host, probe, other_probe, tmp_path):
+    """One library copy, instances of two builds of the probe (the same
+    variables, other GUIDs): neither the state pointer nor its bytes pass."""
+    a = _extract(probe, tmp_path / "a")
+    b = _extract(other_probe, tmp_path / "b")
+    run = _host(c_host, a, "ProbeNative", 4, 0.1, ("x",), "--other", str(b[0]), b[1])
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "other refused" in run.stdout.splitlines()
+    logged = [l for l in run.stdout.splitlines() if l.startswith("log other status=3")]
+    in_memory = (f"the FMU state is of the FMU with GUID {a[1]}, this instance is of the FMU with GUID "
+                 f"{b[1]}: refused")
+    assert [l.split(": ", 1)[1] for l in logged[:2]] == [f"fmi2SetFMUstate: {in_memory}",
+                                                       f"fmi2SerializedFMUstateSize: {in_memory}"], logged
+    assert len(logged) == 3 and f"the state was saved by the FMU with GUID {a[1]} (binary build " in logged[2]
+    assert f"this is the FMU with GUID {b[1]} (binary build " in logged[2]
 
 
 @pytest.mark.parametrize("key, wrong, expected", [

@@ -97,12 +97,15 @@ def compile_binary(dest_dir: Path = BUILD_DIR) -> Path:
     """
     cc, include, fmi = compiler(), python_include(), fmi2_include()
     dest_dir = Path(dest_dir)
-    target = dest_dir / f"fmi2_python-{fingerprint()[:16]}.so"
+    build = fingerprint()[:16]
+    target = dest_dir / f"fmi2_python-{build}.so"
     if target.exists():
         return target
     dest_dir.mkdir(parents=True, exist_ok=True)
     tmp = dest_dir / f".{target.name}.{os.getpid()}"
-    command = [cc, *CFLAGS, f"-I{fmi}", f"-I{include}", str(SOURCE), "-o", str(tmp), *LIBS]
+    # the build hash goes into every serialized FMU state (refused by another build)
+    command = [cc, *CFLAGS, f'-DFMI2_PYTHON_BUILD="{build}"', f"-I{fmi}", f"-I{include}", str(SOURCE),
+               "-o", str(tmp), *LIBS]
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
         tmp.unlink(missing_ok=True)

@@ -99,7 +99,14 @@ typedef struct {
     PyObject *names;                 /* tuple of the variables' names, or NULL: refused */
 } InputTuple;
 
+/* The first word of every Instance and State: see "known pointers" below. */
+typedef struct Slot {
+    unsigned long tag;               /* the pool's tag while live, 0 when free (atomic) */
+    struct Slot *next;               /* the pool's queue of free slots, or a list being freed */
+} Slot;
+
 typedef struct {
+    Slot slot;                       /* first: an Instance is a slot of instance_pool */
     char *instance_name;
     char *guid;                      /* as the host passed it: checked by bootstrap.instantiate */
     char *resources;                 /* file system path of the FMU's resources/ folder */
@@ -120,8 +127,6 @@ typedef struct {
     char *types;                     /* type code per value reference */
     size_t n_vars;
     PyObject *last_error;            /* text of the last error-level message forwarded */
-    PyObject *serialized_state;      /* bytes cached between SerializedFMUstateSize and Serialize */
-    PyObject *serialized_of;         /* the state those bytes are of (borrowed identity) */
     /* The stepping fast path (issue 11; docs/fmi-notes.md).  m_fast_step NULL: none
      * (a slave that is not an FmuBase, or one that changes how values are read). */
     PyObject *m_fast_step, *m_fast_inputs;   /* slave._fmi2_step, slave._fmi2_inputs */
@@ -134,6 +139,184 @@ typedef struct {
     int n_tuples;
     int pending;                     /* index of the tuple whose values are buffered, or -1 */
 } Instance;
+
+/* An fmi2FMUstate: the slave's state object, made by fmi2GetFMUstate or
+ * fmi2DeSerializeFMUstate of `owner` and freed by fmi2FreeFMUstate or with
+ * its owner (fmi2FreeInstance frees all the instance's memory, FMI 2.0
+ * section 2.1.5).  Used only by instances of the owner's FMU (its GUID). */
+typedef struct {
+    Slot slot;                       /* first: a State is a slot of state_pool */
+    Instance *owner;                 /* written under state_pool's lock */
+    PyObject *value;                 /* the slave's state object (owned; GIL) */
+    PyObject *bytes;                 /* its serialized form, cached for Size and Serialize, or NULL */
+} State;
+
+/* ------------------------------------------------------------------ known pointers */
+/* Issue 23 item 14: a pointer the host passes as an fmi2Component or an
+ * fmi2FMUstate is used only if this copy of the library made it and has not
+ * freed it; anything else (a foreign pointer, a second fmi2FreeInstance, a
+ * call after free) is answered with fmi2Error (logged where the instance is
+ * known) or, by fmi2FreeInstance, ignored.
+ *
+ * Every Instance and State is a slot of a pool: chunks of slots whose memory
+ * is returned to the allocator only when the library is unloaded (its
+ * destructor); the first chunk is static (no allocation for the first 16
+ * instances and states, and the cheapest check).  A pointer is known if it
+ * is the start of a slot of one of the pool's chunks (address arithmetic
+ * only: a foreign pointer is never read) and that slot's tag is the pool's
+ * (set when the slot is handed out, cleared when it is freed).  The check
+ * takes no lock (the chunks are only ever appended, published by n_chunks;
+ * tags are atomic): 13-14 instructions on the hot path (doStep, getReal,
+ * setReal; benchmarks/binary_call_instructions.py).  Slots are handed out
+ * and freed under the pool's lock: a slot never used first, then the one
+ * freed longest ago, and a new chunk only when none is free; so a stale
+ * pointer reaches a new instance only once every slot never used and every
+ * slot freed before it were handed out again (pointer identity cannot tell
+ * more).
+ * Lock order: a pool's lock is never held while taking the GIL or calling
+ * Python. */
+#define POOL_CHUNKS 24 /* chunk k holds FIRST_SLOTS << k slots: 16 * (2^24 - 1) in all */
+#define FIRST_SLOTS 16
+#define INSTANCE_TAG 0x464d49326e737431UL /* "FMI2nst1" */
+#define STATE_TAG 0x464d493273746131UL    /* "FMI2sta1" */
+#define POW2_AT_LEAST(n) ((n) <= 64 ? 64 : (n) <= 128 ? 128 : (n) <= 256 ? 256 : (n) <= 512 ? 512 \
+                          : (n) <= 1024 ? 1024 : (n) <= 2048 ? 2048 : 4096)
+
+typedef struct {
+    const unsigned long tag;
+    const size_t stride;             /* a power of two: a slot's offset in its chunk is a multiple */
+    char *chunks[POOL_CHUNKS];       /* written once, before n_chunks counts it */
+    int n_chunks;                    /* read without the lock (acquire), written under it (release) */
+    size_t used;                     /* slots of the last chunk handed out at least once */
+    Slot *free_head, *free_tail;     /* free slots, oldest first */
+    pthread_mutex_t lock;
+} Pool;
+
+typedef char instance_fits_its_slot[POW2_AT_LEAST(sizeof(Instance)) >= sizeof(Instance) ? 1 : -1];
+typedef char state_fits_its_slot[POW2_AT_LEAST(sizeof(State)) >= sizeof(State) ? 1 : -1];
+#define INSTANCE_STRIDE POW2_AT_LEAST(sizeof(Instance))
+#define STATE_STRIDE POW2_AT_LEAST(sizeof(State))
+static union { Instance in; char slot[INSTANCE_STRIDE]; } first_instances[FIRST_SLOTS];
+static union { State state; char slot[STATE_STRIDE]; } first_states[FIRST_SLOTS];
+static Pool instance_pool = {INSTANCE_TAG, INSTANCE_STRIDE, {(char *)first_instances}, 1, 0, NULL, NULL,
+                             PTHREAD_MUTEX_INITIALIZER};
+static Pool state_pool = {STATE_TAG, STATE_STRIDE, {(char *)first_states}, 1, 0, NULL, NULL,
+                          PTHREAD_MUTEX_INITIALIZER};
+
+/* The live slot at `offset` bytes into a chunk of slots of `stride` bytes, or NULL. */
+static inline Slot *live_slot(const void *p, uintptr_t offset, size_t stride, unsigned long tag) {
+    if (offset & (stride - 1)) return NULL;
+    return __atomic_load_n(&((const Slot *)p)->tag, __ATOMIC_ACQUIRE) == tag ? (Slot *)p : NULL;
+}
+
+/* pool_find beyond the first chunk. */
+static Slot *pool_find_allocated(Pool *pool, const void *p, size_t stride, unsigned long tag) {
+    int k, n = __atomic_load_n(&pool->n_chunks, __ATOMIC_ACQUIRE);
+    for (k = 1; k < n; ++k) {
+        uintptr_t offset = (uintptr_t)p - (uintptr_t)pool->chunks[k]; /* wraps (huge) below the chunk */
+        if (offset < (FIRST_SLOTS * stride) << k) return live_slot(p, offset, stride, tag);
+    }
+    return NULL;
+}
+
+/* The live slot `p` points to, or NULL: never reads memory outside the pool.
+ * first, stride and tag are the pool's, as constants (the hot path: a few
+ * instructions for a slot of the first chunk). */
+static inline Slot *pool_find(Pool *pool, const void *p, const void *first, size_t stride, unsigned long tag) {
+    uintptr_t offset = (uintptr_t)p - (uintptr_t)first;
+    if (offset < FIRST_SLOTS * stride) return live_slot(p, offset, stride, tag);
+    return pool_find_allocated(pool, p, stride, tag);
+}
+#define find_instance(p) \
+    ((Instance *)pool_find(&instance_pool, (p), first_instances, INSTANCE_STRIDE, INSTANCE_TAG))
+#define find_state(p) ((State *)pool_find(&state_pool, (p), first_states, STATE_STRIDE, STATE_TAG))
+
+/* A zeroed slot that is not live yet (pool_publish makes it so), or NULL:
+ * out of memory. */
+static Slot *pool_take(Pool *pool) {
+    Slot *slot = NULL;
+    pthread_mutex_lock(&pool->lock);
+    if (pool->used < (size_t)FIRST_SLOTS << (pool->n_chunks - 1)) { /* never used before */
+        slot = (Slot *)(pool->chunks[pool->n_chunks - 1] + pool->used++ * pool->stride);
+    } else if (pool->free_head) {
+        slot = pool->free_head;
+        pool->free_head = slot->next;
+        if (!pool->free_head) pool->free_tail = NULL;
+    } else if (pool->n_chunks < POOL_CHUNKS) {
+        char *chunk = calloc((size_t)FIRST_SLOTS << pool->n_chunks, pool->stride);
+        if (chunk) {
+            pool->chunks[pool->n_chunks] = chunk;
+            __atomic_store_n(&pool->n_chunks, pool->n_chunks + 1, __ATOMIC_RELEASE);
+            pool->used = 1;
+            slot = (Slot *)chunk;
+        }
+    }
+    pthread_mutex_unlock(&pool->lock);
+    if (slot) /* all but the tag, which is 0 (a stale pointer may be reading it) */
+        memset((char *)slot + sizeof slot->tag, 0, pool->stride - sizeof slot->tag);
+    return slot;
+}
+
+static void pool_publish(Pool *pool, Slot *slot) {
+    __atomic_store_n(&slot->tag, pool->tag, __ATOMIC_RELEASE);
+}
+
+/* Make a live slot unknown; 0 if it was not live (freed already). */
+static int pool_retire(Pool *pool, Slot *slot) {
+    int live;
+    pthread_mutex_lock(&pool->lock);
+    live = __atomic_load_n(&slot->tag, __ATOMIC_ACQUIRE) == pool->tag;
+    if (live) __atomic_store_n(&slot->tag, 0UL, __ATOMIC_RELEASE);
+    pthread_mutex_unlock(&pool->lock);
+    return live;
+}
+
+/* Give back a slot that is not live (retired, or never published), once its
+ * contents are released. */
+static void pool_give_back(Pool *pool, Slot *slot) {
+    pthread_mutex_lock(&pool->lock);
+    slot->next = NULL;
+    if (pool->free_tail) pool->free_tail->next = slot;
+    else pool->free_head = slot;
+    pool->free_tail = slot;
+    pthread_mutex_unlock(&pool->lock);
+}
+
+/* Retire every live state of `owner`; the list of them (linked by next). */
+static State *retire_states_of(const Instance *owner) {
+    Slot *list = NULL;
+    int k;
+    size_t i, n;
+    pthread_mutex_lock(&state_pool.lock);
+    for (k = 0; k < state_pool.n_chunks; ++k) {
+        n = k == state_pool.n_chunks - 1 ? state_pool.used : (size_t)FIRST_SLOTS << k;
+        for (i = 0; i < n; ++i) {
+            State *state = (State *)(state_pool.chunks[k] + i * state_pool.stride);
+            if (__atomic_load_n(&state->slot.tag, __ATOMIC_ACQUIRE) == STATE_TAG && state->owner == owner) {
+                __atomic_store_n(&state->slot.tag, 0UL, __ATOMIC_RELEASE);
+                state->slot.next = list;
+                list = &state->slot;
+            }
+        }
+    }
+    pthread_mutex_unlock(&state_pool.lock);
+    return (State *)list;
+}
+
+/* At unload (nothing of this copy can be called any more): the allocated chunks. */
+__attribute__((destructor)) static void free_pools(void) {
+    Pool *pools[] = {&instance_pool, &state_pool};
+    size_t p;
+    int k;
+    for (p = 0; p < sizeof pools / sizeof pools[0]; ++p) {
+        int n = pools[p]->n_chunks;
+        __atomic_store_n(&pools[p]->n_chunks, 1, __ATOMIC_RELEASE);
+        for (k = 1; k < n; ++k) {
+            free(pools[p]->chunks[k]);
+            pools[p]->chunks[k] = NULL;
+        }
+    }
+}
 
 /* ------------------------------------------------------------------ logging */
 static void log_message(Instance *in, fmi2Status status, const char *category, const char *fmt, ...)
@@ -738,13 +921,12 @@ static void release_slave(Instance *in) {
     PyObject **refs[] = {&in->slave, &in->error_class, &in->queue, &in->strings, &in->m_do_step,
                          &in->m_get_real, &in->m_set_real, &in->m_get_integer, &in->m_set_integer,
                          &in->m_get_boolean, &in->m_set_boolean, &in->m_get_string, &in->m_set_string,
-                         &in->last_error, &in->serialized_state};
+                         &in->last_error};
     size_t i;
     for (i = 0; i < sizeof refs / sizeof refs[0]; ++i) {
         if (*refs[i]) p_Py_DecRef(*refs[i]);
         *refs[i] = NULL;
     }
-    in->serialized_of = NULL;
     release_fast_path(in);
     free(in->types);
     in->types = NULL;
@@ -825,6 +1007,8 @@ failed:
     return ok;
 }
 
+/* The C memory of an instance that is not live (never published, or
+ * retired); its slot goes back to the pool. */
 static void free_instance_memory(Instance *in) {
     int i;
     if (!in) return;
@@ -834,7 +1018,23 @@ static void free_instance_memory(Instance *in) {
     free(in->instance_name);
     free(in->guid);
     free(in->resources);
-    free(in);
+    pool_give_back(&instance_pool, &in->slot);
+}
+
+/* Free the states of an instance being freed (retired: no host call reaches
+ * them).  with_python: their Python objects are released (GIL held); without,
+ * they went with a finalized interpreter. */
+static void free_states_of(const Instance *in, int with_python) {
+    State *state = retire_states_of(in);
+    while (state) {
+        State *next = (State *)state->slot.next;
+        if (with_python) {
+            if (state->value) p_Py_DecRef(state->value);
+            if (state->bytes) p_Py_DecRef(state->bytes);
+        }
+        pool_give_back(&state_pool, &state->slot);
+        state = next;
+    }
 }
 
 /* FMI 2.0 logging is debug logging: with loggingOn false we still report
@@ -900,8 +1100,10 @@ static char *resources_beside_library(void) {
 }
 
 /* ------------------------------------------------------------------ entry points */
+/* Every entry point but fmi2FreeInstance: an unknown or freed instance
+ * (known pointers, above) has no logger to say so. */
 #define CHECK_INSTANCE(c, function)                                                       \
-    Instance *in = (Instance *)(c);                                                       \
+    Instance *in = find_instance(c);                                                      \
     if (!in) return fmi2Error;                                                            \
     if (in->fatal) {                                                                      \
         log_message(in, fmi2Error, "logStatusError",                                      \
@@ -921,7 +1123,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     int ok;
     PyGILState_STATE gil;
     if (!functions) return NULL;
-    in = calloc(1, sizeof *in);
+    in = (Instance *)pool_take(&instance_pool);
     if (!in) return NULL;
     in->callbacks = *functions;
     in->instance_name = strdup(instanceName ? instanceName : "");
@@ -961,21 +1163,25 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free_instance_memory(in);
         return NULL;
     }
+    pool_publish(&instance_pool, &in->slot);
     return in;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
-    Instance *in = (Instance *)c;
+    Instance *in = find_instance(c);
     PyGILState_STATE gil;
     PyObject *flush;
-    if (!in) return;
+    /* unknown, or freed already (also by another thread just now): ignored */
+    if (!in || !pool_retire(&instance_pool, &in->slot)) return;
     if (!p_Py_IsInitialized()) {
         /* a Python host already finalized its interpreter (freeing at exit):
          * the Python objects went with it */
+        free_states_of(in, 0);
         free_instance_memory(in);
         return;
     }
     gil = enter_python();
+    free_states_of(in, 1);
     release_slave(in);
     flush = bootstrap_function("flush");
     if (flush) {
@@ -1448,34 +1654,91 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 }
 
 /* ------------------------------------------------------------------ FMU state */
-/* An fmi2FMUstate is a Python object returned by the slave's _get_fmu_state,
- * owned by the state pointer until fmi2FreeFMUstate. */
+/* An fmi2FMUstate is a State (known pointers, above) holding the slave's
+ * state object (its _get_fmu_state or _fmu_state_from_bytes).  A state is
+ * used only by instances of its owner's FMU (the same GUID); any other, or a
+ * pointer that is no live State, is refused with one line (issue 23 items 13
+ * and 14).  Serialized, a state is a header naming the FMU and the build,
+ * then the slave's bytes (_fmu_state_to_bytes):
+ *
+ *     "fmi2_python FMU state 1\n" "guid=<GUID>\n" "build=<build hash>\n" "\n" <bytes>
+ *
+ * GUID: the FMU's (pythonfmu makes a new one with every build); build hash:
+ * the binary's (tooling.native.fingerprint, passed as -DFMI2_PYTHON_BUILD).
+ * fmi2DeSerializeFMUstate refuses bytes without that header, or of another
+ * FMU or build, naming both. */
+#ifndef FMI2_PYTHON_BUILD
+#define FMI2_PYTHON_BUILD "unrecorded" /* compiled outside tooling/native.py */
+#endif
+#define STATE_MAGIC "fmi2_python FMU state 1\n"
+#define SHOWN_FIELD 100 /* at most this many bytes of a foreign header field are logged */
 
-/* Release a state (and the bytes cached for it): GIL held. */
-static void forget_state(Instance *in, fmi2FMUstate state) {
-    if (in->serialized_of == state) {
-        if (in->serialized_state) p_Py_DecRef(in->serialized_state);
-        in->serialized_state = NULL;
-        in->serialized_of = NULL;
+/* The live state `s` of this instance's FMU, or NULL (logged). */
+static State *known_state(Instance *in, fmi2FMUstate s, const char *function) {
+    State *state = find_state(s);
+    if (!state) {
+        log_message(in, fmi2Error, "logStatusError",
+                    "%s: %p is not a live FMU state of this FMU's binary (one that its fmi2GetFMUstate or "
+                    "fmi2DeSerializeFMUstate made and fmi2FreeFMUstate did not free): refused",
+                    function, s);
+        return NULL;
     }
-    p_Py_DecRef((PyObject *)state);
+    if (strcmp(state->owner->guid, in->guid) != 0) {
+        log_message(in, fmi2Error, "logStatusError",
+                    "%s: the FMU state is of the FMU with GUID %s, this instance is of the FMU with GUID %s: "
+                    "refused", function, state->owner->guid, in->guid);
+        return NULL;
+    }
+    return state;
 }
+
+/* Release a state's Python objects: GIL held. */
+static void clear_state(State *state) {
+    if (state->value) p_Py_DecRef(state->value);
+    if (state->bytes) p_Py_DecRef(state->bytes);
+    state->value = state->bytes = NULL;
+}
+
+/* Store `value` (consumed) in *FMUstate: a new state, or (FMI 2.0) the
+ * non-NULL one given, overwritten, which becomes this instance's.  GIL held. */
+static fmi2Status store_state(Instance *in, fmi2FMUstate *FMUstate, PyObject *value, const char *function) {
+    State *state = *FMUstate ? known_state(in, *FMUstate, function) : (State *)pool_take(&state_pool);
+    if (!state) {
+        if (!*FMUstate) log_message(in, fmi2Error, "logStatusError", "%s: out of memory", function);
+        p_Py_DecRef(value);
+        return fmi2Error;
+    }
+    if (*FMUstate) {
+        clear_state(state);
+        pthread_mutex_lock(&state_pool.lock);
+        state->owner = in;
+        pthread_mutex_unlock(&state_pool.lock);
+        state->value = value;
+        return fmi2OK;
+    }
+    state->owner = in;
+    state->value = value;
+    pool_publish(&state_pool, &state->slot);
+    *FMUstate = state;
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     PyGILState_STATE gil;
-    PyObject *method, *state;
-    fmi2Status status = fmi2OK;
+    PyObject *method, *value;
+    fmi2Status status;
     CHECK_INSTANCE(c, "fmi2GetFMUstate")
     if (!FMUstate) return fmi2Error;
+    if (*FMUstate && !known_state(in, *FMUstate, "fmi2GetFMUstate")) return fmi2Error;
     gil = enter_python();
     method = flush_inputs(in) ? p_PyObject_GetAttrString(in->slave, "_get_fmu_state") : NULL;
-    state = method ? call(method, NULL, 0) : NULL;
+    value = method ? call(method, NULL, 0) : NULL;
     if (method) p_Py_DecRef(method);
-    if (!state) {
+    if (!value) {
         status = python_failed(in, "fmi2GetFMUstate");
     } else {
         drain_log(in);
-        if (*FMUstate) forget_state(in, *FMUstate); /* FMI: overwrite the given state */
-        *FMUstate = state;
+        status = store_state(in, FMUstate, value, "fmi2GetFMUstate");
     }
     leave_python(gil);
     return status;
@@ -1483,58 +1746,84 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     PyGILState_STATE gil;
-    PyObject *arg = (PyObject *)FMUstate;
+    State *state;
     fmi2Status status;
     CHECK_INSTANCE(c, "fmi2SetFMUstate")
     if (!FMUstate) {
         log_text(in, fmi2Error, "logStatusError", "fmi2SetFMUstate: the FMU state is NULL");
         return fmi2Error;
     }
+    if (!(state = known_state(in, FMUstate, "fmi2SetFMUstate"))) return fmi2Error;
     gil = enter_python();
-    status = call_method(in, "_set_fmu_state", &arg, 1, "fmi2SetFMUstate");
+    status = call_method(in, "_set_fmu_state", &state->value, 1, "fmi2SetFMUstate");
     leave_python(gil);
     return status;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     PyGILState_STATE gil;
+    State *state;
     CHECK_INSTANCE(c, "fmi2FreeFMUstate")
     if (!FMUstate || !*FMUstate) return fmi2OK;
+    if (!(state = known_state(in, *FMUstate, "fmi2FreeFMUstate"))) return fmi2Error;
+    if (!pool_retire(&state_pool, &state->slot)) return fmi2Error; /* freed by another thread just now */
     gil = enter_python();
-    forget_state(in, *FMUstate);
+    clear_state(state);
     leave_python(gil);
+    pool_give_back(&state_pool, &state->slot);
     *FMUstate = NULL;
     return fmi2OK;
 }
 
-/* The bytes of a state, cached for the Size/Serialize pair: GIL held. */
-static PyObject *state_bytes(Instance *in, fmi2FMUstate FMUstate, const char *function, fmi2Status *status) {
-    PyObject *method, *arg = (PyObject *)FMUstate, *bytes;
-    if (in->serialized_state && in->serialized_of == FMUstate) return in->serialized_state;
+/* The serialized state (header and the slave's bytes), cached in the state
+ * for the Size/Serialize pair: GIL held. */
+static PyObject *state_bytes(Instance *in, State *state, const char *function, fmi2Status *status) {
+    PyObject *method, *payload, *bytes = NULL;
+    char *data, *buffer;
+    Py_ssize_t n;
+    size_t header;
+    if (state->bytes) return state->bytes;
     method = p_PyObject_GetAttrString(in->slave, "_fmu_state_to_bytes");
-    bytes = method ? call(method, &arg, 1) : NULL;
+    payload = method ? call(method, &state->value, 1) : NULL;
     if (method) p_Py_DecRef(method);
-    if (!bytes) {
+    if (!payload || p_PyBytes_AsStringAndSize(payload, &data, &n) != 0) {
+        if (payload) p_Py_DecRef(payload);
         *status = python_failed(in, function);
         return NULL;
     }
     drain_log(in);
-    if (in->serialized_state) p_Py_DecRef(in->serialized_state);
-    in->serialized_state = bytes;
-    in->serialized_of = FMUstate;
+    header = strlen(STATE_MAGIC) + strlen("guid=\nbuild=\n\n") + strlen(in->guid) + strlen(FMI2_PYTHON_BUILD);
+    buffer = malloc(header + (size_t)n + 1);
+    if (buffer) {
+        sprintf(buffer, "%sguid=%s\nbuild=%s\n\n", STATE_MAGIC, in->guid, FMI2_PYTHON_BUILD);
+        memcpy(buffer + header, data, (size_t)n);
+        bytes = p_PyBytes_FromStringAndSize(buffer, (Py_ssize_t)(header + (size_t)n));
+        free(buffer);
+    }
+    p_Py_DecRef(payload);
+    if (!bytes && p_PyErr_Occurred()) {
+        *status = python_failed(in, function);
+    } else if (!bytes) {
+        log_message(in, fmi2Error, "logStatusError", "%s: out of memory", function);
+        *status = fmi2Error;
+    }
+    if (!bytes) return NULL;
+    state->bytes = bytes;
     return bytes;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
     PyGILState_STATE gil;
     PyObject *bytes;
+    State *state;
     fmi2Status status = fmi2OK;
     char *data;
     Py_ssize_t n;
     CHECK_INSTANCE(c, "fmi2SerializedFMUstateSize")
     if (!FMUstate || !size) return fmi2Error;
+    if (!(state = known_state(in, FMUstate, "fmi2SerializedFMUstateSize"))) return fmi2Error;
     gil = enter_python();
-    bytes = state_bytes(in, FMUstate, "fmi2SerializedFMUstateSize", &status);
+    bytes = state_bytes(in, state, "fmi2SerializedFMUstateSize", &status);
     if (bytes && p_PyBytes_AsStringAndSize(bytes, &data, &n) == 0) *size = (size_t)n;
     else if (bytes) status = python_failed(in, "fmi2SerializedFMUstateSize");
     leave_python(gil);
@@ -1544,13 +1833,15 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
     PyGILState_STATE gil;
     PyObject *bytes;
+    State *state;
     fmi2Status status = fmi2OK;
     char *data;
     Py_ssize_t n;
     CHECK_INSTANCE(c, "fmi2SerializeFMUstate")
     if (!FMUstate || !serializedState) return fmi2Error;
+    if (!(state = known_state(in, FMUstate, "fmi2SerializeFMUstate"))) return fmi2Error;
     gil = enter_python();
-    bytes = state_bytes(in, FMUstate, "fmi2SerializeFMUstate", &status);
+    bytes = state_bytes(in, state, "fmi2SerializeFMUstate", &status);
     if (bytes && p_PyBytes_AsStringAndSize(bytes, &data, &n) == 0) {
         if ((size_t)n > size) {
             log_message(in, fmi2Error, "logStatusError",
@@ -1567,25 +1858,66 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
     return status;
 }
 
+/* "<key><value>\n" at *at (before end): the value and its length, *at moved
+ * past the line; NULL if the line is not there. */
+static const char *header_field(const char **at, const char *end, const char *key, size_t *n) {
+    size_t k = strlen(key);
+    const char *value = *at, *newline;
+    if ((size_t)(end - value) < k || memcmp(value, key, k) != 0) return NULL;
+    value += k;
+    newline = memchr(value, '\n', (size_t)(end - value));
+    if (!newline) return NULL;
+    *n = (size_t)(newline - value);
+    *at = newline + 1;
+    return value;
+}
+
+static int field_is(const char *field, size_t n, const char *expected) {
+    return n == strlen(expected) && memcmp(field, expected, n) == 0;
+}
+
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
     PyGILState_STATE gil;
-    PyObject *method, *bytes, *state = NULL;
-    fmi2Status status = fmi2OK;
+    PyObject *method, *bytes, *value = NULL;
+    fmi2Status status;
+    const char *at = serializedState, *end = serializedState + size, *guid = NULL, *build = NULL;
+    size_t guid_n = 0, build_n = 0, magic = strlen(STATE_MAGIC);
     CHECK_INSTANCE(c, "fmi2DeSerializeFMUstate")
     if (!serializedState || !FMUstate) return fmi2Error;
+    if (*FMUstate && !known_state(in, *FMUstate, "fmi2DeSerializeFMUstate")) return fmi2Error;
+    if (size >= magic && memcmp(at, STATE_MAGIC, magic) == 0) {
+        at += magic;
+        guid = header_field(&at, end, "guid=", &guid_n);
+        build = guid ? header_field(&at, end, "build=", &build_n) : NULL;
+    }
+    if (!build || at == end || *at++ != '\n') {
+        log_message(in, fmi2Error, "logStatusError",
+                    "fmi2DeSerializeFMUstate: the %zu bytes are not an FMU state serialized by this project's "
+                    "binary (no '%.*s' header naming the FMU's GUID and build): refused",
+                    size, (int)(magic - 1), STATE_MAGIC);
+        return fmi2Error;
+    }
+    if (!field_is(guid, guid_n, in->guid) || !field_is(build, build_n, FMI2_PYTHON_BUILD)) {
+        log_message(in, fmi2Error, "logStatusError",
+                    "fmi2DeSerializeFMUstate: the state was saved by the FMU with GUID %.*s (binary build %.*s), "
+                    "this is the FMU with GUID %s (binary build %s): a state is restored only by the FMU and "
+                    "build that saved it",
+                    (int)(guid_n < SHOWN_FIELD ? guid_n : SHOWN_FIELD), guid,
+                    (int)(build_n < SHOWN_FIELD ? build_n : SHOWN_FIELD), build, in->guid, FMI2_PYTHON_BUILD);
+        return fmi2Error;
+    }
     gil = enter_python();
-    bytes = p_PyBytes_FromStringAndSize(serializedState, (Py_ssize_t)size);
+    bytes = p_PyBytes_FromStringAndSize(at, (Py_ssize_t)(end - at));
     method = p_PyObject_GetAttrString(in->slave, "_fmu_state_from_bytes");
-    if (bytes && method) state = call(method, &bytes, 1);
+    if (bytes && method) value = call(method, &bytes, 1);
     if (method) p_Py_DecRef(method);
     if (bytes) p_Py_DecRef(bytes);
-    if (!state) {
+    if (!value) {
         status = python_failed(in, "fmi2DeSerializeFMUstate");
     } else {
         drain_log(in);
-        if (*FMUstate) forget_state(in, *FMUstate);
-        *FMUstate = state;
+        status = store_state(in, FMUstate, value, "fmi2DeSerializeFMUstate");
     }
     leave_python(gil);
     return status;

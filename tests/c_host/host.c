@@ -3,7 +3,7 @@
  * (tests/test_native_binary.py) to run our FMUs with no Python in the process.
  *
  *   host DIR ID GUID STEPS STEP VRS [--reloads N] [--thread] [--bench N] [--no-uri]
- *        [--inputs VR=VALUE,...] [--refuse VR=VALUE]
+ *        [--inputs VR=VALUE,...] [--refuse VR=VALUE] [--misuse] [--other DIR2 GUID2]
  *
  * DIR is an extracted FMU, ID its modelIdentifier, VRS comma-separated Real
  * value references to read.  Per load of the library (1 + --reloads times):
@@ -20,6 +20,16 @@
  * "trace <step> <values>" per step.  --refuse: after the run, one
  * fmi2SetReal of the input tuple with the value VALUE for VR must be refused
  * (fmi2Error, its message logged) and then a doStep too (error state).
+ * --misuse (issue 23 item 14): a foreign pointer (one in memory, one wild)
+ * and a freed state as an FMU state, a foreign pointer as an instance; after
+ * fmi2FreeInstance, doStep, getReal, setReal and FMU state calls on the freed
+ * instance, and fmi2FreeInstance a second time: each must return fmi2Error
+ * (fmi2FreeInstance: return) and not crash, and a new instance must not get
+ * the freed one's pointer; prints "misuse refused".
+ * --other (issue 23 item 13): an instance of the FMU in DIR2 (GUID2) made by
+ * this same library (its resources given by URI) must refuse the first
+ * instance's FMU state, in memory and serialized, with fmi2Error; prints
+ * "other refused".
  * Prints "result <vr>=<value> ..." per load; exit 0 only if all went well.
  */
 #define _GNU_SOURCE
@@ -33,8 +43,8 @@
 
 #include "fmi2Functions.h"
 
-static const char *dir, *identifier, *guid;
-static int steps, n_vrs, bench, no_uri, n_inputs, refuse_index = -1;
+static const char *dir, *identifier, *guid, *other_dir, *other_guid;
+static int steps, n_vrs, bench, no_uri, n_inputs, refuse_index = -1, misuse;
 static double step, refuse_value;
 static fmi2ValueReference vrs[64], inputs[64];
 static double input_values[64];
@@ -51,6 +61,8 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     if (!name) { printf("missing fmi2%s\n", #name); return 1; }
 #define CHECK(call) do { fmi2Status s_ = (call); if (s_ != fmi2OK) { \
     printf("%s returned %d\n", #call, (int)s_); return 1; } } while (0)
+#define REFUSED(call) do { fmi2Status s_ = (call); if (s_ != fmi2Error) { \
+    printf("%s returned %d, not fmi2Error\n", #call, (int)s_); return 1; } } while (0)
 
 static double now(void) {
     struct timespec t;
@@ -180,10 +192,71 @@ static int run_once(void) {
             }
             printf("refused\n");
         }
-        CHECK(FreeFMUstate(c, &state));
-        CHECK(FreeFMUstate(c, &copy));
-        CHECK(Terminate(c));
-        FreeInstance(c);
+        if (other_dir) {
+            char other_uri[4200];
+            fmi2Component o;
+            snprintf(other_uri, sizeof other_uri, "file://%s/resources", other_dir);
+            o = Instantiate("other", fmi2CoSimulation, other_guid, other_uri, &callbacks, fmi2False, fmi2False);
+            if (!o) { printf("fmi2Instantiate of the other FMU failed\n"); return 1; }
+            CHECK(SetupExperiment(o, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+            CHECK(EnterInitializationMode(o));
+            CHECK(ExitInitializationMode(o));
+            REFUSED(SetFMUstate(o, state));                   /* in memory */
+            REFUSED(SerializedFMUstateSize(o, state, &size));
+            CHECK(SerializedFMUstateSize(c, state, &size));   /* serialized */
+            bytes = malloc(size);
+            CHECK(SerializeFMUstate(c, state, bytes, size));
+            {
+                fmi2FMUstate into = NULL;
+                fmi2Status s_ = DeSerializeFMUstate(o, bytes, size, &into);
+                free(bytes);
+                if (s_ != fmi2Error || into) { printf("the other FMU took the state (%d)\n", (int)s_); return 1; }
+            }
+            CHECK(DoStep(o, 0.0, step, fmi2True));            /* refusals leave it working */
+            CHECK(Terminate(o));
+            FreeInstance(o);
+            printf("other refused\n");
+        }
+        if (misuse) {
+            int local = 0;
+            fmi2FMUstate foreign = &local, wild = (fmi2FMUstate)(size_t)0x10, stale = copy, kept = NULL;
+            fmi2Real values[64];
+            REFUSED(SetFMUstate(c, foreign));
+            REFUSED(SetFMUstate(c, wild));
+            REFUSED(SerializedFMUstateSize(c, foreign, &size));
+            REFUSED(FreeFMUstate(c, &foreign));
+            REFUSED(GetFMUstate(c, &wild));                   /* an overwrite of a wild state */
+            CHECK(FreeFMUstate(c, &copy));
+            REFUSED(SetFMUstate(c, stale));                   /* freed */
+            REFUSED(FreeFMUstate(c, &stale));
+            CHECK(SetFMUstate(c, state));                     /* the live one still works */
+            REFUSED(DoStep((fmi2Component)&local, t, step, fmi2True));
+            REFUSED(GetReal((fmi2Component)(size_t)0x10, vrs, (size_t)n_vrs, values));
+            CHECK(GetFMUstate(c, &kept));                     /* freed with the instance */
+            CHECK(Terminate(c));
+            FreeInstance(c);
+            REFUSED(DoStep(c, t, step, fmi2True));            /* after free */
+            REFUSED(GetReal(c, vrs, (size_t)n_vrs, values));
+            REFUSED(SetReal(c, vrs, (size_t)n_vrs, values));
+            REFUSED(SetFMUstate(c, state));
+            REFUSED(GetFMUstate(c, &kept));
+            FreeInstance(c);                                  /* twice: ignored */
+            FreeInstance((fmi2Component)&local);
+            FreeInstance((fmi2Component)(size_t)0x10);
+            {   /* a new instance does not take the freed one's place */
+                fmi2Component next = Instantiate("next", fmi2CoSimulation, guid, no_uri ? NULL : uri, &callbacks,
+                                                 fmi2False, fmi2False);
+                if (!next || next == c) { printf("a new instance took the freed one's pointer\n"); return 1; }
+                REFUSED(DoStep(c, t, step, fmi2True));
+                FreeInstance(next);
+            }
+            printf("misuse refused\n");
+        } else {
+            CHECK(FreeFMUstate(c, &state));
+            CHECK(FreeFMUstate(c, &copy));
+            CHECK(Terminate(c));
+            FreeInstance(c);
+        }
         printf("result");
         for (i = 0; i < n_vrs; ++i) printf(" %u=%.17g", vrs[i], first[i]);
         printf("\n");
@@ -202,7 +275,7 @@ int main(int argc, char **argv) {
     char *list, *token;
     if (argc < 7) {
         fprintf(stderr, "usage: host DIR ID GUID STEPS STEP VRS [--reloads N] [--thread] [--bench N] [--no-uri] "
-                        "[--inputs VR=VALUE,...] [--refuse VR=VALUE]\n");
+                        "[--inputs VR=VALUE,...] [--refuse VR=VALUE] [--misuse] [--other DIR2 GUID2]\n");
         return 2;
     }
     dir = argv[1], identifier = argv[2], guid = argv[3], steps = atoi(argv[4]), step = atof(argv[5]);
@@ -215,6 +288,8 @@ int main(int argc, char **argv) {
         else if (strcmp(argv[i], "--thread") == 0) threaded = 1;
         else if (strcmp(argv[i], "--bench") == 0 && i + 1 < argc) bench = atoi(argv[++i]);
         else if (strcmp(argv[i], "--no-uri") == 0) no_uri = 1;
+        else if (strcmp(argv[i], "--misuse") == 0) misuse = 1;
+        else if (strcmp(argv[i], "--other") == 0 && i + 2 < argc) other_dir = argv[++i], other_guid = argv[++i];
         else if (strcmp(argv[i], "--inputs") == 0 && i + 1 < argc) {
             list = strdup(argv[++i]);
             for (token = strtok(list, ","); token && n_inputs < 64; token = strtok(NULL, ",")) {
