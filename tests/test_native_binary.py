@@ -547,7 +547,7 @@ def test_c_host_foreign_freed_and_stale_pointers_are_refused_not_a_crash(c_host,
     logged = [l for l in run.stdout.splitlines() if l.startswith("log ")]
     # the states are refused with a line (the instance is known); the unknown
     # instances have no logger to say so
-    assert len(logged) == 7 and all("status=3 category=logStatusError" in l and
+    assert len(logged) == 8 and all("status=3 category=logStatusError" in l and
                                     "is not a live FMU state of this FMU's binary" in l for l in logged), logged
 
 

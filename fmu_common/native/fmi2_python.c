@@ -188,6 +188,7 @@ typedef struct {
     char *chunks[POOL_CHUNKS];       /* written once, before n_chunks counts it */
     int n_chunks;                    /* read without the lock (acquire), written under it (release) */
     size_t used;                     /* slots of the last chunk handed out at least once */
+    size_t out;                      /* slots handed out and not given back */
     Slot *free_head, *free_tail;     /* free slots, oldest first */
     pthread_mutex_t lock;
 } Pool;
@@ -198,9 +199,9 @@ typedef char state_fits_its_slot[POW2_AT_LEAST(sizeof(State)) >= sizeof(State) ?
 #define STATE_STRIDE POW2_AT_LEAST(sizeof(State))
 static union { Instance in; char slot[INSTANCE_STRIDE]; } first_instances[FIRST_SLOTS];
 static union { State state; char slot[STATE_STRIDE]; } first_states[FIRST_SLOTS];
-static Pool instance_pool = {INSTANCE_TAG, INSTANCE_STRIDE, {(char *)first_instances}, 1, 0, NULL, NULL,
+static Pool instance_pool = {INSTANCE_TAG, INSTANCE_STRIDE, {(char *)first_instances}, 1, 0, 0, NULL, NULL,
                              PTHREAD_MUTEX_INITIALIZER};
-static Pool state_pool = {STATE_TAG, STATE_STRIDE, {(char *)first_states}, 1, 0, NULL, NULL,
+static Pool state_pool = {STATE_TAG, STATE_STRIDE, {(char *)first_states}, 1, 0, 0, NULL, NULL,
                           PTHREAD_MUTEX_INITIALIZER};
 
 /* The live slot at `offset` bytes into a chunk of slots of `stride` bytes, or NULL. */
@@ -251,6 +252,7 @@ static Slot *pool_take(Pool *pool) {
             slot = (Slot *)chunk;
         }
     }
+    if (slot) pool->out++;
     pthread_mutex_unlock(&pool->lock);
     if (slot) /* all but the tag, which is 0 (a stale pointer may be reading it) */
         memset((char *)slot + sizeof slot->tag, 0, pool->stride - sizeof slot->tag);
@@ -279,6 +281,7 @@ static void pool_give_back(Pool *pool, Slot *slot) {
     if (pool->free_tail) pool->free_tail->next = slot;
     else pool->free_head = slot;
     pool->free_tail = slot;
+    pool->out--;
     pthread_mutex_unlock(&pool->lock);
 }
 
@@ -303,13 +306,17 @@ static State *retire_states_of(const Instance *owner) {
     return (State *)list;
 }
 
-/* At unload (nothing of this copy can be called any more): the allocated chunks. */
+/* At unload (nothing of this copy can be called any more): the allocated
+ * chunks, unless a slot is still out (a host that exits without freeing
+ * everything may still be inside a call on another thread; what those slots
+ * hold is not released either). */
 __attribute__((destructor)) static void free_pools(void) {
     Pool *pools[] = {&instance_pool, &state_pool};
     size_t p;
     int k;
     for (p = 0; p < sizeof pools / sizeof pools[0]; ++p) {
         int n = pools[p]->n_chunks;
+        if (pools[p]->out) continue;
         __atomic_store_n(&pools[p]->n_chunks, 1, __ATOMIC_RELEASE);
         for (k = 1; k < n; ++k) {
             free(pools[p]->chunks[k]);

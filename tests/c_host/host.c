@@ -25,7 +25,9 @@
  * fmi2FreeInstance, doStep, getReal, setReal and FMU state calls on the freed
  * instance, and fmi2FreeInstance a second time: each must return fmi2Error
  * (fmi2FreeInstance: return) and not crash, and a new instance must not get
- * the freed one's pointer; prints "misuse refused".
+ * the freed one's pointer; 40 states and 20 more instances (beyond the
+ * binary's first 16 of each) work and are refused once freed; prints
+ * "misuse refused".
  * --other (issue 23 item 13): an instance of the FMU in DIR2 (GUID2) made by
  * this same library (its resources given by URI) must refuse the first
  * instance's FMU state, in memory and serialized, with fmi2Error; prints
@@ -232,6 +234,27 @@ static int run_once(void) {
             CHECK(SetFMUstate(c, state));                     /* the live one still works */
             REFUSED(DoStep((fmi2Component)&local, t, step, fmi2True));
             REFUSED(GetReal((fmi2Component)(size_t)0x10, vrs, (size_t)n_vrs, values));
+            {   /* beyond the pools' first chunks (16 slots): 40 states, 20 more instances */
+                fmi2FMUstate many_states[40];
+                fmi2Component many[20];
+                int j;
+                for (j = 0; j < 40; ++j) {
+                    many_states[j] = NULL;
+                    CHECK(GetFMUstate(c, &many_states[j]));
+                }
+                for (j = 0; j < 40; ++j) CHECK(SetFMUstate(c, many_states[j]));
+                for (j = 0; j < 20; ++j) {
+                    many[j] = Instantiate("many", fmi2CoSimulation, guid, no_uri ? NULL : uri, &callbacks,
+                                          fmi2False, fmi2False);
+                    if (!many[j]) { printf("instance %d of many failed\n", j); return 1; }
+                    CHECK(SetupExperiment(many[j], fmi2False, 0.0, 0.0, fmi2False, 0.0));
+                }
+                for (j = 0; j < 20; ++j) FreeInstance(many[j]);
+                REFUSED(SetupExperiment(many[19], fmi2False, 0.0, 0.0, fmi2False, 0.0));
+                stale = many_states[39];
+                for (j = 0; j < 40; ++j) CHECK(FreeFMUstate(c, &many_states[j]));
+                REFUSED(SetFMUstate(c, stale));
+            }
             CHECK(GetFMUstate(c, &kept));                     /* freed with the instance */
             CHECK(Terminate(c));
             FreeInstance(c);
