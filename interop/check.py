@@ -168,19 +168,33 @@ def requirements(fmu: Path) -> list[str]:
 
 
 def static_imports(fmu: Path) -> set[str]:
-    """Top-level modules named by any import statement in the FMU's bundled
-    sources (also those inside functions), minus the standard library, the
-    bundled packages and the project's own packages."""
+    """Top-level modules named by the module-level import statements of the
+    FMU's bundled sources (inside ``if``/``try`` blocks and class bodies too),
+    minus the standard library, the bundled packages and the project's own
+    packages.
+
+    An import inside a function runs only when that function is called:
+    ``plant.model``'s array wrappers import numpy for the tests and the master,
+    never on an FMU's path; what an FMU really imports is measured by
+    :func:`runtime_imports` (and ``tests/test_numpy_free_runtime.py`` runs
+    every FMU with numpy refused).
+    """
     sources = _bundled(fmu)
     bundled = {p.split("/")[0].removesuffix(".py") for p in sources}
     found = set()
-    for path, data in sources.items():
-        tree = ast.parse(data, filename=path)
-        for node in ast.walk(tree):
+
+    def visit(nodes):
+        for node in nodes:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                continue
             if isinstance(node, ast.Import):
-                found |= {a.name.split(".")[0] for a in node.names}
+                found.update(a.name.split(".")[0] for a in node.names)
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 found.add(node.module.split(".")[0])
+            visit(ast.iter_child_nodes(node))
+
+    for path, data in sources.items():
+        visit(ast.parse(data, filename=path).body)
     return {m for m in found
             if m not in sys.stdlib_module_names and m not in bundled and m not in _PROJECT_PACKAGES}
 

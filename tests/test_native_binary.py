@@ -142,7 +142,7 @@ def test_every_fmu_carries_the_binary_and_the_record(built_fmus):
             assert zf.read(f"binaries/linux64/{name}.so") == so
             record = zf.read("resources/fmi2_python.txt").decode()
             md = zf.read("modelDescription.xml").decode()
-        assert f"home={sys.base_prefix}\n" in record and f"class={name}\n" in record
+        assert f"class={name}\n" in record and f"module=" in record and "home=" not in record
         assert 'providesDirectionalDerivative="false"' in md and 'canRunAsynchronuously="false"' in md
 
 

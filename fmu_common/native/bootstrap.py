@@ -358,7 +358,8 @@ def instantiate(resources, instance_name, guid, visible, logging_on):
         raise FmuUnavailable(_unavailable_line(exc, logging_on)) from None
     slave = cls(instance_name=instance_name, resources=resources, visible=visible)
     slave._fmi2_native = True
-    slave.log(runtime_line(resources), category="logAll")
+    if os.path.exists(os.path.join(resources, MANIFEST)):  # the project's FMUs (their runtime)
+        slave.log(runtime_line(resources), category="logAll")
     codes = "".join(_TYPE_CODES[type(var).__name__] for var in slave.vars.values())
     return slave, error_class, codes, tuple(slave.log_categories)
 
