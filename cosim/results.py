@@ -12,12 +12,23 @@ another coupling algorithm than the scenario's, :func:`results_folder`) holds
 * ``INCOMPLETE`` -- present only when an FMU error stopped the run; it holds
   the error message (the CSV then ends at the last recorded row);
 * the figures (:mod:`cosim.plots`).
+
+Every file is written under a temporary name in the same folder and renamed
+over the old one (:func:`write_atomic`): a disk that fills or a process that
+dies mid-write leaves the previous complete file (or none), never a
+truncated one.  :func:`write` replaces ``results.csv`` and ``metrics.json``
+only once both are written, so the folder holds one run's set; a set it
+cannot write raises :class:`ResultsError` (one line) and leaves the
+previous set as it was.  :func:`check_writable` finds an unwritable folder
+before anything runs.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -40,14 +51,100 @@ def results_folder(root: Path, scenario: Scenario, algorithm: Optional[str] = No
     return Path(root) / f"{scenario.name}-{algorithm}"
 
 
-def write_csv(path: Path, data: np.ndarray) -> None:
-    """Write a structured array as CSV that ``fmpy.util.read_csv`` reads back exactly."""
+class ResultsError(OSError):
+    """A results folder or file that cannot be written; ``str()`` is one line
+    naming the path and the reason."""
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
+def check_writable(folder: Path) -> Path:
+    """Create ``folder`` (and its parents) and write and remove a probe file in it.
+
+    Raises
+    ------
+    ResultsError
+        ``"<folder>: cannot write results there (<reason>)"``: a read-only
+        folder or file system, a full disk, a path through a file.
+    """
+    folder = Path(folder)
+    try:
+        if folder.exists() and not folder.is_dir():
+            raise NotADirectoryError(20, "is a file, not a folder")
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-probe-", dir=folder)
+        try:
+            os.write(fd, b"probe\n")
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as exc:
+        raise ResultsError(f"{folder}: cannot write results there ({_reason(exc)})") from None
+    return folder
+
+
+def temporary_name(path: Path) -> Path:
+    """The name :func:`write_atomic` writes ``path`` under before renaming it
+    (hidden, beside it: the rename stays on one file system)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+def _write_file(path: Path, write, mode: str, shown: Path) -> None:
+    """``write(file)`` into ``path``; on failure remove it and raise :class:`ResultsError`
+    naming ``shown``."""
+    try:
+        with open(path, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as f:
+            write(f)
+    except OSError as exc:
+        try:
+            Path(path).unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise ResultsError(f"cannot write {shown} ({_reason(exc)})") from None
+
+
+def write_atomic(path: Path, write, mode: str = "w") -> None:
+    """``write(file)`` into a temporary file beside ``path``, then rename it to ``path``.
+
+    On any failure (a full disk, ...) the temporary file is removed and
+    ``path`` keeps its previous content (or stays absent).
+
+    Raises
+    ------
+    ResultsError
+        ``"cannot write <path> (<reason>)"``.
+    """
+    path = Path(path)
+    tmp = temporary_name(path)
+    _write_file(tmp, write, mode, path)
+    try:
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise ResultsError(f"cannot write {path} ({_reason(exc)})") from None
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """:func:`write_atomic` of a string."""
+    write_atomic(path, lambda f: f.write(text))
+
+
+def _csv_rows(f, data: np.ndarray) -> None:
     names = data.dtype.names
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(",".join(f'"{n}"' for n in names) + "\n")
-        columns = [data[n].tolist() for n in names]
-        for row in zip(*columns):
-            f.write(",".join(map(repr, row)) + "\n")
+    f.write(",".join(f'"{n}"' for n in names) + "\n")
+    columns = [data[n].tolist() for n in names]
+    for row in zip(*columns):
+        f.write(",".join(map(repr, row)) + "\n")
+
+
+def write_csv(path: Path, data: np.ndarray) -> None:
+    """Write a structured array as CSV that ``fmpy.util.read_csv`` reads back exactly
+    (:func:`write_atomic`: all of it or, on failure, the previous file)."""
+    write_atomic(path, lambda f: _csv_rows(f, data))
 
 
 @dataclass(frozen=True)
@@ -205,17 +302,49 @@ def json_safe(value):
 
 def write(scenario: Scenario, result: SimulationResult, verdicts: list[Verdict],
           folder: Optional[Path] = None, figures: bool = True) -> Path:
-    """Write CSV, metrics, the INCOMPLETE marker and the figures into ``folder``."""
+    """Write CSV, metrics, the INCOMPLETE marker and the figures into ``folder``.
+
+    ``results.csv`` and ``metrics.json`` are written under temporary names
+    first and renamed only when both are complete; an incomplete run's
+    ``INCOMPLETE`` marker is in place before its CSV, a complete run's is
+    removed after its CSV (an interruption in between errs on the side of
+    the marker).
+
+    Raises
+    ------
+    ResultsError
+        One line naming the file and the reason (a full disk, a read-only
+        folder); the folder then holds the previous run's files unchanged.
+    """
     folder = Path(folder) if folder is not None else RESULTS_DIR / scenario.name
-    folder.mkdir(parents=True, exist_ok=True)
-    write_csv(folder / "results.csv", result.data)
-    (folder / "metrics.json").write_text(json.dumps(json_safe(metrics(scenario, result, verdicts)),
-                                                    indent=2, allow_nan=False) + "\n")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ResultsError(f"{folder}: cannot write results there ({_reason(exc)})") from None
+    text = json.dumps(json_safe(metrics(scenario, result, verdicts)), indent=2,
+                      allow_nan=False) + "\n"
+    csv_path, json_path = folder / "results.csv", folder / "metrics.json"
+    staged = [(csv_path, temporary_name(csv_path)), (json_path, temporary_name(json_path))]
     marker = folder / "INCOMPLETE"
+    try:
+        for (final, tmp), writer in zip(staged, (lambda f: _csv_rows(f, result.data),
+                                                 lambda f: f.write(text))):
+            _write_file(tmp, writer, "w", final)
+        if not result.complete:
+            write_text_atomic(marker, f"{result.error}\n")
+        for final, tmp in staged:
+            try:
+                os.replace(tmp, final)
+            except OSError as exc:
+                raise ResultsError(f"cannot write {final} ({_reason(exc)})") from None
+    finally:
+        for _, tmp in staged:
+            try:
+                tmp.unlink(missing_ok=True)
+            except OSError:
+                pass
     if result.complete:
         marker.unlink(missing_ok=True)
-    else:
-        marker.write_text(f"{result.error}\n")
     if figures:
         from cosim.plots import plot_all
         plot_all(result, folder, title=scenario.name)

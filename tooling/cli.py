@@ -177,7 +177,9 @@ class _Interrupt:
 
 
 def _results_root(args) -> Path:
-    """The folder the results go under; refuses a path that is not (and cannot be) a folder."""
+    """The folder the results go under, created and checked writable
+    (:func:`cosim.results.check_writable`); a path that is not (and cannot be)
+    a writable folder raises NotADirectoryError with one line."""
     from cosim import results as res
 
     root = args.results if args.results else res.RESULTS_DIR
@@ -188,6 +190,10 @@ def _results_root(args) -> Path:
     except OSError as exc:
         raise NotADirectoryError(f"--results {root}: cannot create the folder "
                                  f"({exc.strerror or exc})") from None
+    try:
+        res.check_writable(root)
+    except res.ResultsError as exc:
+        raise NotADirectoryError(str(exc)) from None
     return root
 
 
@@ -209,7 +215,9 @@ def cmd_run(args) -> int:
         build_all(log=lambda m: print(m, file=sys.stderr) if not args.quiet else None)
     try:
         setups = [prepare(s) for s in scenarios]
-    except ScenarioError as exc:
+        for s in scenarios:   # every folder a result goes to, before anything runs
+            res.check_writable(res.results_folder(root, s, args.algorithm or s.algorithm))
+    except (ScenarioError, res.ResultsError) as exc:
         _err(str(exc))
         return EXIT_USAGE
     code = EXIT_OK
@@ -246,8 +254,17 @@ def cmd_run(args) -> int:
             result.error = (f"interrupted by the user (Ctrl-C) at t = "
                             f"{s.start_time + result.simulated_time:.6g} s")
         verdicts = res.evaluate(s, result)
-        folder = res.write(s, result, verdicts, res.results_folder(root, s, algorithm),
-                           figures=not args.no_figures)
+        try:
+            folder = res.write(s, result, verdicts, res.results_folder(root, s, algorithm),
+                               figures=not args.no_figures)
+        except res.ResultsError as exc:   # a disk that filled during the run, ...
+            _err(f"{exc}: this run's results are not saved (the folder keeps the previous "
+                 "run's files, unchanged)")
+            return EXIT_FAILED
+        except OSError as exc:             # ... or while drawing the figures
+            _err(f"{res.results_folder(root, s, algorithm)}: the figures could not be written "
+                 f"({exc.strerror or exc}); results.csv and metrics.json are")
+            return EXIT_FAILED
         rtf = result.simulated_time / result.wall_time if result.wall_time else float("nan")
         state = "complete" if result.complete else "INCOMPLETE"
         print(f"  {state}: {result.simulated_time:g} s of {s.duration:g} s simulated in "
