@@ -26,11 +26,14 @@ it.
 
 This module holds the file format and its checks (one-line
 :class:`cosim.scenario.ScenarioError` naming the key, exit code 2 in the
-CLI), the plan of the runs (every run's parameter values, drawn before
-anything runs: run ``i``'s seed comes from
-``numpy.random.SeedSequence(seed, spawn_key=(i,))``, the ``i``-th child of
-``SeedSequence(seed).spawn``, so a run's values do not depend on how many
-runs there are or on which worker runs it), and :func:`run_one`, the plain
+CLI; every run passes a scenario file's run limits, and a campaign holds at
+most :data:`MAX_RUNS` runs, refused before any value is built), the plan of
+the runs (:class:`Plan`: every run's values checked before anything runs,
+each run built when it is asked for, so the plan's size costs no memory:
+run ``i``'s seed comes from ``numpy.random.SeedSequence(seed,
+spawn_key=(i,))``, the ``i``-th child of ``SeedSequence(seed).spawn``, so a
+run's values do not depend on how many runs there are or on which worker
+runs it), and :func:`run_one`, the plain
 function of one run that the Dask driver (:mod:`tooling.campaign`) maps over
 the plan and that the tests call directly.  Metrics and criteria are
 :mod:`cosim.results`' (one definition of each).
@@ -44,6 +47,7 @@ import math
 import re
 import sys
 import time as _time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping, Optional
@@ -54,7 +58,7 @@ from cosim import events as _events
 from cosim import system
 from cosim.master import ConfigurationError, base_step, to_fraction
 from cosim.scenario import (SCENARIO_DIR, Criterion, Scenario, ScenarioError, _criterion, _Reader,
-                            list_scenarios, load_scenario, read_name_and_description,
+                            _read_steps, list_scenarios, load_scenario, read_name_and_description,
                             read_toml_file, resolve_vehicle, scenario_path)
 
 CAMPAIGN_DIR = SCENARIO_DIR / "campaigns"
@@ -64,6 +68,15 @@ KINDS = ("relative", "absolute")
 APPLY_TO = ("plant", "both")
 SPACINGS = ("linear", "log")
 MAX_RUNS = 1_000_000
+"""At most this many runs in a campaign: a Monte Carlo's ``runs`` (and ``--runs``),
+a sweep's grid (the product of its axes' lengths), refused before any value is
+built.  The plan is built one run at a time (:class:`Plan`), so the largest
+campaign starts in seconds with bounded memory."""
+MIN_TRUNCATED_MASS = 0.01
+"""A truncated normal dispersion keeps at least this share of the normal's
+probability (``truncate`` >= 0.0125): its draws are redrawn until they fall
+inside (the values of every seed stay those of the rejection sampler), at
+most 100 draws per value on average."""
 
 # The downsampled trajectory every run returns for the envelope figures:
 # name -> (signal, reference or None).
@@ -261,6 +274,14 @@ def _dispersion(r: _Reader, events=()) -> Dispersion:
     else:
         sigma = r.number("sigma", positive=True)
         truncate = r.number("truncate", required=False, positive=True)
+        if truncate is not None and math.erf(truncate / math.sqrt(2.0)) < MIN_TRUNCATED_MASS:
+            kept = math.erf(truncate / math.sqrt(2.0))
+            least = _least_truncate()
+            raise r.error("truncate", f"{truncate:g} keeps {kept:.3g} of the normal's probability "
+                                      f"(|x| <= {truncate:g} sigma): each value would be redrawn "
+                                      f"about {1 / kept if kept else math.inf:.3g} times; give at "
+                                      f"least {least:.4g} ({100 * MIN_TRUNCATED_MASS:g} % kept) "
+                                      "or a uniform dispersion")
         if r.has("half_width"):
             raise r.error("half_width", "applies to distribution 'uniform' only (normal "
                                         "takes sigma, truncate)")
@@ -275,6 +296,15 @@ def _dispersion(r: _Reader, events=()) -> Dispersion:
     r.finish()
     return Dispersion(target, r.prefix.rstrip("."), distribution, kind, half_width, sigma,
                       truncate, apply_to)
+
+
+def _least_truncate() -> float:
+    """The smallest ``truncate`` that keeps :data:`MIN_TRUNCATED_MASS` (bisection on erf)."""
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if math.erf(mid / math.sqrt(2.0)) < MIN_TRUNCATED_MASS else (lo, mid)
+    return hi
 
 
 def _axis(r: _Reader, events=()) -> Axis:
@@ -298,6 +328,9 @@ def _axis(r: _Reader, events=()) -> Axis:
                 raise r.error(wrong, "give values or from/to/count, not both")
         raw = r.table["values"]
         r.used.add("values")
+        if isinstance(raw, list) and len(raw) > MAX_RUNS:
+            raise r.error("values", f"{len(raw)} values, above the limit of {MAX_RUNS:.0e} runs "
+                                    "of a campaign")
         if not isinstance(raw, list) or not raw or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in raw):
             raise r.error("values", f"expected a non-empty list of numbers, got {raw!r}")
@@ -311,6 +344,9 @@ def _axis(r: _Reader, events=()) -> Axis:
         r.used.add("count")
         if isinstance(count, bool) or not isinstance(count, int) or count < 2:
             raise r.error("count", f"expected an integer >= 2, got {count!r}")
+        if count > MAX_RUNS:   # refused before the values are built
+            raise r.error("count", f"{count} values, above the limit of {MAX_RUNS:.0e} runs of a "
+                                   "campaign")
         spacing = r.string("spacing", required=False, default="linear", choices=SPACINGS)
         if spacing == "log":
             if lo <= 0 or hi <= 0:
@@ -393,10 +429,23 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     sw.finish()
     r.finish()
     runs = math.prod(len(a.values) for a in axes)
+    if runs > MAX_RUNS:   # refused before the grid is built
+        sizes = " x ".join(str(len(a.values)) for a in axes)
+        raise sw.error("axes", f"the grid of {sizes} = {runs} runs is above the limit of "
+                               f"{MAX_RUNS:.0e} runs of a campaign")
     campaign = Campaign(kind="sweep", runs=runs, seed=None, axes=axes, **common)
     raw = _raw_criteria(campaign)
-    for i, values in enumerate(_grid(campaign)):
-        # every grid point's steps, events and event windows are checked now
+    # every grid point's steps, events and event windows are checked now: they
+    # depend on the axes that carry a step or an event target only, so each of
+    # their combinations is checked once (the other axes at their first value)
+    carrying = [j for j, a in enumerate(axes) if any(t.kind in ("step", "event")
+                                                      for t in a.targets)]
+    for combo in itertools.product(*(range(len(axes[j].values)) for j in carrying)):
+        where = [0] * len(axes)
+        for j, k in zip(carrying, combo):
+            where[j] = k
+        i = _grid_index(campaign, where)
+        values = _grid_point(campaign, i)
         steps = _steps_of(campaign, values, f"{axes[0].key}")
         _run_events(campaign, values, steps, f"run {i}: ", raw)
     return campaign
@@ -422,6 +471,25 @@ def _unique_targets(path, keyed) -> None:
         seen[t.text] = key
 
 
+def _scenario_limits(path, key: str, scenario: Scenario, steps: Mapping[str, float],
+                     stop: float, told: str) -> None:
+    """A run of ``scenario`` with ``steps`` up to ``stop`` passes the scenario file's
+    checks of its steps and of the work it asks for (:func:`cosim.scenario._read_steps`:
+    :data:`cosim.scenario.MAX_BASE_STEPS`, :data:`cosim.scenario.MAX_RECORDED_ROWS`).
+
+    Raises
+    ------
+    ScenarioError
+        At ``key`` of the campaign file, the scenario's reason after ``told``.
+    """
+    table = {"steps": dict(steps), "output_interval": scenario.output_interval}
+    try:
+        _read_steps(_Reader(scenario.path, table), scenario.start_time, stop,
+                    scenario.output_interval)
+    except ScenarioError as exc:
+        raise ScenarioError(path, key, f"{told}{exc.reason}") from None
+
+
 def _with_stop_time(r: _Reader, scenario: Scenario, stop: float):
     """The scenario shortened (or lengthened) to ``stop``, criteria outside it dropped."""
     if stop <= scenario.start_time:
@@ -435,6 +503,13 @@ def _with_stop_time(r: _Reader, scenario: Scenario, stop: float):
     if (duration / to_fraction(scenario.output_interval)).denominator != 1:
         raise r.error("stop_time", f"the duration {float(duration):g} s is not a whole number "
                                    f"of output intervals ({scenario.output_interval:g} s)")
+    _scenario_limits(r.path, "stop_time", scenario, scenario.steps, stop,
+                     f"stop_time = {stop:g} s: ")
+    for e in scenario.events:   # each event again, inside the new time span
+        try:
+            _events.changed(e, {}, scenario.steps, scenario.start_time, stop)
+        except _events.EventError as exc:
+            raise r.error("stop_time", f"{stop:g} s: {scenario.path.name}: {exc}") from None
     kept, dropped = [], []
     for c in scenario.criteria:
         if c.after >= stop or (c.before is not None and c.before > stop):
@@ -465,15 +540,26 @@ def run_seed(campaign_seed: int, index: int) -> int:
     return int(child.generate_state(1, dtype=np.uint64)[0])
 
 
-def _grid(campaign: Campaign) -> list[dict[str, float]]:
-    points = []
-    for combo in itertools.product(*(a.values for a in campaign.axes)):
-        point = {}
-        for axis, value in zip(campaign.axes, combo):
-            for t in axis.targets:
-                point[t.text] = value
-        points.append(point)
-    return points
+def _grid_point(campaign: Campaign, i: int) -> dict[str, float]:
+    """Grid point ``i`` of a sweep, in the order of ``itertools.product`` over the
+    axes (the last axis fastest)."""
+    where = []
+    for axis in reversed(campaign.axes):
+        i, k = divmod(i, len(axis.values))
+        where.append(k)
+    point = {}
+    for axis, k in zip(campaign.axes, reversed(where)):
+        for t in axis.targets:
+            point[t.text] = axis.values[k]
+    return point
+
+
+def _grid_index(campaign: Campaign, where: list[int]) -> int:
+    """The index of the grid point with value ``where[j]`` on axis ``j``."""
+    i = 0
+    for axis, k in zip(campaign.axes, where):
+        i = i * len(axis.values) + k
+    return i
 
 
 def _targets(campaign: Campaign) -> dict[str, tuple[Target, str, str]]:
@@ -514,6 +600,7 @@ def _steps_of(campaign: Campaign, values: Mapping[str, float], key: str) -> dict
             raise ScenarioError(campaign.path, key, f"the scenario's {what} {interval:g} s is not "
                                                     f"a multiple of the base step "
                                                     f"{float(base):g} s ({where})")
+    _scenario_limits(campaign.path, key, s, steps, s.stop_time, f"{where}: ")
     return steps
 
 
@@ -674,61 +761,57 @@ def _check_event_values(campaign: Campaign, events, parameters, infos, values, r
             from None
 
 
-def plan(campaign: Campaign, infos: Mapping, runs: Optional[int] = None) -> list[RunSpec]:
-    """Every run of ``campaign``: its seed, values and resolved scenario.
+class Plan(Sequence):
+    """The runs of a campaign, each built when it is asked for (``plan[i]``).
 
-    Parameters
-    ----------
-    campaign : Campaign
-    infos : mapping of component name to :class:`cosim.instance.ModelInfo`
-        The built FMUs' modelDescriptions (:func:`cosim.runner.prepare` reads them).
-    runs : int, optional
-        Monte Carlo only: the number of runs instead of the file's (runs 0..runs-1
-        get the same values as in a campaign of any other size).
-
-    Raises
-    ------
-    ScenarioError
-        A target the FMUs do not declare, a value outside a parameter's
-        declared range, steps that do not fit together, an event field the
-        scenario file would refuse.
+    A sequence of :class:`RunSpec`: ``len(plan)`` runs, ``plan[i]`` (or a
+    slice) draws run ``i``'s values, applies them and checks them, in a few
+    tens of microseconds, holding nothing of the runs it built; so the
+    driver submits the runs as workers free up and the largest campaign
+    (:data:`MAX_RUNS`) starts in seconds with bounded memory.  Made by
+    :func:`plan`, which has checked every run before returning it.
     """
-    if runs is not None and campaign.kind != "monte_carlo":
-        raise ScenarioError(campaign.path, "sweep", "--runs applies to Monte Carlo campaigns; "
-                                                    "a sweep runs its whole grid")
-    nominal = nominal_values(campaign, infos)
-    targets = _targets(campaign)
-    base = campaign.scenario
-    merged = resolve_vehicle(base, infos)
-    raw = _raw_criteria(campaign)
-    specs = []
-    if campaign.kind == "monte_carlo":
-        n = campaign.runs if runs is None else runs
-        for d in campaign.dispersions:   # a bounded draw is checked once, on its bounds
-            b = d.bounds(nominal[d.target.text])
-            if b is not None:
-                for value in b:
-                    if d.target.kind == "event":
-                        # the event's other fields at their nominal values (dispersions
-                        # are symmetric: a bound refused here is reached by some joint
-                        # draw); the joint draws are checked run by run below
-                        _run_events(campaign, {d.target.text: value}, base.steps,
-                                    "the dispersion's bound: ", raw)
-                    else:
-                        _check_value(campaign, infos, d.target, d.key, value,
-                                     "the dispersion's bound ")
-        points, seeds = [], []
-        for i in range(n):
-            seed = run_seed(campaign.seed, i)
-            rng = np.random.default_rng(seed)
-            points.append({d.target.text: d.draw(rng, nominal[d.target.text])
-                           for d in campaign.dispersions})
-            seeds.append(seed)
-    else:
-        points = _grid(campaign)
-        seeds = [None] * len(points)
-    for i, (values, seed) in enumerate(zip(points, seeds)):
-        parameters = {c: dict(p) for c, p in merged.items()}
+
+    def __init__(self, campaign: Campaign, infos: Mapping, runs: int):
+        self.campaign, self.infos, self.runs = campaign, infos, runs
+        self.nominal = nominal_values(campaign, infos)
+        self.targets = _targets(campaign)
+        self.merged = resolve_vehicle(campaign.scenario, infos)
+        self.raw = _raw_criteria(campaign)
+
+    def __len__(self) -> int:
+        return self.runs
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self.spec(j) for j in range(*i.indices(self.runs))]
+        if i < 0:
+            i += self.runs
+        if not 0 <= i < self.runs:
+            raise IndexError(f"run {i} of a plan of {self.runs} runs")
+        return self.spec(i)
+
+    def __iter__(self):
+        return (self.spec(i) for i in range(self.runs))
+
+    def seed(self, i: int) -> Optional[int]:
+        return run_seed(self.campaign.seed, i) if self.campaign.kind == "monte_carlo" else None
+
+    def values(self, i: int, seed: Optional[int] = None) -> dict[str, float]:
+        """Run ``i``'s target values (Monte Carlo: drawn from its own seed)."""
+        c = self.campaign
+        if c.kind != "monte_carlo":
+            return _grid_point(c, i)
+        rng = np.random.default_rng(self.seed(i) if seed is None else seed)
+        return {d.target.text: d.draw(rng, self.nominal[d.target.text]) for d in c.dispersions}
+
+    def spec(self, i: int) -> RunSpec:
+        """Run ``i``, its values applied and checked (:class:`cosim.scenario.ScenarioError`
+        naming the key, the run and the value)."""
+        campaign, infos, targets = self.campaign, self.infos, self.targets
+        seed = self.seed(i)
+        values = self.values(i, seed)
+        parameters = {c: dict(p) for c, p in self.merged.items()}
         for text, value in values.items():
             t, key, apply_to = targets[text]
             if t.kind in ("step", "event"):
@@ -742,12 +825,86 @@ def plan(campaign: Campaign, infos: Mapping, runs: Optional[int] = None) -> list
                 v = infos[comp].variables[t.name]
                 parameters[comp][t.name] = int(value) if v.type == "Integer" else value
         steps = _steps_of(campaign, values, targets[next(iter(targets))][1])
-        events, criteria = _run_events(campaign, values, steps, f"run {i}: ", raw)
+        events, criteria = _run_events(campaign, values, steps, f"run {i}: ", self.raw)
         _check_event_values(campaign, events, parameters, infos, values, f"run {i}: ")
-        scenario = replace(base, parameters=parameters, vehicle={}, steps=steps,
+        scenario = replace(campaign.scenario, parameters=parameters, vehicle={}, steps=steps,
                            events=events, criteria=criteria)
-        specs.append(RunSpec(i, seed, dict(values), scenario, campaign.trajectory_interval))
-    return specs
+        return RunSpec(i, seed, dict(values), scenario, campaign.trajectory_interval)
+
+    def check(self) -> None:
+        """Check every run before anything runs, each check once.
+
+        What a run's check depends on decides how: a bounded draw (uniform,
+        truncated normal) of a parameter is checked on its two bounds, a swept
+        parameter on each of its axis's values, a sweep's steps and events on
+        each combination of the axes that carry them (:func:`load_campaign`);
+        a draw without bounds (a normal without ``truncate``) and any event
+        target (whose fields are checked together, with the run's parameters)
+        are checked run by run, a pass of every run's :meth:`spec` (about
+        0.1 ms per run).
+        """
+        campaign, infos, base = self.campaign, self.infos, self.campaign.scenario
+        by_run = any(t.kind == "event" for t, _, _ in self.targets.values())
+        if campaign.kind == "monte_carlo":
+            for d in campaign.dispersions:
+                b = d.bounds(self.nominal[d.target.text])
+                if b is None:
+                    by_run = True
+                    continue
+                for value in b:
+                    if d.target.kind == "event":
+                        # the event's other fields at their nominal values (dispersions
+                        # are symmetric: a bound refused here is reached by some joint
+                        # draw); the joint draws are checked run by run below
+                        _run_events(campaign, {d.target.text: value}, base.steps,
+                                    "the dispersion's bound: ", self.raw)
+                    else:
+                        _check_value(campaign, infos, d.target, d.key, value,
+                                     "the dispersion's bound ")
+        elif not by_run:
+            for axis in campaign.axes:
+                for k, value in enumerate(axis.values):
+                    for t in axis.targets:
+                        if t.kind not in ("step", "event"):
+                            where = [0] * len(campaign.axes)
+                            where[campaign.axes.index(axis)] = k
+                            _check_value(campaign, infos, t, axis.key, value,
+                                         f"run {_grid_index(campaign, where)}: ")
+        if by_run:
+            for i in range(self.runs):
+                self.spec(i)
+
+
+def plan(campaign: Campaign, infos: Mapping, runs: Optional[int] = None) -> Plan:
+    """Every run of ``campaign``, checked: a :class:`Plan` that builds each run's
+    seed, values and resolved scenario when asked for it.
+
+    Parameters
+    ----------
+    campaign : Campaign
+    infos : mapping of component name to :class:`cosim.instance.ModelInfo`
+        The built FMUs' modelDescriptions (:func:`cosim.runner.prepare` reads them).
+    runs : int, optional
+        Monte Carlo only: the number of runs instead of the file's (runs 0..runs-1
+        get the same values as in a campaign of any other size), at most
+        :data:`MAX_RUNS`.
+
+    Raises
+    ------
+    ScenarioError
+        A target the FMUs do not declare, a value outside a parameter's
+        declared range, steps that do not fit together, an event field the
+        scenario file would refuse, too many runs.
+    """
+    if runs is not None and campaign.kind != "monte_carlo":
+        raise ScenarioError(campaign.path, "sweep", "--runs applies to Monte Carlo campaigns; "
+                                                    "a sweep runs its whole grid")
+    if runs is not None and not 1 <= runs <= MAX_RUNS:
+        raise ScenarioError(campaign.path, "monte_carlo.runs",
+                            f"--runs {runs}: expected an integer in [1, {MAX_RUNS}]")
+    p = Plan(campaign, infos, campaign.runs if runs is None else runs)
+    p.check()
+    return p
 
 
 def fingerprint(campaign: Campaign) -> str:
