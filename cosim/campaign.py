@@ -838,18 +838,23 @@ class Plan(Sequence):
         truncated normal) of a parameter is checked on its two bounds, a swept
         parameter on each of its axis's values, a sweep's steps and events on
         each combination of the axes that carry them (:func:`load_campaign`);
-        a draw without bounds (a normal without ``truncate``) and any event
-        target (whose fields are checked together, with the run's parameters)
-        are checked run by run, a pass of every run's :meth:`spec` (about
-        0.1 ms per run).
+        a draw without bounds (a normal without ``truncate``) of a parameter
+        that declares a minimum or a maximum is checked run by run on its
+        values (about 25 us per run); any event target (whose fields are
+        checked together, with the run's parameters) by a pass of every
+        run's :meth:`spec` (about 0.2 ms per run).
         """
         campaign, infos, base = self.campaign, self.infos, self.campaign.scenario
         by_run = any(t.kind == "event" for t, _, _ in self.targets.values())
+        unbounded = []      # dispersions without bounds on a parameter with a declared range
         if campaign.kind == "monte_carlo":
             for d in campaign.dispersions:
                 b = d.bounds(self.nominal[d.target.text])
                 if b is None:
-                    by_run = True
+                    comp = "plant" if d.target.kind == "vehicle" else d.target.component
+                    v = infos[comp].variables[d.target.name] if comp else None
+                    if v is None or v.minimum is not None or v.maximum is not None:
+                        unbounded.append(d)
                     continue
                 for value in b:
                     if d.target.kind == "event":
@@ -873,6 +878,12 @@ class Plan(Sequence):
         if by_run:
             for i in range(self.runs):
                 self.spec(i)
+        elif unbounded:     # the values alone (about 25 us per run)
+            for i in range(self.runs):
+                values = self.values(i)
+                for d in unbounded:
+                    _check_value(campaign, infos, d.target, d.key, values[d.target.text],
+                                 f"run {i}: ")
 
 
 def plan(campaign: Campaign, infos: Mapping, runs: Optional[int] = None) -> Plan:
