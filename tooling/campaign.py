@@ -12,21 +12,42 @@ ADDRESS`` uses an existing cluster (the same code path).
   the one its interpreter already ran (its modules stay cached by name).
   On an existing cluster the project's Python packages are uploaded too
   (``UploadDirectory`` with ``restart_workers=True``: fresh interpreters).
+* **Runs are submitted as workers free up** (a window of twice the
+  workers' threads, :func:`run_campaign`), each built by the lazy plan
+  (:class:`cosim.campaign.Plan`) when it is submitted: the largest campaign
+  starts in seconds and holds a few runs in flight, whatever its size.
 * **Results stream back** (``as_completed``) into ``journal.jsonl`` as they
   finish; Ctrl-C cancels what is running and writes the outputs of what
-  finished (exit 130); ``--resume`` runs only the runs the journal lacks.
+  finished (exit 130, one line: the worker processes ignore the terminal's
+  SIGINT, the client stops them); ``--resume`` runs only the runs the
+  journal lacks.
+* **Nothing finished is lost.** The results folder is checked writable
+  before anything runs; a lock file (``campaign.lock``: pid, host) refuses a
+  second campaign into the same folder while one runs (a lock left by a
+  process that died is taken over); a campaign run again without
+  ``--resume`` moves the previous outputs into ``previous-<UTC time>/``
+  inside the folder once its cluster is up (never deletes them); the
+  outputs are written into a hidden staging folder and renamed into place,
+  so a disk that fills leaves the previous complete files and the journal.
 * Dask's sampling profiler is switched off in the workers: it competes for
   the GIL with the simulation (FIELD-NOTES).
 
 Exit codes: 0 every run has a result (failed runs are results); 1 some runs
-could not be made (status ``error``: a worker died, a wrong build); 2 a
-mistake in the command or the campaign file; 130 interrupted.
+could not be made (status ``error``: a worker died, a wrong build) or the
+outputs could not be written (the journal keeps every finished run); 2 a
+mistake in the command or the campaign file, a results folder that cannot
+be written, another campaign running into the same folder; 130 interrupted.
 """
 
 from __future__ import annotations
 
+import datetime
+import errno
 import json
 import os
+import shutil
+import signal
+import socket
 import sys
 import time
 from pathlib import Path
@@ -37,6 +58,8 @@ EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 PROJECT_PACKAGES = ("cosim", "plant", "controllers", "fmu_common")
 OUTPUTS = ("runs.csv", "summary.json", "journal.jsonl", "campaign.json", "figure_envelope.png",
            "figure_histograms.png", "figure_sweep.png", "figure_trajectories.png")
+LOCK = "campaign.lock"
+PREVIOUS = "previous-"   # + UTC time: the outputs a run without --resume moved aside
 
 
 def add_campaign_parser(sub) -> None:
@@ -45,11 +68,18 @@ def add_campaign_parser(sub) -> None:
         "campaign", help="run a Monte Carlo or sweep campaign on Dask, write results/<campaign>/",
         description="Check the campaign file (scenarios/campaigns/NAME.toml), build the FMUs "
                     "if needed, run every co-simulation on a Dask cluster (default: a local "
-                    "one, one worker process per core) and write results/<campaign>/: "
-                    "runs.csv, summary.json, figures.  Exit code 0: every run has a result "
-                    "(failed runs included); 1: some runs could not be made; 2: a mistake in "
-                    "the command or the campaign file; 130: interrupted (what finished is "
-                    "kept: --resume runs the rest).")
+                    "one, one worker process per core) and write results/<campaign>/ in the "
+                    "project folder (whatever the current folder): runs.csv, summary.json, "
+                    "figures.  Run again without --resume, a campaign moves the previous "
+                    "outputs of its folder into results/<campaign>/previous-<UTC time>/ (once "
+                    "its cluster is up; nothing is deleted); with --resume it keeps them and "
+                    "runs only the missing runs.  One campaign at a time per folder "
+                    "(campaign.lock).  Exit code 0: every run has a result (failed runs "
+                    "included); 1: some runs could not be made, or the outputs could not be "
+                    "written (the journal keeps the finished runs: --resume writes them); 2: "
+                    "a mistake in the command or the campaign file, a results folder that "
+                    "cannot be written, another campaign running into the same folder; 130: "
+                    "interrupted (what finished is kept: --resume runs the rest).")
     p.add_argument("campaign", metavar="NAME_OR_FILE",
                    help="campaign name (scenarios/campaigns/NAME.toml) or path to a .toml file")
     p.add_argument("--workers", type=int, metavar="N",
@@ -61,11 +91,15 @@ def add_campaign_parser(sub) -> None:
                    help="Monte Carlo: run N runs instead of the file's (runs 0..N-1 are the same "
                         "whatever N)")
     p.add_argument("--resume", action="store_true",
-                   help="keep the finished runs in results/<campaign>/ and run only the missing")
+                   help="keep the finished runs in results/<campaign>/ and run only the missing "
+                        "(without it, the folder's previous outputs are moved into "
+                        "previous-<UTC time>/ inside it)")
     p.add_argument("--direct", action="store_true",
                    help="run the closed loop without FMI (cosim.direct), on the same workers")
     p.add_argument("--results", type=Path, metavar="DIR",
-                   help="write results/<campaign>/ under DIR instead of ./results")
+                   help="write DIR/<campaign>/ (created if needed) instead of "
+                        "results/<campaign>/ in the project folder, which is used whatever "
+                        "the current folder")
     p.add_argument("--no-build", action="store_true", help="use the FMUs in fmus/ as they are")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -77,36 +111,179 @@ def _err(message: str) -> None:
 
 
 class Progress:
-    """One status line: done/total, failures, rate and time left (stderr)."""
+    """One status line: done/total, failures, rate and time left (stderr).
 
-    def __init__(self, total: int, done: int, quiet: bool):
+    The rate and the time left come from the wall time of the runs this
+    execution completed (``wall_s`` of their records, measured on the
+    workers) and the number of workers: ``left = ceil(remaining / workers) x
+    mean wall time per run``.  Until every worker has returned a run the line
+    says ``estimating`` (the cluster's start and the first runs' imports
+    would make any earlier figure far off).
+    """
+
+    def __init__(self, total: int, done: int, quiet: bool, workers: int = 1):
         self.total, self.done, self.failed, self.quiet = total, done, 0, quiet
-        self.start_done, self.t0, self.last = done, time.perf_counter(), 0.0
+        self.workers = max(1, workers)
+        self.timed, self.wall_sum, self.last = 0, 0.0, 0.0
         self.tty = sys.stderr.isatty()
+
+    def estimate(self) -> tuple[float, float] | None:
+        """(runs per minute, seconds left), or None while estimating."""
+        if self.timed < self.workers or self.wall_sum <= 0:
+            return None
+        mean = self.wall_sum / self.timed
+        remaining = self.total - self.done
+        return self.workers * 60.0 / mean, -(-remaining // self.workers) * mean
+
+    def line(self) -> str:
+        e = self.estimate()
+        if e is None:
+            tail = "estimating time left" if self.done < self.total else "00:00 left"
+        else:
+            rate, left = e
+            tail = f"{rate:5.1f} runs/min, {int(left // 60):02d}:{int(left % 60):02d} left"
+        return f"  {self.done}/{self.total} runs, {self.failed} not completed, {tail}"
 
     def update(self, record: dict | None = None, force: bool = False) -> None:
         if record is not None:
             self.done += 1
             self.failed += record["status"] != "completed"
+            if (record.get("wall_s") or 0) > 0:
+                self.timed += 1
+                self.wall_sum += record["wall_s"]
         if self.quiet:
             return
         now = time.perf_counter()
         if not (force or self.tty or now - self.last >= 5.0 or self.done == self.total):
             return
         self.last = now
-        new = self.done - self.start_done
-        elapsed = now - self.t0
-        rate = new / elapsed * 60 if elapsed > 0 and new else 0.0
-        left = (self.total - self.done) / (rate / 60) if rate else float("nan")
-        eta = "--:--" if left != left else f"{int(left // 60):02d}:{int(left % 60):02d}"
-        line = (f"  {self.done}/{self.total} runs, {self.failed} not completed, "
-                f"{rate:5.1f} runs/min, {eta} left")
-        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n",
+        line = self.line()
+        print(("\r" + line + "\033[K") if self.tty else line, end="" if self.tty else "\n",
               file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self.tty and not self.quiet:
             print(file=sys.stderr)
+
+
+class FolderLock:
+    """``campaign.lock`` in a campaign's folder: one campaign writes there at a time.
+
+    The file holds the owner's pid, host and start time; it is locked with
+    ``flock`` while the campaign runs, so the lock of a process that died
+    (``kill -9``, a crash) is released by the kernel and the next campaign
+    takes it over (saying whose it was).  Where ``flock`` is not available
+    (some network file systems), the file's pid and host decide: a pid of
+    this host that no longer runs is a stale lock; a live one, or one of
+    another host, refuses.
+
+    Raises (``acquire``)
+    --------------------
+    RuntimeError
+        One line naming the folder and the owner.
+    """
+
+    def __init__(self, folder: Path):
+        self.path = Path(folder) / LOCK
+        self.fd: int | None = None
+        self.taken_over: dict | None = None
+
+    @staticmethod
+    def _owner_text(owner: dict) -> str:
+        return (f"pid {owner.get('pid')} on {owner.get('host')}, started "
+                f"{owner.get('started', '?')}")
+
+    def _read_owner(self) -> dict:
+        try:
+            return json.loads(self.path.read_text(encoding="utf-8") or "{}")
+        except (OSError, ValueError):
+            return {}
+
+    def _refuse(self, owner: dict) -> RuntimeError:
+        return RuntimeError(f"{self.path.parent}: another campaign is writing there "
+                            f"({self._owner_text(owner)}); wait for it to end or stop it "
+                            f"(a lock left by a process that no longer runs is taken over)")
+
+    @staticmethod
+    def _alive(pid) -> bool:
+        try:
+            os.kill(int(pid), 0)
+        except (ProcessLookupError, ValueError, TypeError):
+            return False
+        except PermissionError:
+            return True
+        return True
+
+    def acquire(self) -> "FolderLock":
+        import fcntl
+
+        me = {"pid": os.getpid(), "host": socket.gethostname(),
+              "started": datetime.datetime.now(datetime.timezone.utc).strftime(
+                  "%Y-%m-%d %H:%M:%S UTC")}
+        for _ in range(10):
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    os.close(fd)
+                    raise self._refuse(self._read_owner()) from None
+                # no flock here: the pid and host in the file decide
+                owner = self._read_owner()
+                if owner and (owner.get("host") != me["host"] or self._alive(owner.get("pid"))) \
+                        and owner.get("pid") != me["pid"]:
+                    os.close(fd)
+                    raise self._refuse(owner) from None
+            try:   # the file may have been removed and made again by its last owner meanwhile
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:
+                os.close(fd)
+                continue
+            owner = self._read_owner()
+            if owner.get("pid") is not None:
+                self.taken_over = owner
+            os.ftruncate(fd, 0)
+            os.write(fd, (json.dumps(me) + "\n").encode())
+            self.fd = fd
+            return self
+        raise RuntimeError(f"{self.path}: could not be locked (it keeps being replaced)")
+
+    def release(self) -> None:
+        if self.fd is None:
+            return
+        try:
+            self.path.unlink(missing_ok=True)   # still locked: nobody else holds this inode
+        except OSError:
+            pass
+        os.close(self.fd)
+        self.fd = None
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+        return False
+
+
+def move_aside(folder: Path) -> Path | None:
+    """Move the campaign outputs in ``folder`` into ``folder/previous-<UTC time>/``
+    (nothing is deleted); the new folder, or None if there was nothing to move."""
+    present = [name for name in OUTPUTS if (folder / name).exists()]
+    if not present:
+        return None
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    target = folder / f"{PREVIOUS}{stamp}"
+    n = 1
+    while target.exists():
+        n += 1
+        target = folder / f"{PREVIOUS}{stamp}-{n}"
+    target.mkdir()
+    for name in present:
+        os.replace(folder / name, target / name)
+    return target
 
 
 def read_journal(path: Path) -> dict[int, dict]:
@@ -123,6 +300,34 @@ def read_journal(path: Path) -> dict[int, dict]:
     return out
 
 
+def open_journal(path: Path):
+    """``journal.jsonl`` opened for appending, on a fresh line (the last line of a
+    process that was killed while writing it is left as it is: :func:`read_journal`
+    skips it)."""
+    f = open(path, "a+b")
+    f.seek(0, os.SEEK_END)
+    if f.tell() > 0:
+        f.seek(f.tell() - 1)
+        if f.read(1) != b"\n":
+            f.write(b"\n")
+    return f
+
+
+class _IgnoreSigint:
+    """A Dask worker process ignores SIGINT: a Ctrl-C in the terminal reaches the
+    whole foreground process group, and the client, not the workers, decides
+    what it means (cancel, write what finished, close the cluster).  Set when a
+    worker starts (and again after a restart)."""
+
+    name = "ignore-sigint"
+
+    def setup(self, worker=None):
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:      # not the worker process's main thread
+            pass
+
+
 def start_cluster(workers: int | None = None, scheduler: str | None = None):
     """A Dask client: on the cluster at ``scheduler`` or on a new local cluster.
 
@@ -137,9 +342,51 @@ def start_cluster(workers: int | None = None, scheduler: str | None = None):
         return Client(scheduler, timeout="30s"), None
     n = workers or os.cpu_count() or 1
     import logging
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
-    return Client(cluster), cluster
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    # The worker processes inherit an ignored SIGINT (a caught one is reset to
+    # the default when they start); a Ctrl-C while they start is dropped.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
+        client = Client(cluster)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    plugin = type("IgnoreSigint", (_IgnoreSigint, WorkerPlugin), {})()
+    client.register_plugin(plugin)     # also in a worker its nanny restarts
+    return client, cluster
+
+
+def _silence_logs() -> None:
+    """Dask's loggers off in this process (the client's, or a worker's)."""
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+def close_quietly(client, cluster) -> None:
+    """Close the client and the local cluster without Dask's log lines and
+    tracebacks about the runs being cancelled or the connections closing
+    (in this process and in the local workers, whose stderr is the
+    terminal's)."""
+    if cluster is not None and client is not None:
+        try:
+            client.run(_silence_logs, wait=True)
+        except Exception:  # noqa: BLE001 - a worker that is gone has nothing to say
+            pass
+    _silence_logs()
+    try:
+        if client is not None:
+            client.close(timeout=10)
+    except Exception:  # noqa: BLE001 - closing: nothing left to report
+        pass
+    try:
+        if cluster is not None:
+            cluster.close(timeout=20)
+    except Exception:  # noqa: BLE001
+        pass
 
 
 def ship(client, fmu_paths, remote: bool, log=lambda m: None) -> None:
@@ -161,12 +408,24 @@ def ship(client, fmu_paths, remote: bool, log=lambda m: None) -> None:
         client.upload_file(str(path), load=False)
 
 
+class JournalError(OSError):
+    """``journal.jsonl`` could not be written (a full disk): the campaign stops."""
+
+
 def run_campaign(campaign, specs, folder: Path, client, build: dict,
                  direct: bool = False, progress: Progress | None = None,
                  done: dict | None = None) -> tuple[dict, bool]:
-    """Submit ``specs`` (those not in ``done``) and stream their records into the journal.
+    """Submit the runs of ``specs`` (a :class:`cosim.campaign.Plan`) not in ``done``,
+    a window of twice the cluster's threads at a time, and stream their records
+    into the journal.
 
     Returns ({run: record}, interrupted).
+
+    Raises
+    ------
+    JournalError
+        The journal could not be written: the runs in flight are cancelled;
+        the records returned so far are in the journal, but for the last.
     """
     from distributed import as_completed
 
@@ -174,41 +433,90 @@ def run_campaign(campaign, specs, folder: Path, client, build: dict,
     from cosim.results import json_safe
 
     records = dict(done or {})
-    todo = [s for s in specs if s.index not in records]
-    journal = open(folder / "journal.jsonl", "a", encoding="utf-8")
-    futures = {}
+    todo = (i for i in range(len(specs)) if i not in records)
+    journal = open_journal(folder / "journal.jsonl")
+    futures: dict = {}
+    pending = as_completed()
     interrupted = False
+
+    def window() -> int:
+        return 2 * max(1, sum(client.nthreads().values()))
+
+    def submit(n: int) -> None:
+        for _ in range(n):
+            i = next(todo, None)
+            if i is None:
+                return
+            spec = specs[i]
+            f = client.submit(cmp.run_on_worker, spec, direct, build, pure=False)
+            futures[f] = spec
+            pending.add(f)
+
     try:
-        for s in todo:
-            f = client.submit(cmp.run_on_worker, s, direct, build, pure=False)
-            futures[f] = s
-        for f in as_completed(futures):
-            spec = futures[f]
+        submit(window())
+        for f in pending:
+            spec = futures.pop(f)
             if f.status == "finished":
                 r = f.result()
             else:
                 exc = f.exception()
                 r = cmp.error_record(spec, " ".join(f"{type(exc).__name__}: {exc}".split()))
             records[spec.index] = r
-            journal.write(json.dumps(json_safe(r)) + "\n")
-            journal.flush()
+            try:
+                journal.write((json.dumps(json_safe(r)) + "\n").encode())
+                journal.flush()
+            except OSError as exc:
+                client.cancel(list(futures))
+                raise JournalError(f"cannot write {folder / 'journal.jsonl'} "
+                                   f"({exc.strerror or exc})") from None
             if progress:
                 progress.update(r)
+            submit(window() - len(futures))
     except KeyboardInterrupt:
         interrupted = True
         client.cancel(list(futures))
     finally:
-        journal.close()
+        try:
+            journal.close()
+        except OSError:
+            pass
     return records, interrupted
+
+
+def write_outputs(campaign, records, folder: Path, planned: int, extra: dict,
+                  figures: bool) -> dict:
+    """``runs.csv``, ``summary.json`` and the figures (:func:`cosim.campaign_report.write_all`),
+    written into a hidden staging folder and then renamed into ``folder``: a
+    failure (a full disk) leaves the previous files as they were.
+
+    Raises
+    ------
+    cosim.results.ResultsError
+        One line naming the file and the reason.
+    """
+    from cosim import campaign_report as report
+    from cosim.results import ResultsError
+
+    staging = folder / f".writing-{os.getpid()}"
+    try:
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir()
+        s = report.write_all(campaign, records, staging, planned, extra, figures=figures)
+        for path in sorted(staging.iterdir()):
+            os.replace(path, folder / path.name)
+    except OSError as exc:
+        raise ResultsError(f"cannot write the outputs into {folder} "
+                           f"({exc.strerror or exc})") from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return s
 
 
 def cmd_campaign(args) -> int:
     # imported here: `build.py --help` and the other verbs do not pay for numpy and fmpy
     from cosim import campaign as cmp
-    from cosim import campaign_report as report
     from cosim import results as res
     from cosim.scenario import ScenarioError
-    from cosim.runner import FMU_DIR, prepare
 
     try:
         campaign = cmp.load_campaign(args.campaign)
@@ -226,6 +534,39 @@ def cmd_campaign(args) -> int:
     if args.runs is not None and args.runs < 1:
         _err(f"--runs {args.runs}: must be at least 1")
         return EXIT_USAGE
+    root = args.results if args.results else res.RESULTS_DIR
+    folder = root / campaign.name
+    made = not folder.exists()
+    try:   # before anything is built or run
+        res.check_writable(folder)
+    except res.ResultsError as exc:
+        _err(f"{'--results ' if args.results else ''}{exc}")
+        return EXIT_USAGE
+    lock = FolderLock(folder)
+    try:
+        lock.acquire()
+    except RuntimeError as exc:
+        _err(str(exc))
+        return EXIT_USAGE
+    try:
+        if lock.taken_over:
+            print(f"  {folder / LOCK}: taking over the lock of "
+                  f"{FolderLock._owner_text(lock.taken_over)}, which no longer runs",
+                  file=sys.stderr)
+        return _campaign(args, campaign, folder)
+    finally:
+        lock.release()
+        if made and not any(folder.iterdir()):   # refused before it wrote anything
+            folder.rmdir()
+
+
+def _campaign(args, campaign, folder: Path) -> int:
+    """:func:`cmd_campaign` once the folder is checked and locked."""
+    from cosim import campaign as cmp
+    from cosim import results as res
+    from cosim.runner import FMU_DIR, prepare
+    from cosim.scenario import ScenarioError
+
     if not args.no_build:
         from tooling.build import build_all
         build_all(log=lambda m: None)
@@ -237,25 +578,21 @@ def cmd_campaign(args) -> int:
         return EXIT_USAGE
     fmu_paths = [c.path for c in setup.components]
     build = cmp.build_hashes(FMU_DIR)
-    folder = (args.results if args.results else res.RESULTS_DIR) / campaign.name
     header = {"campaign": campaign.name, "fingerprint": cmp.fingerprint(campaign),
               "direct": bool(args.direct), "build": build, "runs": len(specs)}
     done: dict = {}
-    if args.resume and (folder / "campaign.json").exists():
+    resume = args.resume and (folder / "campaign.json").exists()
+    if resume:
         old = json.loads((folder / "campaign.json").read_text())
         for what, text in (("fingerprint", "campaign file or base scenario"),
                            ("direct", "loop (--direct differs)"), ("build", "build of the FMUs")):
             if old.get(what) != header[what]:
                 _err(f"--resume: {folder} holds runs of another {text}; run without --resume "
-                     "to start again")
+                     "to start again (the previous outputs are then moved into "
+                     f"{PREVIOUS}<UTC time>/)")
                 return EXIT_USAGE
         done = {i: r for i, r in read_journal(folder / "journal.jsonl").items()
                 if i < len(specs)}
-    else:
-        for name in OUTPUTS:
-            (folder / name).unlink(missing_ok=True)
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "campaign.json").write_text(json.dumps(header, indent=1) + "\n")
 
     print(f"{campaign.name}: {campaign.description}", flush=True)
     if campaign.dropped_criteria:
@@ -264,47 +601,76 @@ def cmd_campaign(args) -> int:
     todo = len(specs) - len(done)
     progress = Progress(len(specs), len(done), args.quiet)
     interrupted = False
+    stopped = None     # the one line of a journal that could not be written
     wall0 = time.perf_counter()
     workers = 0
-    if todo:
-        client = cluster = None
-        try:
-            client, cluster = start_cluster(args.workers, args.scheduler)
-            ship(client, fmu_paths, remote=bool(args.scheduler),
-                 log=lambda m: print(f"  {m}", file=sys.stderr))
-            workers = len(client.nthreads())
-            print(f"  {todo} of {len(specs)} runs on {workers} workers"
-                  + (f" at {args.scheduler}" if args.scheduler else " (local cluster)")
-                  + (", direct loop" if args.direct else ", through the FMUs"), flush=True)
-            records, interrupted = run_campaign(campaign, specs, folder, client, build,
-                                                args.direct, progress, done)
-        except KeyboardInterrupt:
-            interrupted = True
-            records = {**done, **read_journal(folder / "journal.jsonl")}
-        except OSError as exc:
-            _err(f"cannot reach the Dask scheduler {args.scheduler}: {exc}")
-            return EXIT_USAGE
-        finally:
+    client = cluster = None
+    previous_handler = None
+    records = done
+    try:
+        if todo:
+            try:
+                try:
+                    client, cluster = start_cluster(args.workers, args.scheduler)
+                except OSError as exc:   # nothing in the folder was touched
+                    _err(f"cannot reach the Dask scheduler {args.scheduler}: {exc}")
+                    return EXIT_USAGE
+                if not resume:   # the new campaign can run: the old outputs go aside
+                    moved = move_aside(folder)
+                    if moved is not None:
+                        print(f"  the previous outputs of {folder.name}/ are in "
+                              f"{moved.relative_to(folder.parent)}/", flush=True)
+                res.write_text_atomic(folder / "campaign.json",
+                                      json.dumps(header, indent=1) + "\n")
+                ship(client, fmu_paths, remote=bool(args.scheduler),
+                     log=lambda m: print(f"  {m}", file=sys.stderr))
+                threads = client.nthreads()
+                workers = len(threads)
+                progress.workers = max(1, sum(threads.values()))
+                print(f"  {todo} of {len(specs)} runs on {workers} workers"
+                      + (f" at {args.scheduler}" if args.scheduler else " (local cluster)")
+                      + (", direct loop" if args.direct else ", through the FMUs"), flush=True)
+                progress.update(force=True)
+                records, interrupted = run_campaign(campaign, specs, folder, client, build,
+                                                    args.direct, progress, done)
+            except KeyboardInterrupt:
+                interrupted = True
+                records = {**done, **read_journal(folder / "journal.jsonl")}
+            except (JournalError, res.ResultsError) as exc:
+                stopped = str(exc)
+                records = {**done, **read_journal(folder / "journal.jsonl")}
             progress.close()
-            if client is not None:
-                client.close()
-            if cluster is not None:
-                cluster.close()
-    else:
-        records = done
-        print(f"  all {len(specs)} runs already done ({folder / 'journal.jsonl'})")
-    wall = time.perf_counter() - wall0
-    extra = {"nominal": cmp.nominal_values(campaign, setup.infos),
-             "direct": bool(args.direct), "workers": workers, "wall_time_s": wall,
-             "runs_this_execution": len(records) - len(done), "build": build}
-    s = report.write_all(campaign, list(records.values()), folder, len(specs), extra,
-                         figures=not args.no_figures)
-    _print_summary(s, folder)
-    if interrupted:
-        print(f"  interrupted: {s['runs_done']} of {len(specs)} runs kept; "
-              f"continue with --resume")
-        return EXIT_INTERRUPTED
-    return EXIT_ERRORS if s["status"]["error"] else EXIT_OK
+        else:
+            print(f"  all {len(specs)} runs already done ({folder / 'journal.jsonl'})")
+        if interrupted:   # a second Ctrl-C while the outputs are written is ignored
+            previous_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        wall = time.perf_counter() - wall0
+        extra = {"nominal": cmp.nominal_values(campaign, setup.infos),
+                 "direct": bool(args.direct), "workers": workers, "wall_time_s": wall,
+                 "runs_this_execution": len(records) - len(done), "build": build}
+        try:
+            s = write_outputs(campaign, list(records.values()), folder, len(specs), extra,
+                              figures=not args.no_figures)
+        except res.ResultsError as exc:
+            _err(f"{stopped or exc}: {len(records)} of {len(specs)} runs are kept in "
+                 f"{folder / 'journal.jsonl'}; free space and run again with --resume "
+                 "to write the outputs")
+            return EXIT_ERRORS
+        _print_summary(s, folder)
+        if stopped:
+            _err(f"{stopped}: stopped with {s['runs_done']} of {len(specs)} runs kept; free "
+                 "space and continue with --resume")
+            return EXIT_ERRORS
+        if interrupted:
+            print(f"  interrupted: {s['runs_done']} of {len(specs)} runs kept; "
+                  f"continue with --resume", flush=True)
+            return EXIT_INTERRUPTED
+        return EXIT_ERRORS if s["status"]["error"] else EXIT_OK
+    finally:
+        if client is not None or cluster is not None:
+            close_quietly(client, cluster)
+        if previous_handler is not None:
+            signal.signal(signal.SIGINT, previous_handler)
 
 
 def _print_summary(s: dict, folder: Path) -> None:
