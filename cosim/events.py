@@ -13,9 +13,11 @@ ends there; without it, it lasts to the end of the run) and one action:
   ``bias = b``        ``u + b`` (in the connection's unit);
   ``stuck = true``    the value handed over at the event's first hand-over, held;
   ``delay = d``       [s] the value handed over ``d`` earlier: ``d`` must be a
-                      whole number ``n`` of the receiving FMU's steps, and the
-                      receiver gets exactly what it would have got ``n`` steps
-                      before (before the run's first hand-over: that one);
+                      whole number ``n >= 1`` of the receiving FMU's steps,
+                      shorter than the event's window (``time`` to ``until``,
+                      or to ``stop_time``), and the receiver gets exactly
+                      what it would have got ``n`` steps before (before the
+                      run's first hand-over: that one);
   ``noise = sigma``   ``u + sigma * N(0, 1)``, one draw per hand-over, from a
                       generator seeded by the scenario's ``seed`` (default 0)
                       and the event's name, so a run repeats exactly;
@@ -30,13 +32,20 @@ ends there; without it, it lasts to the end of the run) and one action:
   next ``fmi2DoStep`` at or after ``time``; at ``until`` the starting value
   is set back.  Only parameters whose modelDescription declares
   ``variability="tunable"`` may be named (FMI 2.0.4, section 2.2.7: a fixed
-  parameter cannot change after initialization).
+  parameter cannot change after initialization).  Several events on one
+  parameter follow each other, never overlap (:func:`check_overlaps`): the
+  next one's ``time`` is at or after the previous one's ``until``.
+
+Every event's window ``[time, until)`` must hold at least one step of the
+FMU it acts on (the receiver of the connection, the FMU of the parameter);
+a window between two of its steps would change nothing and is refused.
 
 An action acts from the first hand-over (or base step) at or after ``time``
 to the last one before ``until``; hand-overs during initialization are never
 changed (the controllers initialize on the true measurements).  Events are
 checked like every other key: :func:`parse` on the file alone (keys, types,
-times, the connection, a delay's step multiple), :func:`check_against_models`
+times, the connection, a delay's step multiple and bound, the windows,
+overlaps on a parameter), :func:`check_against_models`
 against the modelDescriptions (the parameter exists and is tunable, the
 resulting value inside its declared range).  Each problem is one
 :class:`EventError` naming the key, which :mod:`cosim.scenario` reports as a
@@ -193,6 +202,7 @@ def parse(tables: Sequence[dict], steps: Mapping[str, float], start_time: float,
     events: list[Event] = []
     names: dict[str, str] = {}
     by_text = {connection_text(c): c for c in connections}
+    grid = _Grid(steps, start_time, stop_time) if tables else None
     for i, table in enumerate(tables):
         key = f"events[{i}]"
         if not isinstance(table, dict):
@@ -224,14 +234,89 @@ def parse(tables: Sequence[dict], steps: Mapping[str, float], start_time: float,
             raise EventError(f"{key}.until", f"{until:g} s must be after time {time:g} s and "
                                              f"not after stop_time {stop_time:g} s")
         if kind == "connection":
-            events.append(_connection_event(table, key, name, time, until, by_text, steps,
-                                            seed))
+            e = _connection_event(table, key, name, time, until, by_text, steps, seed,
+                                  stop_time)
         else:
-            events.append(_parameter_event(table, key, name, time, until, steps))
+            e = _parameter_event(table, key, name, time, until, steps)
+        grid.check_window(e)
+        events.append(e)
+    check_overlaps(events)
     return tuple(events)
 
 
-def _connection_event(table, key, name, time, until, by_text, steps, seed) -> ConnectionEvent:
+class _Grid:
+    """The run's base ticks (as the master counts them), to check an event's window."""
+
+    def __init__(self, steps: Mapping[str, float], start_time: float, stop_time: float):
+        from cosim.master import ConfigurationError, base_step, event_ticks
+
+        try:
+            self.base, self.ratios = base_step(steps)
+        except ConfigurationError as exc:
+            raise EventError("steps", str(exc)) from None
+        self.tick = event_ticks(start_time, self.base)
+        self.steps, self.start, self.stop = steps, start_time, stop_time
+        self.n_ticks = self.tick(stop_time)
+
+    def check_window(self, e: "Event") -> None:
+        """The event's window ``[time, until)`` must hold a step of the FMU it acts on
+        (the receiver of a connection, the FMU of a parameter): else it does nothing."""
+        comp = e.connection.target if isinstance(e, ConnectionEvent) else e.component
+        ratio = self.ratios[comp]
+        first = self.tick(e.time)
+        end = self.tick(e.until) if e.until is not None else self.n_ticks
+        due = -(-first // ratio) * ratio        # the FMU's first step at or after time
+        if due < end:
+            return
+        when = float(self.start + due * self.base) if due < self.n_ticks else None
+        raise EventError(f"{e.key}.{'until' if e.until is not None else 'time'}",
+                         f"the window [{e.time:g}, {e.until if e.until is not None else self.stop:g})"
+                         f" s holds no step of {comp} (it steps every {self.steps[comp]:g} s "
+                         f"from {self.start:g} s; its first step at or after {e.time:g} s is "
+                         + (f"at {when:g} s)" if when is not None else "after the run)")
+                         + ": the event would change nothing")
+
+
+def check_overlaps(events: Sequence[Event]) -> None:
+    """Refuse two parameter events on one parameter whose windows overlap.
+
+    A parameter event sets its value at ``time`` and sets the run's starting
+    value back at ``until``; two of them on one parameter are allowed one
+    after the other (the second's ``time`` at or after the first's
+    ``until``), never at once: which value would hold, and what the end of
+    the first would restore, is not defined.  (Events on a connection
+    overlap freely: they act in file order.)
+
+    Raises
+    ------
+    EventError
+        Naming the later event's ``time`` key and both events.
+    """
+    by_target: dict[tuple[str, str], list[ParameterEvent]] = {}
+    for e in events:
+        if isinstance(e, ParameterEvent):
+            by_target.setdefault((e.component, e.parameter), []).append(e)
+    for (comp, pname), group in by_target.items():
+        holder: Optional[ParameterEvent] = None    # the one ending last so far
+        for e in sorted(group, key=lambda e: e.time):     # stable: file order at equal times
+            if holder is not None and e.time < _end(holder):
+                ends = (f"until {holder.until:g} s" if holder.until is not None
+                        else "the end of the run (it has no until)")
+                raise EventError(f"{e.key}.time",
+                                 f"event {e.name!r} sets {comp}.{pname} at {e.time:g} s while "
+                                 f"event {holder.name!r} ({holder.key}) sets it from "
+                                 f"{holder.time:g} s to {ends}: events on one parameter must "
+                                 "not overlap (end the first at or before the second's time)")
+            if holder is None or _end(e) > _end(holder):
+                holder = e
+
+
+def _end(e: Event) -> float:
+    return math.inf if e.until is None else e.until
+
+
+def _connection_event(table, key, name, time, until, by_text, steps, seed,
+                      stop_time) -> ConnectionEvent:
     text = _string(table, key, "connection")
     normalized = " -> ".join(part.strip() for part in text.split("->"))
     connection = by_text.get(normalized)
@@ -258,11 +343,25 @@ def _connection_event(table, key, name, time, until, by_text, steps, seed) -> Co
     if action == "noise" and value <= 0:
         raise EventError(f"{key}.noise", f"{value:g}: the standard deviation must be positive")
     if action == "delay":
-        step = steps[connection.target]
-        n = _fraction(value) / _fraction(step)
-        if value <= 0 or n.denominator != 1:
+        receiver, step = connection.target, steps[connection.target]
+        window = (until if until is not None else stop_time) - time
+        if value <= 0:
             raise EventError(f"{key}.delay", f"{value:g} s is not a positive whole number of "
-                                             f"{connection.target}'s steps ({step:g} s)")
+                                             f"{receiver}'s steps ({step:g} s)")
+        if value >= window:
+            raise EventError(f"{key}.delay", f"{value:g} s is not shorter than the event's "
+                                             f"window of {window:g} s (time {time:g} s to "
+                             + (f"until {until:g} s" if until is not None else
+                                f"stop_time {stop_time:g} s")
+                             + "): the receiver would get only values from before the window")
+        if value < step:
+            raise EventError(f"{key}.delay", f"{value:g} s is not a positive whole number of "
+                                             f"{receiver}'s steps ({step:g} s): shorter than "
+                                             "one step, it would change nothing")
+        n = _fraction(value) / _fraction(step)
+        if n.denominator != 1:
+            raise EventError(f"{key}.delay", f"{value:g} s is not a positive whole number of "
+                                             f"{receiver}'s steps ({step:g} s)")
         return ConnectionEvent(key, name, time, until, connection, action, value, seed,
                                int(n))
     return ConnectionEvent(key, name, time, until, connection, action, value, seed)
@@ -510,8 +609,11 @@ def plan_events(events: Sequence[Event], links: Sequence[Connection], tick: Call
     with.  Each call builds fresh actions (a delay's history, a noise
     generator at its seed), so two runs of one plan's events repeat exactly.
     """
+    check_overlaps(events)
     plan = EventPlan()
     chains: dict[tuple[str, str], list] = {}
+    sets: dict[int, list[tuple[str, str, float]]] = {}
+    restores: dict[int, list[tuple[str, str, float]]] = {}
     for e in events:
         first = tick(e.time)
         end = tick(e.until) if e.until is not None else math.inf
@@ -524,10 +626,14 @@ def plan_events(events: Sequence[Event], links: Sequence[Connection], tick: Call
                 _ACTIONS[e.action](e, first, end))
         else:
             back = start(e.component, e.parameter)
-            plan.changes.setdefault(first, []).append((e.component, e.parameter,
-                                                       target_value(e, back)))
+            sets.setdefault(first, []).append((e.component, e.parameter,
+                                               target_value(e, back)))
             if e.until is not None:
-                plan.changes.setdefault(end, []).append((e.component, e.parameter, back))
+                restores.setdefault(end, []).append((e.component, e.parameter, back))
+    # at one tick an event's end comes before the next one's start on the same
+    # parameter (check_overlaps: they never hold one parameter at once)
+    for k in sorted(set(sets) | set(restores)):
+        plan.changes[k] = restores.get(k, []) + sets.get(k, [])
     for target, chain in chains.items():
         plan.hand_over[target] = chain[0] if len(chain) == 1 else _chained(chain)
     return plan

@@ -155,6 +155,43 @@ def test_tunable_parameter_change_equals_a_run_started_with_it(ticker, plain):  
     np.testing.assert_array_equal(r2.data["B.u_seen"][late], r0.data["B.u_seen"][late] + 3.0)
 
 
+def test_overlapping_parameter_events_are_refused_naming_both():
+    # issue 23 item 10: the inner event's end restored the start value and cut the outer short
+    with pytest.raises(ev.EventError) as info:
+        pair_events({"name": "outer", "time": 2.2, "until": 2.9, "set": "B.offset", "value": 5.0},
+                    {"name": "inner", "time": 2.4, "until": 2.6, "set": "B.offset", "value": 7.0})
+    assert info.value.key == "events[1].time"
+    assert "'inner'" in info.value.reason and "'outer' (events[0])" in info.value.reason
+    assert "must not overlap" in info.value.reason
+    # an event without until holds the parameter to the end of the run; file order does not matter
+    with pytest.raises(ev.EventError, match=r"events\[0\].time: event 'late' .* 'early' "
+                                            r"\(events\[1\]\) .* end of the run"):
+        pair_events({"name": "late", "time": 2.5, "set": "B.offset", "value": 1.0},
+                    {"name": "early", "time": 2.1, "set": "B.offset", "value": 2.0})
+    # other parameters, and connections, may overlap
+    pair_events({"time": 2.2, "until": 2.9, "set": "B.offset", "value": 5.0},
+                {"time": 2.4, "until": 2.6, "set": "A.offset", "value": 7.0},
+                {"time": 2.3, "connection": INTO_B, "gain": 2.0},
+                {"time": 2.4, "connection": INTO_B, "bias": 1.0})
+
+
+def test_parameter_events_one_after_the_other_each_hold_their_value(ticker, plain):  # noqa: F811
+    # the later one first in the file, the earlier one ending where the later one starts:
+    # at that tick the end (back to the starting value) comes before the new value
+    r0 = plain["gauss-seidel"]
+    r = run_pair(ticker, pair_events(
+        {"time": 2.6, "until": 2.8, "set": "B.offset", "value": 7.0},
+        {"time": 2.3, "until": 2.6, "set": "B.offset", "value": 5.0}))
+    u, u0 = r.data["B.u_seen"], r0.data["B.u_seen"]
+    for start, until, offset in ((2.3, 2.6, 5.0), (2.6, 2.8, 7.0)):
+        window = in_window(r0, "B.t_last", start, until)
+        assert window.any()
+        started = run_pair(ticker, b_params={"offset": offset}).data["B.u_seen"]
+        np.testing.assert_array_equal(u[window], started[window])
+    rest = ~in_window(r0, "B.t_last", 2.3, 2.8)
+    np.testing.assert_array_equal(u[rest], u0[rest])
+
+
 def test_fixed_parameter_is_refused_before_the_run(ticker):  # noqa: F811
     from cosim.instance import model_info
 
@@ -274,6 +311,32 @@ def refused(tmp_path, text, key, reason):
      "events[0].relative", "expected true or false"),
     (ELEVATOR.replace('gain = 0.5', 'gain = 0.5\nset = "plant.ce"'), "events[0].connection",
      "exactly one of connection"),
+    # issue 23 item 11: delays the run cannot hold, delays that do nothing, empty windows
+    (ELEVATOR.replace("gain = 0.5", "delay = 1e17"), "events[0].delay",
+     "1e+17 s is not shorter than the event's window of 1 s (time 1 s to stop_time 2 s)"),
+    (ELEVATOR.replace("gain = 0.5", "delay = 1.0"), "events[0].delay",
+     "not shorter than the event's window of 1 s"),
+    (ELEVATOR.replace("gain = 0.5", "delay = 0.3") + "until = 1.2\n", "events[0].delay",
+     "not shorter than the event's window of 0.2 s (time 1 s to until 1.2 s)"),
+    (ELEVATOR.replace("gain = 0.5", "delay = 1e-13"), "events[0].delay",
+     "1e-13 s is not a positive whole number of plant's steps (0.01 s): shorter than one step"),
+    (ELEVATOR.replace("time = 1.0", "time = 1.001") + "until = 1.005\n", "events[0].until",
+     "the window [1.001, 1.005) s holds no step of plant (it steps every 0.01 s from 0 s; its "
+     "first step at or after 1.001 s is at 1.01 s)"),
+    (ELEVATOR.replace("time = 1.0", "time = 1.995"), "events[0].time",
+     "the window [1.995, 2) s holds no step of plant (it steps every 0.01 s from 0 s; its "
+     "first step at or after 1.995 s is after the run)"),
+    (ELEVATOR.replace("time = 1.0", "time = 1.001").replace(
+        'connection = "inner.delta_e -> plant.delta_e"\ngain = 0.5',
+        'set = "outer.k_h"\nvalue = 1.0') + "until = 1.015\n", "events[0].until",
+     "holds no step of outer (it steps every 0.02 s"),
+    (ELEVATOR.replace('connection = "inner.delta_e -> plant.delta_e"\ngain = 0.5',
+                      'set = "plant.ce"\nvalue = 1.0') + "until = 1.5\n" + ELEVATOR.replace(
+        "elevator_loss", "second").replace(
+        'connection = "inner.delta_e -> plant.delta_e"\ngain = 0.5',
+        'set = "plant.ce"\nvalue = 2.0').replace("time = 1.0", "time = 1.2"),
+     "events[1].time", "event 'second' sets plant.ce at 1.2 s while event 'elevator_loss' "
+     "(events[0]) sets it from 1 s to until 1.5 s"),
     (ELEVATOR + "\n[[criteria]]\nname = 'c'\nmetric = 'max_abs'\nsignal = 'plant.q'\n"
      "after_event = 'elevator_lost'\nat_most = 1.0\n", "criteria[0].after_event",
      "'elevator_lost' is not the name of an event (events: 'elevator_loss')"),
@@ -344,6 +407,16 @@ def test_malformed_event_exits_2_with_one_line(tmp_path, built_fmus):
     assert out.returncode == 2 and "Traceback" not in out.stderr
     lines = [l for l in out.stderr.splitlines() if l.strip()]
     assert len(lines) == 1 and "events[0].delay" in lines[0], out.stderr
+
+
+def test_huge_delay_exits_2_with_one_line(tmp_path, built_fmus):
+    # issue 23 item 11: was an OverflowError traceback, exit 1
+    path = write(tmp_path, BASE + ELEVATOR.replace("gain = 0.5", "delay = 1e17"), "huge_delay")
+    out = subprocess.run([sys.executable, str(ROOT / "build.py"), "run", str(path),
+                          "--no-build"], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    lines = [l for l in out.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and "events[0].delay" in lines[0] and "window" in lines[0], out.stderr
 
 
 # ---------------------------------------------------------------------------
