@@ -252,6 +252,14 @@ MAX_BASE_STEPS = 10_000_000
 """At most this many base steps per run: about 20 minutes of wall time."""
 MAX_RECORDED_ROWS = 1_000_000
 """At most this many recorded rows: about 0.2 GB in memory and 0.35 GB of CSV."""
+TIME_RESOLUTION = 1e-6
+"""The run's times must be resolved to this fraction of the base step: the
+spacing of doubles (``math.ulp``) at ``start_time`` and ``stop_time`` at most
+``TIME_RESOLUTION`` base steps.  Measured (the paper scenario over 2 s,
+shifted to start at t0): h moves from the t0 = 0 run by 3e-6 ft at 1e7 s,
+1e-4 ft at 1e9 s, 0.12 ft at 1e12 s; at 1e15 s doubles are 0.125 s apart and
+a 0.01 s step cannot be told from no step (the plant then left its alpha
+envelope).  With a base step of 0.01 s the bound is 2**26 s = 6.7e7 s."""
 
 # Scenario spellings of FMU parameters whose FMU names are easy to confuse:
 # the SMC's perturbation bounds rho_0, rho_1, rho_2 of eq. (16) (InnerLoop)
@@ -410,6 +418,7 @@ def _read_steps(r: "_Reader", start: float, stop: float, output_interval: float)
                                    f"{MAX_BASE_STEPS:.0e} (about 0.1 ms each, the limit is "
                                    "about 20 minutes of wall time; docs/cosimulation.md): "
                                    "shorten the run or lengthen the steps")
+    _check_time_resolution(r, start, stop, float(base))
     n_rows = duration / to_fraction(output_interval) + 1
     if n_rows > MAX_RECORDED_ROWS:
         raise r.error("output_interval", f"{output_interval:g} s over {float(duration):g} s "
@@ -417,6 +426,21 @@ def _read_steps(r: "_Reader", start: float, stop: float, output_interval: float)
                                          f"{MAX_RECORDED_ROWS:.0e} (about 0.2 GB in memory, "
                                          "0.35 GB of CSV; docs/cosimulation.md): lengthen it")
     return steps, reasons
+
+
+def _check_time_resolution(r: "_Reader", start: float, stop: float, base: float) -> None:
+    """Refuse a run whose times doubles cannot resolve to :data:`TIME_RESOLUTION` of
+    the base step (the FMUs would step with wrong step lengths)."""
+    fine = base * TIME_RESOLUTION
+    limit = 2.0 ** (math.floor(math.log2(fine)) + 53)   # |t| below it: ulp(t) <= fine
+    for key, value in (("start_time", start), ("stop_time", stop)):
+        spacing = math.ulp(value)
+        if spacing > fine:
+            raise r.error(key, f"{value:g} s: doubles near it are {spacing:.3g} s apart, more "
+                               f"than {TIME_RESOLUTION:g} of the base step {base:g} s, so the "
+                               "steps' times and lengths cannot be represented: keep "
+                               f"|start_time| and |stop_time| below {limit:.3g} s "
+                               "(docs/cosimulation.md)")
 
 
 def _read_parameters(r: "_Reader") -> dict[str, dict[str, object]]:

@@ -237,6 +237,21 @@ def test_work_that_cannot_finish_is_refused_with_the_limit(tmp_path, change, key
     refused(tmp_path, GOOD.replace(*change), key, reason)
 
 
+@pytest.mark.parametrize("start, key", [(1e15, "start_time"), (-1e15, "start_time"),
+                                        (6.8e7, "start_time")])
+def test_times_doubles_cannot_resolve_to_the_base_step_are_refused(tmp_path, start, key):
+    # issue 23 item 15: start_time = 1e15 passed and failed at run time with an alpha error
+    text = GOOD.replace("stop_time = 2.0", f"start_time = {start!r}\nstop_time = {start + 2.0!r}")
+    err = refused(tmp_path, text, key, "s apart, more than 1e-06 of the base step 0.01 s")
+    assert "keep |start_time| and |stop_time| below 6.71e+07 s" in err.reason
+
+
+def test_a_late_start_the_doubles_resolve_is_accepted(tmp_path):
+    s = load_scenario(write(tmp_path, GOOD.replace("stop_time = 2.0",
+                                                   "start_time = 6.7e7\nstop_time = 67000002.0")))
+    assert s.start_time == 6.7e7
+
+
 def test_the_limits_let_the_shipped_scenarios_through():
     from cosim.scenario import MAX_BASE_STEPS, MAX_RECORDED_ROWS
     for path in list_scenarios():
