@@ -547,3 +547,52 @@ relative = true
     old = step(vehicle)
     got = tuple(float(r.data[f"plant.{v}"][i + 1]) for v in model.STATE_NAMES)
     assert got == tuple(new) and got != tuple(old)
+
+
+# ---------------------------------------------------------------------------
+# Marking figures
+
+
+def many_marks(n, kind="bias", name="altitude_sensor_glitch_number_"):
+    return [{"name": f"{name}{k:04d}", "time": 0.5 + 0.19 * k, "until": 0.6 + 0.19 * k,
+             "what": f"{kind} +1 on plant.h -> outer.h"} for k in range(n)]
+
+
+def test_events_are_marked_per_kind_with_one_legend_entry_each():
+    # issue 23 item 12: one line and one legend entry per event made 1000 events take
+    # minutes to draw and a long name squeezed the plot to half its width
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1)
+    for ax in axes:
+        ax.plot([0.0, 200.0], [110000.0, 112000.0])
+    limits = [ax.get_ylim() for ax in axes]
+    one = {"name": "a_very_long_event_name_that_would_squeeze_the_plot", "time": 60.0,
+           "until": None, "what": "gain 0.5 on inner.delta_e -> plant.delta_e"}
+    ev.mark_events(axes, many_marks(1000) + [one])
+    handles, labels = axes[0].get_legend_handles_labels()
+    assert labels == ["1000 bias events", "event a_very_long_event_name_that_wou..."]
+    assert all(len(label) <= ev.MARK_LABEL_CHARS for label in labels)
+    assert axes[1].get_legend_handles_labels()[1] == []
+    for ax, ylim in zip(axes, limits):
+        # per kind: the ticks, the spans (bias), the lines across (gain: one event)
+        assert len(ax.collections) == 4 and len(ax.lines) == 1
+        assert ax.get_ylim() == ylim            # the marks do not move the curves' limits
+    ticks = axes[0].collections[0]
+    assert len(ticks.get_segments()) == 1000
+    plt.close(fig)
+
+
+def test_event_kinds():
+    marks = [e.mark() for e in pair_events(
+        {"time": 2.5, "connection": INTO_B, "gain": 2.0},
+        {"time": 2.5, "connection": INTO_B, "stuck": True},
+        {"time": 2.5, "connection": INTO_A, "delay": 0.02},
+        {"time": 2.5, "connection": INTO_A, "noise": 0.1},
+        {"time": 2.5, "connection": INTO_A, "override": 1.0},
+        {"time": 2.5, "connection": INTO_A, "bias": 1.0},
+        {"time": 2.5, "set": "B.offset", "value": 1.0})]
+    assert [ev.event_kind(m) for m in marks] == ["gain", "stuck", "delay", "noise",
+                                                 "override", "bias", "parameter"]
