@@ -18,13 +18,17 @@ line use the same functions.  Per FMU:
 
 For the set: :func:`bundle_problems` (unique module names, identical copies
 of shared packages).  For the SSP: :func:`ssp_problems` (fmpy.ssp reads it,
-libcosim and ecos run it).
+libcosim and ecos run it; the form written for OMSimulator has no
+annotation inside a component, and runs in OMSimulator where it is on the
+PATH: :func:`omsimulator_vs_master`).
 """
 
 from __future__ import annotations
 
 import ast
+import csv
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -382,6 +386,7 @@ class FmuReport:
     problems: list[str] = field(default_factory=list)
     importers: dict[str, list[str]] = field(default_factory=dict)  # importer -> its problems
     figures: dict[str, dict[str, float]] = field(default_factory=dict)  # measured differences
+    notes: list[str] = field(default_factory=list)   # what was not checked, and why
 
     def cell(self, importer: str) -> str:
         if importer not in self.importers:
@@ -409,8 +414,9 @@ def check_fmu(fmu: Path, ecos_runs: int = 3) -> FmuReport:
 
 
 def format_table(reports: list[FmuReport]) -> str:
-    """The check table: FMU, number of problems, loads in fmpy / libcosim / ecos."""
-    importers = ("fmpy", "libcosim", "ecos")
+    """The check table: FMU, number of problems, runs in fmpy / libcosim / ecos /
+    OMSimulator ("-": not run there)."""
+    importers = ("fmpy", "libcosim", "ecos", OMSIMULATOR)
     header = ("FMU", "problems", *importers)
     rows = [(r.name, str(len(r.problems)), *(r.cell(i) for i in importers)) for r in reports]
     widths = [max(len(row[i]) for row in (header, *rows)) for i in range(len(header))]
@@ -689,7 +695,111 @@ def check_ssp(ssp: Path, horizon: float = 2.0, ecos_runs: int = 3) -> FmuReport:
         ecos = problems + [f"max |ecos - master Jacobi| of {n} = {d:.3g} > {ECOS_TOLERANCE:.3g}"
                            for n, d in diffs.items() if not d <= ECOS_TOLERANCE]
     report.importers["ecos"] = ecos
+    _check_omsimulator_form(ssp, horizon, report)
     return report
+
+
+# --------------------------------------------------------------------------- OMSimulator
+OMSIMULATOR = "OMSimulator"
+"""The executable looked for on the PATH."""
+# OMSimulator steps every FMU at the base step (oms:FixedStepMaster) and hands
+# values on as our Jacobi mode does; its CSV rounds.  Measured (issue 23, by
+# hand, OMSimulator's CLI on the 200 s paper scenario): |h - master Jacobi at
+# equal steps| <= 5e-7 ft.
+OMSIMULATOR_TOLERANCE = 1e-5
+
+
+def omsimulator_form_problems(ssp: Path) -> list[str]:
+    """What would stop OMSimulator's importer in an SSP written for it: any
+    ``ssd:Annotations`` inside an ``ssd:Component``; and fmpy.ssp reads it."""
+    from interop import ssp as ssp_mod
+
+    problems = [f"component {name}: {n} ssd:Annotations (OMSimulator aborts on them)"
+                for name, n in ssp_mod.component_annotations(ssp).items() if n]
+    return problems + read_back_problems(ssp)
+
+
+def run_omsimulator(executable: str, ssp: Path, horizon: float, workdir: Path,
+                    timeout: float = 600.0) -> tuple[subprocess.CompletedProcess, Path]:
+    """Run an SSP in OMSimulator's command line for ``horizon`` seconds.
+
+    OMSimulator simulates 1 s unless given ``--stopTime`` (it ignores the
+    SSD's DefaultExperiment), so it is always given.  Returns the finished
+    process and the CSV it was asked to write (``--resultFile``).
+    """
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    result = workdir / "omsimulator.csv"
+    proc = subprocess.run([executable, f"--stopTime={float(horizon)!r}",
+                           f"--resultFile={result}", str(Path(ssp).resolve())],
+                          cwd=workdir, capture_output=True, text=True, timeout=timeout)
+    return proc, result
+
+
+def read_omsimulator_csv(path: Path) -> dict[str, np.ndarray]:
+    """OMSimulator's CSV as ``{"time" or "component.variable": values}`` (its names
+    are ``<model>.<system>.<component>.<variable>``)."""
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    names = [h.strip().strip('"') for h in rows[0]]
+    names = [n if n == "time" else ".".join(n.split(".")[-2:]) for n in names]
+    values = np.asarray([[float(v) for v in row] for row in rows[1:] if row], float)
+    return {n: values[:, i] for i, n in enumerate(names)}
+
+
+def omsimulator_vs_master(ssp: Path, horizon: float, executable: str,
+                          fmu_dir: Path | None = None) -> tuple[list[str], dict[str, float]]:
+    """Run an SSP written for OMSimulator there; max |OMSimulator - master Jacobi| of the
+    plant states, our master at the SSP's parameter values with every FMU at the base step
+    (the FMUs of ``fmu_dir``, default the SSP's folder)."""
+    from interop import ssp as ssp_mod
+
+    ssp = Path(ssp)
+    fmu_dir = Path(fmu_dir) if fmu_dir is not None else ssp.parent
+    base = float(ssp_mod.read_base_step(ssp))
+    with tempfile.TemporaryDirectory() as tmp:
+        proc, result = run_omsimulator(executable, ssp, horizon, Path(tmp))
+        if proc.returncode != 0 or not result.exists():
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+            return [f"OMSimulator: exit code {proc.returncode}"
+                    + (f" ({' | '.join(tail)})" if tail else "")
+                    + ("" if result.exists() else ", no result file")], {}
+        columns = read_omsimulator_csv(result)
+    missing = [n for n in COMPARED if n not in columns]
+    if missing:
+        return [f"OMSimulator's result has no {', '.join(missing)}"], {}
+    equal = {name: base for name in ssp_mod.component_annotations(ssp)}
+    reference = master_run(horizon, equal, fmu_dir=fmu_dir,
+                           parameters=ssp_mod.read_parameters(ssp))
+    diffs = _max_differences(columns["time"], {n: columns[n] for n in COMPARED}, reference)
+    return [f"max |OMSimulator - master Jacobi| of {n} = {d:.3g} > {OMSIMULATOR_TOLERANCE:.3g}"
+            for n, d in diffs.items() if not d <= OMSIMULATOR_TOLERANCE], diffs
+
+
+def _check_omsimulator_form(ssp: Path, horizon: float, report: "FmuReport") -> None:
+    """Write ``ssp``'s system for OMSimulator (a temporary file), check its form,
+    and run it in OMSimulator when the executable is on the PATH."""
+    from interop import ssp as ssp_mod
+
+    ssp = Path(ssp)
+    with tempfile.TemporaryDirectory() as tmp:
+        oms = ssp_mod.write_ssp(Path(tmp) / f"{ssp.stem}.omsimulator.ssp", ssp.parent,
+                                step_sizes=ssp_mod.read_step_sizes(ssp)[1],
+                                parameters=ssp_mod.read_parameters(ssp), stop_time=horizon,
+                                name=ssp_mod.read_system_name(ssp), tool="omsimulator")
+        form = omsimulator_form_problems(oms)
+        executable = shutil.which(OMSIMULATOR)
+        if executable is None:
+            report.problems += [f"the SSP for OMSimulator: {p}" for p in form]
+            report.notes.append(f"{OMSIMULATOR} is not on the PATH: the SSP written for it "
+                                "(python build.py ssp --for omsimulator) was checked for its "
+                                "form only, not run")
+            return
+        problems, diffs = (omsimulator_vs_master(oms, horizon, executable, ssp.parent)
+                           if not form else ([], {}))
+    report.importers[OMSIMULATOR] = form + problems
+    if diffs:
+        report.figures["OMSimulator vs master Jacobi, equal steps"] = diffs
 
 
 def main_check(fmus: list[Path], ssp: Path | None, ecos_runs: int = 3, horizon: float = 2.0,
@@ -712,6 +822,9 @@ def main_check(fmus: list[Path], ssp: Path | None, ecos_runs: int = 3, horizon: 
     else:
         reports.append(check_ssp(ssp, horizon=horizon, ecos_runs=ecos_runs))
     out(format_table(reports))
+    for r in reports:
+        for note in r.notes:
+            out(f"  {r.name}: {note}")
     figures = [(r.name, label, diffs) for r in reports for label, diffs in r.figures.items()]
     if figures:
         out(f"\nClosed loop over {horizon:g} s, max |difference| of the plant states:")

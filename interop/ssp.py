@@ -19,6 +19,20 @@ master uses (``cosim.system.COMPONENTS`` and ``CONNECTIONS``):
   baseStepSize`` in the DefaultExperiment (libcosim, ecos), and
   OMSimulator's ``oms:FixedStepMaster`` (one step for all FMUs: the base step).
 
+One SSP cannot serve every tool (:data:`TOOLS`): libcosim takes each FMU's
+own step only from an ``osp:StepSizeHint`` inside its ``ssd:Component``
+(without one the FMU steps at the base step), while OMSimulator's importer
+aborts on any ``ssd:Annotations`` inside an ``ssd:Component`` ("Unexpected
+tag ssd:Annotations", valid SSP 1.0 though).  ``tool="libcosim"`` (the
+default, the build's SSP) writes the hints; ``tool="omsimulator"`` leaves
+every component without annotations, so every FMU steps at the base step
+(``oms:FixedStepMaster``).  Both carry the same system, connections,
+parameters and DefaultExperiment.
+
+The SSD's root and its system are named after the scenario the SSP carries
+(:func:`system_name`; :data:`SYSTEM_NAME` without one): OMSimulator names
+its results ``<name>.<name>.plant.h``.
+
 The prefixes are fixed (``ssd``, ``ssc``, ``ssv``, ``osp``, ``oms``) because
 libcosim matches element names with their prefix.
 """
@@ -27,6 +41,7 @@ from __future__ import annotations
 
 import datetime
 import math
+import re
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +54,17 @@ SYSTEM_DESCRIPTION = ("Closed loop of Fuzzy tracking control design for hyperson
                       "loop (T-S fuzzy sliding mode control), generic hypersonic vehicle")
 # The paper scenario's horizon (two periods of the 100 s square wave).
 DEFAULT_STOP_TIME = 200.0
+TOOLS = ("libcosim", "omsimulator")
+"""The tools an SSP is written for (see the module docstring); ecos and
+fmpy.ssp read either."""
+
+
+def system_name(scenario_name: str) -> str:
+    """The SSD system's name for a scenario: its name with every character but a
+    letter, digit or ``_`` as ``_`` (tools join names with dots), never starting
+    with a digit."""
+    name = re.sub(r"[^A-Za-z0-9_]", "_", scenario_name)
+    return name if re.match(r"[A-Za-z_]", name) else f"_{name}"
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -156,7 +182,7 @@ def system_problems(components, connections, model_descriptions: dict) -> list[s
 def build_ssd(components, connections, model_descriptions: dict, plan: StepPlan,
               parameters: dict[str, dict[str, object]] | None = None,
               start_time: float = 0.0, stop_time: float = DEFAULT_STOP_TIME,
-              name: str = SYSTEM_NAME) -> ET.Element:
+              name: str = SYSTEM_NAME, tool: str = "libcosim") -> ET.Element:
     """The ``ssd:SystemStructureDescription`` element of the system.
 
     Parameters
@@ -168,7 +194,14 @@ def build_ssd(components, connections, model_descriptions: dict, plan: StepPlan,
     plan : StepPlan
     parameters : dict, optional
         ``{instance: {parameter: value}}`` overriding the FMUs' start values.
+    name : str
+        The SSD's and its system's name.
+    tool : {"libcosim", "omsimulator"}
+        ``"omsimulator"``: no ``ssd:Annotations`` inside the components (no
+        step hints; see the module docstring).
     """
+    if tool not in TOOLS:
+        raise ValueError(f"tool {tool!r}: an SSP is written for one of {', '.join(TOOLS)}")
     problems = system_problems(components, connections, model_descriptions)
     parameters = parameters or {}
     for instance, values in parameters.items():
@@ -177,19 +210,20 @@ def build_ssd(components, connections, model_descriptions: dict, plan: StepPlan,
             continue
         md = model_descriptions[instance][1]
         known = {v.name: v for v in md.modelVariables if v.causality == "parameter"}
-        for name, value in values.items():
-            v = known.get(name)
+        for pname, value in values.items():
+            v = known.get(pname)
             if v is None:
-                problems.append(f"{instance}: no parameter {name!r}")
+                problems.append(f"{instance}: no parameter {pname!r}")
             elif v.type in ("Real", "Integer") and (
                     (v.min is not None and float(value) < float(v.min))
                     or (v.max is not None and float(value) > float(v.max))):
-                problems.append(f"{instance}.{name} = {value!r} is outside [{v.min}, {v.max}]")
+                problems.append(f"{instance}.{pname} = {value!r} is outside [{v.min}, {v.max}]")
     if problems:
         raise ValueError("cannot write the SSP:\n  " + "\n  ".join(problems))
 
     root = ET.Element(_q("ssd:SystemStructureDescription"), {
-        "version": "1.0", "name": name, "generationTool": "hypersonic-fmi interop/ssp.py",
+        "version": "1.0", "name": name,
+        "generationTool": f"hypersonic-fmi interop/ssp.py, for {tool}",
         "generationDateAndTime": datetime.datetime.now(datetime.timezone.utc)
         .replace(microsecond=0).isoformat().replace("+00:00", "Z")})
     system = _el(root, "ssd:System", name=name, description=SYSTEM_DESCRIPTION)
@@ -236,9 +270,10 @@ def build_ssd(components, connections, model_descriptions: dict, plan: StepPlan,
                 _el(p, "ssv:Integer", value=int(value))
             else:
                 raise ValueError(f"{c.name}.{v.name}: parameter type {v.type} is not written")
-        annotations = _el(comp, "ssd:Annotations")
-        osp = _el(annotations, "ssc:Annotation", type=OSP_ANNOTATION)
-        _el(osp, "osp:StepSizeHint", value=_float(plan.steps[c.name]))
+        if tool == "libcosim":
+            annotations = _el(comp, "ssd:Annotations")
+            osp = _el(annotations, "ssc:Annotation", type=OSP_ANNOTATION)
+            _el(osp, "osp:StepSizeHint", value=_float(plan.steps[c.name]))
 
     cons = _el(system, "ssd:Connections") if connections else None
     for con in connections:
@@ -276,7 +311,8 @@ def build_ssd(components, connections, model_descriptions: dict, plan: StepPlan,
 def write_ssp(dest: Path, fmu_dir: Path, components=None, connections=None,
               step_sizes: dict[str, float] | None = None,
               parameters: dict[str, dict[str, object]] | None = None,
-              stop_time: float = DEFAULT_STOP_TIME, start_time: float = 0.0) -> Path:
+              stop_time: float = DEFAULT_STOP_TIME, start_time: float = 0.0,
+              name: str = SYSTEM_NAME, tool: str = "libcosim") -> Path:
     """Write the system (default: :mod:`cosim.system`) as an SSP 1.0 archive.
 
     Parameters
@@ -289,6 +325,10 @@ def write_ssp(dest: Path, fmu_dir: Path, components=None, connections=None,
         [s] per component, overriding ``Component.step_size``.
     parameters : dict, optional
         ``{instance: {parameter: value}}``.
+    name : str
+        The system's name (:func:`system_name` of a scenario's).
+    tool : {"libcosim", "omsimulator"}
+        The tool it is written for (:data:`TOOLS`, :func:`build_ssd`).
 
     Returns
     -------
@@ -302,7 +342,7 @@ def write_ssp(dest: Path, fmu_dir: Path, components=None, connections=None,
     plan = step_plan(components, step_sizes)
     mds = _model_descriptions(components, fmu_dir)
     root = build_ssd(components, connections, mds, plan, parameters, start_time=start_time,
-                     stop_time=stop_time)
+                     stop_time=stop_time, name=name, tool=tool)
     xml = parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
     dest = Path(dest)
     tmp = dest.with_suffix(".ssp.tmp")
@@ -351,15 +391,21 @@ SYSTEM_SCENARIO = "paper_square_wave"
 """The scenario whose parameter values and steps the build's system SSP carries."""
 
 
-def write_scenario_ssp(dest: Path, fmu_dir: Path, scenario=SYSTEM_SCENARIO) -> Path:
-    """Write the system as an SSP that runs ``scenario`` (:func:`scenario_settings`) in any tool.
+def write_scenario_ssp(dest: Path, fmu_dir: Path, scenario=SYSTEM_SCENARIO,
+                       tool: str = "libcosim") -> Path:
+    """Write the system as an SSP that runs ``scenario`` (:func:`scenario_settings`) in
+    ``tool`` (:data:`TOOLS`), its system named after the scenario (:func:`system_name`).
 
     Another FMI tool importing it runs the scenario's commands and parameters
-    (not the FMUs' start values), at the scenario's steps and time span.
+    (not the FMUs' start values), at the scenario's steps (for OMSimulator:
+    every FMU at the base step) and time span.
     """
-    parameters, steps, start, stop = scenario_settings(scenario, fmu_dir)
+    from cosim.scenario import Scenario, load_scenario
+
+    loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    parameters, steps, start, stop = scenario_settings(loaded, fmu_dir)
     return write_ssp(dest, fmu_dir, step_sizes=steps, parameters=parameters,
-                     start_time=start, stop_time=stop)
+                     start_time=start, stop_time=stop, name=system_name(loaded.name), tool=tool)
 
 
 def ssp_path(fmu_dir: Path) -> Path:
@@ -375,7 +421,9 @@ def read_step_sizes(path: Path) -> tuple[float, dict[str, float]]:
     for comp in root.iter(_q("ssd:Component")):
         hint = comp.find(f"{_q('ssd:Annotations')}/{_q('ssc:Annotation')}/{_q('osp:StepSizeHint')}")
         if hint is None:
-            raise ValueError(f"{path}: component {comp.get('name')!r} has no osp:StepSizeHint")
+            raise ValueError(f"{path}: component {comp.get('name')!r} has no osp:StepSizeHint "
+                             "(an SSP written for OMSimulator has none: every FMU at the base "
+                             "step)")
         steps[comp.get("name")] = float(hint.get("value"))
     algorithm = root.find(f".//{_q('osp:FixedStepAlgorithm')}")
     if algorithm is None:
@@ -418,3 +466,29 @@ def read_parameters(path: Path) -> dict[str, dict[str, object]]:
                 raise ValueError(f"{path}: {comp.get('name')}.{p.get('name')}: parameter type "
                                  f"{kind} is not read")
     return found
+
+
+def read_system_name(path: Path) -> str:
+    """The name of an SSP's ``ssd:System``."""
+    with zipfile.ZipFile(path) as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    return root.find(_q("ssd:System")).get("name")
+
+
+def component_annotations(path: Path) -> dict[str, int]:
+    """How many ``ssd:Annotations`` each ``ssd:Component`` of an SSP holds
+    (an SSP for OMSimulator: none)."""
+    with zipfile.ZipFile(path) as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    return {comp.get("name"): len(comp.findall(_q("ssd:Annotations")))
+            for comp in root.iter(_q("ssd:Component"))}
+
+
+def read_base_step(path: Path) -> float:
+    """[s] An SSP's base step: ``osp:FixedStepAlgorithm baseStepSize`` (both forms)."""
+    with zipfile.ZipFile(path) as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    algorithm = root.find(f".//{_q('osp:FixedStepAlgorithm')}")
+    if algorithm is None:
+        raise ValueError(f"{path}: no osp:FixedStepAlgorithm baseStepSize")
+    return float(algorithm.get("baseStepSize"))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -304,10 +305,14 @@ def test_build_py_check_prints_the_table_and_passes(built_fmus):
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     lines = proc.stdout.splitlines()
-    assert lines[0].split() == ["FMU", "problems", "fmpy", "libcosim", "ecos"]
+    assert lines[0].split() == ["FMU", "problems", "fmpy", "libcosim", "ecos", "OMSimulator"]
     rows = {line.split()[0]: line.split()[1:] for line in lines[2:] if line.strip() and " " in line}
-    for name in [c.model for c in system.COMPONENTS] + [ssp.ssp_path(ROOT / "fmus").name]:
-        assert rows[name] == ["0", "yes", "yes", "yes"], proc.stdout
+    oms = "yes" if shutil.which("OMSimulator") else "-"
+    for name in [c.model for c in system.COMPONENTS]:
+        assert rows[name] == ["0", "yes", "yes", "yes", "-"], proc.stdout
+    assert rows[ssp.ssp_path(ROOT / "fmus").name] == ["0", "yes", "yes", "yes", oms], proc.stdout
+    if oms == "-":
+        assert "OMSimulator is not on the PATH: the SSP written for it" in proc.stdout
     assert "check: all passed" in proc.stdout
 
 
@@ -343,3 +348,112 @@ def test_build_py_writes_an_ssp_for_any_scenario(built_fmus, tmp_path):
     assert float(experiment.get("stopTime")) == stop
     assert ssp.read_step_sizes(out)[1] == steps
     assert check.read_back_problems(out) == []
+
+
+# ---------------------------------------------------------------------------
+# Issue 23 items 18, 19: the system's name; an SSP for OMSimulator beside the one for libcosim
+
+
+def test_the_system_is_named_after_the_scenario(system_ssp, built_fmus, tmp_path):
+    # the build's SSP carries the paper scenario; build_ssd's parameter loop used to
+    # rename it after the last parameter it checked ("V_step", "tau_V")
+    root = _ssd(system_ssp)
+    assert root.get("name") == "paper_square_wave"
+    assert root.find(_q("ssd:System")).get("name") == "paper_square_wave"
+    out = ssp.write_scenario_ssp(tmp_path / "v.ssp", ROOT / "fmus", "velocity_step")
+    assert ssp.read_system_name(out) == "velocity_step" == _ssd(out).get("name")
+    assert ssp.system_name("a.b-c") == "a_b_c" and ssp.system_name("1st") == "_1st"
+
+
+def _annotations_in_components(path):
+    return {c.get("name"): len(list(c.iter(_q("ssd:Annotations"))))
+            for c in _ssd(path).iter(_q("ssd:Component"))}
+
+
+@pytest.fixture(scope="module")
+def both_forms(built_fmus, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("forms")
+    for c in system.COMPONENTS:        # the comparisons run our master on the SSP's folder
+        (folder / f"{c.model}.fmu").symlink_to(ROOT / "fmus" / f"{c.model}.fmu")
+    return {tool: ssp.write_scenario_ssp(folder / f"{tool}.ssp", ROOT / "fmus",
+                                         "paper_square_wave", tool=tool)
+            for tool in ssp.TOOLS}
+
+
+def test_the_ssp_for_omsimulator_has_no_annotation_in_a_component(both_forms):
+    oms, lc = both_forms["omsimulator"], both_forms["libcosim"]
+    assert set(_annotations_in_components(oms).values()) == {0}
+    assert set(_annotations_in_components(lc).values()) == {1}     # the step hints
+    assert check.omsimulator_form_problems(oms) == []
+    # the same system otherwise: parameters, experiment, OMSimulator's one step
+    assert ssp.read_parameters(oms) == ssp.read_parameters(lc)
+    for path in (_q("ssd:DefaultExperiment"), f"{_q('ssd:System')}/{_q('ssd:Connections')}"):
+        a, b = _ssd(oms).find(path), _ssd(lc).find(path)
+        assert a is not None and ET.tostring(a) == ET.tostring(b)
+    assert float(_ssd(oms).find(f".//{_q('oms:FixedStepMaster')}").get("stepSize")) == 0.01
+    assert ssp.read_base_step(oms) == ssp.read_base_step(lc) == 0.01
+    with pytest.raises(ValueError, match="written for OMSimulator has none"):
+        ssp.read_step_sizes(oms)
+    assert "for omsimulator" in _ssd(oms).get("generationTool")
+    with pytest.raises(ValueError, match="tool 'ecos'"):
+        ssp.write_scenario_ssp(oms.with_name("x.ssp"), ROOT / "fmus", tool="ecos")
+
+
+def test_libcosim_runs_the_ssp_for_libcosim_at_its_step_hints(both_forms):
+    lc = both_forms["libcosim"]
+    steps = ssp.scenario_settings("paper_square_wave", ROOT / "fmus")[1]
+    assert ssp.read_step_sizes(lc) == (0.01, steps)
+    assert len(set(steps.values())) > 1          # its own step per FMU
+    diffs = check.libcosim_vs_master(lc, 0.5, None, "libcosim")
+    for name, bound in check.EQUAL_STEP_TOLERANCE.items():
+        assert diffs[name] <= bound, (name, diffs[name])
+
+
+def test_build_py_writes_the_ssp_for_omsimulator(built_fmus, tmp_path):
+    out = tmp_path / "velocity_step.omsimulator.ssp"
+    done = subprocess.run([sys.executable, str(ROOT / "build.py"), "ssp", "velocity_step",
+                           "--for", "omsimulator", "-o", str(out), "--no-build"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "OMSimulator --stopTime=100 " in done.stdout
+    assert set(_annotations_in_components(out).values()) == {0}
+    assert ssp.read_system_name(out) == "velocity_step"
+
+
+FAKE_OMSIMULATOR = """#!{python}
+import shutil, sys
+with open({argv!r}, "w") as f:
+    f.write("\\n".join(sys.argv[1:]))
+result = next(a.split("=", 1)[1] for a in sys.argv if a.startswith("--resultFile="))
+shutil.copy({csv!r}, result)
+"""
+
+
+def test_omsimulator_is_run_with_its_stop_time_and_compared(both_forms, tmp_path, monkeypatch):
+    """OMSimulator itself is not installed here: a stand-in on the PATH records the command
+    line and writes, in OMSimulator's naming, what our master computes."""
+    oms = both_forms["omsimulator"]
+    equal = {c.name: 0.01 for c in system.COMPONENTS}
+    reference = check.master_run(0.5, equal, parameters=ssp.read_parameters(oms))
+    table = tmp_path / "reference.csv"
+    names = ["time"] + [f"paper_square_wave.paper_square_wave.{n}" for n in check.COMPARED]
+    rows = [",".join(names)] + [",".join(repr(float(reference[n][i]))
+                                         for n in ("time",) + check.COMPARED)
+                                for i in range(len(reference))]
+    table.write_text("\n".join(rows) + "\n")
+    exe = tmp_path / "bin" / "OMSimulator"
+    exe.parent.mkdir()
+    exe.write_text(FAKE_OMSIMULATOR.format(python=sys.executable, argv=str(tmp_path / "argv"),
+                                           csv=str(table)))
+    exe.chmod(0o755)
+    problems, diffs = check.omsimulator_vs_master(oms, 0.5, str(exe), ROOT / "fmus")
+    assert problems == [] and set(diffs) == set(check.COMPARED)
+    assert all(d == 0.0 for d in diffs.values())
+    argv = (tmp_path / "argv").read_text().splitlines()
+    assert argv[0] == "--stopTime=0.5" and argv[-1] == str(oms.resolve())
+    # found on the PATH, it is a column of build.py check's table
+    monkeypatch.setenv("PATH", f"{exe.parent}:{__import__('os').environ['PATH']}")
+    report = check.FmuReport("x.ssp")
+    check._check_omsimulator_form(both_forms["libcosim"], 0.5, report)
+    assert report.importers["OMSimulator"] == [] and report.notes == []
+    assert report.cell("OMSimulator") == "yes"

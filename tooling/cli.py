@@ -380,12 +380,22 @@ def add_ssp_parser(sub) -> None:
                                    "scenario's parameter values (its commands and overrides, "
                                    "every other parameter at the FMU's start value), its steps "
                                    "(osp:StepSizeHint) and time span (DefaultExperiment), with "
-                                   "the built FMUs inside.  The build's "
+                                   "the built FMUs inside, its system named after the "
+                                   "scenario.  The build's "
                                    "fmus/HypersonicClosedLoop.ssp is this for "
-                                   f"{DEFAULT_SCENARIO}.")
+                                   f"{DEFAULT_SCENARIO}, for libcosim.  OMSimulator refuses "
+                                   "annotations inside a component: --for omsimulator leaves "
+                                   "out the step hints (every FMU then steps at the base step) "
+                                   "and OMSimulator needs --stopTime (it ignores the "
+                                   "DefaultExperiment; docs/interop.md).")
     p.add_argument("scenario", metavar="SCENARIO", nargs="?", default=DEFAULT_SCENARIO)
+    p.add_argument("--for", dest="tool", choices=("libcosim", "omsimulator"),
+                   default="libcosim",
+                   help="the tool it is written for (default libcosim; ecos and fmpy.ssp "
+                        "read either)")
     p.add_argument("-o", "--output", type=Path, metavar="FILE",
-                   help="the .ssp to write (default: fmus/<scenario>.ssp)")
+                   help="the .ssp to write (default: fmus/<scenario>.ssp, "
+                        "fmus/<scenario>.omsimulator.ssp with --for omsimulator)")
     p.add_argument("--no-build", action="store_true", help="use the FMUs in fmus/ as they are")
     p.set_defaults(func=cmd_ssp)
 
@@ -400,7 +410,8 @@ def cmd_ssp(args) -> int:
     except ScenarioError as exc:
         _err(str(exc))
         return EXIT_USAGE
-    out = args.output or FMU_DIR / f"{scenario.name}.ssp"
+    suffix = ".omsimulator.ssp" if args.tool == "omsimulator" else ".ssp"
+    out = args.output or FMU_DIR / f"{scenario.name}{suffix}"
     if out.is_dir():
         _err(f"-o {out}: is a folder; give the .ssp file to write")
         return EXIT_USAGE
@@ -409,11 +420,13 @@ def cmd_ssp(args) -> int:
         build_all(log=lambda m: print(m, file=sys.stderr))
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        write_scenario_ssp(out, FMU_DIR, scenario)
+        write_scenario_ssp(out, FMU_DIR, scenario, tool=args.tool)
     except (ScenarioError, ValueError) as exc:
         _err(str(exc))
         return EXIT_USAGE
-    print(f"{scenario.name}: wrote {_shown(out)}")
+    print(f"{scenario.name}: wrote {_shown(out)} for {args.tool}")
+    if args.tool == "omsimulator":
+        print(f"  run it: OMSimulator --stopTime={scenario.stop_time:g} {_shown(out)}")
     return EXIT_OK
 
 
