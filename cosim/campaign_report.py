@@ -15,7 +15,11 @@
 * ``figure_envelope.png`` (Monte Carlo: percentile bands of h - h_d, V - V_d
   and alpha over time), ``figure_histograms.png`` (Monte Carlo: the criterion
   values), ``figure_sweep.png`` (sweeps: each criterion against the swept
-  parameter) and ``figure_trajectories.png`` (sweeps: the trajectories);
+  parameter; a run that stopped has no value and is marked above the panel)
+  and ``figure_trajectories.png`` (sweeps: the trajectories, a distinct colour
+  per swept value up to 10 of them); axes carry the FMUs' units, angles in
+  degrees unless a criterion's name gives its bound in rad, legends beside
+  the axes;
 * ``journal.jsonl`` and ``campaign.json`` -- every finished run as it came
   back, and what the runs were planned from (``--resume`` reads both).
 """
@@ -26,6 +30,8 @@ import csv
 import io
 import json
 import math
+import re
+import textwrap
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -193,10 +199,82 @@ def trajectories(records: Sequence[dict]) -> tuple[np.ndarray, dict[str, np.ndar
 
 
 _LABELS = {"h_error": "h - h_d [ft]", "V_error": "V - V_d [ft/s]", "alpha": "alpha [deg]"}
+_STRIP_PT = 9.0     # height of a row of stopped-run marks above a sweep panel [pt]
+TITLE_CHARS = 44
+"""Panel titles (criterion names) are wrapped at this many characters."""
+_SHOWN_IN = {"rad": ("deg", math.degrees(1.0)), "rad/s": ("deg/s", math.degrees(1.0))}
 
 
 def _scaled(key, a):
     return np.degrees(a) if key == "alpha" else a
+
+
+def shown(unit: Optional[str]) -> tuple[str, float]:
+    """(unit shown, factor from the FMU's unit): angles in degrees, as the criteria's
+    names and the run figures (cosim/plots.py) give them; ``-`` for no unit."""
+    if not unit or unit == "1":
+        return "-", 1.0
+    return _SHOWN_IN.get(unit, (unit, 1.0))
+
+
+def _variable_unit(column: str) -> Optional[str]:
+    """The unit of ``component.variable`` in the built FMU's modelDescription (None when
+    the FMU or the variable cannot be read: the label then has no unit)."""
+    from cosim import system
+    from cosim.instance import model_info
+    from cosim.runner import FMU_DIR
+
+    comp, _, var = column.partition(".")
+    try:
+        v = model_info(FMU_DIR / f"{system.component(comp).model}.fmu").variables.get(var)
+    except (KeyError, OSError, ValueError):
+        return None
+    return None if v is None else (v.unit or "1")
+
+
+def target_unit(campaign: Campaign, text: str) -> Optional[str]:
+    """The unit of a swept or dispersed target (``command.h_amplitude``: ft,
+    ``step.outer``: s, ``event.loss.value`` of a gain: 1)."""
+    from cosim import events
+
+    t = next((t for a in campaign.axes for t in a.targets if t.text == text), None) or next(
+        (d.target for d in campaign.dispersions if d.target.text == text), None)
+    if t is None:
+        return None
+    if t.kind == "step" or (t.kind == "event" and t.event_field in ("time", "until")):
+        return "s"
+    if t.kind == "event":
+        e = next((e for e in campaign.scenario.events if e.name == t.name), None)
+        if isinstance(e, events.ConnectionEvent):
+            return {"gain": "1", "delay": "s"}.get(
+                e.action, _variable_unit(f"{e.connection.target}.{e.connection.target_variable}"))
+        if isinstance(e, events.ParameterEvent):
+            return "1" if e.relative else _variable_unit(f"{e.component}.{e.parameter}")
+        return None
+    return _variable_unit(f"{'plant' if t.kind == 'vehicle' else t.component}.{t.name}")
+
+
+def _label(name: str, unit: Optional[str]) -> str:
+    return name if unit is None else f"{name} [{shown(unit)[0]}]"
+
+
+def _criterion_axis(c) -> tuple[str, float, str]:
+    """(axis label with unit, factor to the unit shown, wrapped title) of a criterion.
+
+    An angle is shown in degrees (:func:`shown`) unless the criterion's name
+    states its bound in rad ("within 0.01 rad of gamma_d"): the axis then
+    speaks the title's unit.
+    """
+    unit = _variable_unit(c.signal)
+    what = f"{c.metric} of {c.signal}" + (f" - {c.reference}" if c.reference else "")
+    title = textwrap.fill(c.name, TITLE_CHARS)
+    if unit in _SHOWN_IN and re.search(r"\brad\b", c.name):
+        return f"{what} [{unit}]", 1.0, title
+    return _label(what, unit), shown(unit)[1], title
+
+
+def _values(c, records) -> list[tuple[dict, Optional[float]]]:
+    return [(r, next((v for n, v, _ in r["criteria"] if n == c.name), None)) for r in records]
 
 
 def plot_envelope(campaign: Campaign, records, path: Path, alpha_max: Optional[float]) -> None:
@@ -234,8 +312,8 @@ def plot_envelope(campaign: Campaign, records, path: Path, alpha_max: Optional[f
     plt.close(fig)
 
 
-def plot_histograms(campaign: Campaign, records, path: Path) -> None:
-    """One histogram per criterion value (completed runs), with its bound."""
+def histograms_figure(campaign: Campaign, records):
+    """One histogram per criterion value (completed runs), with its bound; angles in deg."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -244,112 +322,191 @@ def plot_histograms(campaign: Campaign, records, path: Path) -> None:
     n = max(len(crits), 1)
     cols = 3 if n > 4 else 2
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.3 * rows), squeeze=False,
+                             layout="constrained")
     completed = [r for r in records if r["status"] == "completed"]
     for ax, c in zip(axes.flat, crits):
-        values = [v for r in completed for name, v, _ in r["criteria"]
-                  if name == c.name and v is not None and math.isfinite(v)]
+        label, scale, title = _criterion_axis(c)
+        values = [v * scale for _, v in _values(c, completed)
+                  if v is not None and math.isfinite(v)]
         if values:
             ax.hist(values, bins=min(30, max(5, len(values) // 5)), color="C0", alpha=0.8)
         for bound in (c.at_most, c.at_least):
             if bound is not None:
-                ax.axvline(bound, color="r", ls="--", lw=1.0)
-        ax.set_title(c.name, fontsize=9)
-        ax.set_xlabel(f"{c.metric} of {c.signal}" + (f" - {c.reference}" if c.reference else ""),
-                      fontsize=8)
+                ax.axvline(bound * scale, color="r", ls="--", lw=1.0)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel(label, fontsize=8)
+        ax.set_ylabel("runs", fontsize=8)
         ax.tick_params(labelsize=8)
     for ax in list(axes.flat)[len(crits):]:
         ax.set_visible(False)
     fig.suptitle(f"{campaign.name}: criterion values over {len(completed)} completed runs "
                  "(red: the bound)", fontsize=10)
-    fig.tight_layout()
+    return fig
+
+
+def plot_histograms(campaign: Campaign, records, path: Path) -> None:
+    """Write :func:`histograms_figure` to ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig = histograms_figure(campaign, records)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def plot_sweep(campaign: Campaign, records, path: Path) -> None:
-    """Each criterion's value against the (first) swept parameter; failed runs marked."""
+def sweep_figure(campaign: Campaign, records):
+    """Each criterion's value against the (first) swept parameter, one line per value of
+    the second axis; a run that stopped has no value: a dotted line across the panel
+    at its x and a cross at the top, never a point on the curve."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.transforms import ScaledTranslation
 
     crits = campaign.scenario.criteria
     axis0 = campaign.axes[0]
     x_name = axis0.targets[0].text
+    x_label = _label(", ".join(t.text for t in axis0.targets), target_unit(campaign, x_name))
+    x_scale = shown(target_unit(campaign, x_name))[1]
     group_name = campaign.axes[1].targets[0].text if len(campaign.axes) > 1 else None
+    group_unit = shown(target_unit(campaign, group_name))[0] if group_name else None
     groups = sorted({r["values"].get(group_name) for r in records}) if group_name else [None]
     n = max(len(crits), 1)
     cols = 3 if n > 4 else 2
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.4 * rows), squeeze=False,
+                             layout="constrained")
     log_x = all(v > 0 for v in axis0.values) and max(axis0.values) / min(axis0.values) > 20
+    handles: dict[str, object] = {}
     for ax, c in zip(axes.flat, crits):
+        y_label, scale, title = _criterion_axis(c)
+        stopped_x = set()
         for gi, g in enumerate(groups):
             rs = sorted((r for r in records if group_name is None or r["values"].get(group_name) == g),
                         key=lambda r: r["values"][x_name])
-            x = [r["values"][x_name] for r in rs]
-            y = [next((v for nm, v, _ in r["criteria"] if nm == c.name), None) for r in rs]
-            ok = [r["status"] == "completed" for r in rs]
-            label = None if g is None else \
-                f"{', '.join(t.text for t in campaign.axes[1].targets)} = {g:g}"
-            ax.plot([xi for xi, o in zip(x, ok) if o],
-                    [yi if yi is not None else np.nan for yi, o in zip(y, ok) if o],
-                    "o-", color=f"C{gi}", ms=4, label=label)
-            bad = [xi for xi, o in zip(x, ok) if not o]
+            done = [(r["values"][x_name] * x_scale, v) for r, v in _values(c, rs)
+                    if r["status"] == "completed"]
+            label = (c.name if g is None else
+                     f"{', '.join(t.text for t in campaign.axes[1].targets)} = {g:g}"
+                     + ("" if group_unit in (None, "-") else f" {group_unit}"))
+            line, = ax.plot([x for x, _ in done],
+                            [v * scale if v is not None else np.nan for _, v in done],
+                            "o-", color=f"C{gi}", ms=4)
+            if g is not None:
+                handles.setdefault(label, line)
+            bad = [r["values"][x_name] * x_scale for r in rs if r["status"] != "completed"]
             if bad:
-                ax.plot(bad, [0.0] * len(bad), "x", color="r", ms=8, mew=2,
-                        label="run did not complete" if gi == 0 else None)
+                # apart from the values: in a strip above the panel, one row per group
+                above = ax.get_xaxis_transform() + ScaledTranslation(
+                    0.0, (_STRIP_PT * (gi + 0.7)) / 72.0, fig.dpi_scale_trans)
+                ax.plot(bad, [1.0] * len(bad), "x", color=f"C{gi}", ms=6, mew=1.8,
+                        transform=above, clip_on=False)
+                stopped_x.update(bad)
+        for x in sorted(stopped_x):
+            ax.axvline(x, color="0.55", ls=":", lw=0.9, zorder=0.5)
+        strip = _STRIP_PT * len(groups) + 4 if stopped_x else 6
         for bound in (c.at_most, c.at_least):
             if bound is not None:
-                ax.axhline(bound, color="r", ls="--", lw=1.0)
+                ax.axhline(bound * scale, color="r", ls="--", lw=1.0)
         if log_x:
             ax.set_xscale("log")
-        ax.set_title(c.name, fontsize=9)
-        ax.set_xlabel(", ".join(t.text for t in axis0.targets), fontsize=8)
+        ax.set_title(title, fontsize=9, pad=strip)
+        ax.set_xlabel(x_label, fontsize=8)
+        ax.set_ylabel(y_label, fontsize=8)
         ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3)
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    if handles:
-        axes.flat[0].legend(fontsize=7)
+        if stopped_x:
+            handles.setdefault("run stopped: no value (x above the panel, dotted line)",
+                               Line2D([], [], color="0.3", marker="x", ls=":", mew=2, ms=7))
+    handles.setdefault("bound of the criterion", Line2D([], [], color="r", ls="--", lw=1.0))
     for ax in list(axes.flat)[len(crits):]:
         ax.set_visible(False)
-    fig.suptitle(f"{campaign.name}: criteria against {x_name} (red dashed: bound; red x: the "
-                 "run stopped)", fontsize=10)
-    fig.tight_layout()
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center",
+               ncol=min(len(handles), 3), fontsize=8, frameon=False)
+    fig.suptitle(f"{campaign.name}: criteria against {x_name}", fontsize=10)
+    return fig
+
+
+def plot_sweep(campaign: Campaign, records, path: Path) -> None:
+    """Write :func:`sweep_figure` to ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig = sweep_figure(campaign, records)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def plot_sweep_trajectories(campaign: Campaign, records, path: Path,
-                            alpha_max: Optional[float]) -> None:
-    """h - h_d, V - V_d and alpha of every run of a sweep, coloured by the swept value."""
+def _run_colors(values: Sequence[float], plt) -> tuple[list, Optional[object]]:
+    """A colour per swept value: distinct ones (tab10) up to 10 values, else a colour
+    map, returned for a colour bar."""
+    distinct = sorted(set(values))
+    if len(distinct) <= 10:
+        index = {v: i for i, v in enumerate(distinct)}
+        return [plt.get_cmap("tab10")(index[v]) for v in values], None
+    from matplotlib.colors import Normalize
+
+    cmap, norm = plt.get_cmap("turbo"), Normalize(distinct[0], distinct[-1])
+    return [cmap(norm(v)) for v in values], (cmap, norm)
+
+
+def trajectories_figure(campaign: Campaign, records, alpha_max: Optional[float]):
+    """h - h_d, V - V_d and alpha of every run of a sweep, a colour per swept value
+    (distinct up to 10 values, else a colour map and its bar); the legend beside the
+    axes, never over a curve; a run that stopped is dotted up to its stop."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     time, arrays, runs = trajectories(records)
     by_run = {r["run"]: r for r in records}
     x_name = campaign.axes[0].targets[0].text
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True)
-    cmap = plt.get_cmap("viridis")
-    values = [by_run[i]["values"][x_name] for i in runs]
-    lo, hi = (min(values), max(values)) if values else (0, 1)
+    unit = target_unit(campaign, x_name)
+    x_scale = shown(unit)[1]
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True, layout="constrained")
+    values = [by_run[i]["values"][x_name] * x_scale for i in runs]
+    colors, scale = _run_colors(values, plt)
     for ax, key in zip(axes, TRAJECTORY_UNITS):
         a = _scaled(key, arrays[key]) if arrays else []
-        for row, i, v in zip(a, runs, values):
-            frac = 0.0 if hi == lo else (v - lo) / (hi - lo)
+        for row, i, color in zip(a, runs, colors):
             stopped = by_run[i]["status"] != "completed"
-            ax.plot(time, row, color=cmap(frac), lw=0.9, ls=":" if stopped else "-",
-                    label=f"{v:g}" + (" (stopped)" if stopped else "") if key == "alpha" else None)
+            ax.plot(time, row, color=color, lw=1.0, ls=":" if stopped else "-")
         if key == "alpha" and alpha_max is not None:
             for sign in (1, -1):
                 ax.axhline(sign * math.degrees(alpha_max), color="r", ls="--", lw=0.8)
         ax.set_ylabel(_LABELS[key])
         ax.grid(alpha=0.3)
-    axes[-1].legend(title=x_name, fontsize=7, ncol=4, loc="lower right")
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle(f"{campaign.name}: every run (dotted: stopped before the end)")
-    fig.tight_layout()
+    title = _label(x_name, unit)
+    stopped = {v for v, i in zip(values, runs) if by_run[i]["status"] != "completed"}
+    extra = [Line2D([], [], color="0.3", ls=":", lw=1.0)] if stopped else []
+    extra_labels = ["stopped before the end"] if stopped else []
+    if alpha_max is not None:
+        extra.append(Line2D([], [], color="r", ls="--", lw=0.8))
+        extra_labels.append("the fits' alpha envelope")
+    if scale is None:
+        shown_values = list(dict.fromkeys(values))
+        handles = [Line2D([], [], color=colors[values.index(v)], lw=1.5) for v in shown_values]
+        labels = [f"{v:g}" + (" (stopped)" if v in stopped else "") for v in shown_values]
+        fig.legend(handles + extra, labels + extra_labels, title=title, loc="outside right upper",
+                   fontsize=8, title_fontsize=8)
+    else:
+        cmap, norm = scale
+        fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=list(axes), label=title)
+        if extra:
+            fig.legend(extra, extra_labels, loc="outside lower center", fontsize=8,
+                       ncol=len(extra), frameon=False)
+    fig.suptitle(f"{campaign.name}: every run")
+    return fig
+
+
+def plot_sweep_trajectories(campaign: Campaign, records, path: Path,
+                            alpha_max: Optional[float]) -> None:
+    """Write :func:`trajectories_figure` to ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig = trajectories_figure(campaign, records, alpha_max)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
