@@ -55,8 +55,8 @@ SYSTEM_DESCRIPTION = ("Closed loop of Fuzzy tracking control design for hyperson
 # The paper scenario's horizon (two periods of the 100 s square wave).
 DEFAULT_STOP_TIME = 200.0
 TOOLS = ("libcosim", "omsimulator")
-"""The tools an SSP is written for (see the module docstring); ecos and
-fmpy.ssp read either."""
+"""The tools an SSP is written for (see the module docstring); fmpy.ssp reads
+either."""
 
 
 def system_name(scenario_name: str) -> str:

@@ -391,8 +391,7 @@ def add_ssp_parser(sub) -> None:
     p.add_argument("scenario", metavar="SCENARIO", nargs="?", default=DEFAULT_SCENARIO)
     p.add_argument("--for", dest="tool", choices=("libcosim", "omsimulator"),
                    default="libcosim",
-                   help="the tool it is written for (default libcosim; ecos and fmpy.ssp "
-                        "read either)")
+                   help="the tool it is written for (default libcosim, which ecos reads too)")
     p.add_argument("-o", "--output", type=Path, metavar="FILE",
                    help="the .ssp to write (default: fmus/<scenario>.ssp, "
                         "fmus/<scenario>.omsimulator.ssp with --for omsimulator)")
