@@ -439,14 +439,18 @@ def plot_sweep(campaign: Campaign, records, path: Path) -> None:
 
 def _run_colors(values: Sequence[float], plt) -> tuple[list, Optional[object]]:
     """A colour per swept value: distinct ones (tab10) up to 10 values, else a colour
-    map, returned for a colour bar."""
+    map (logarithmic for positive values spanning more than a factor 20, as the
+    sweep figure's axis), returned for a colour bar."""
     distinct = sorted(set(values))
     if len(distinct) <= 10:
         index = {v: i for i, v in enumerate(distinct)}
         return [plt.get_cmap("tab10")(index[v]) for v in values], None
-    from matplotlib.colors import Normalize
+    from matplotlib.colors import ListedColormap, LogNorm, Normalize
 
-    cmap, norm = plt.get_cmap("turbo"), Normalize(distinct[0], distinct[-1])
+    log = distinct[0] > 0 and distinct[-1] / distinct[0] > 20
+    # turbo without its two dark ends, which look alike
+    cmap = ListedColormap(plt.get_cmap("turbo")(np.linspace(0.08, 0.92, 256)))
+    norm = (LogNorm if log else Normalize)(distinct[0], distinct[-1])
     return [cmap(norm(v)) for v in values], (cmap, norm)
 
 
