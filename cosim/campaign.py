@@ -665,6 +665,16 @@ def _run_events(campaign: Campaign, values: Mapping[str, float], steps: Mapping[
             moved[e.name] = new.time
         events.append(new)
     events = tuple(events)
+    if changes:
+        # a moved window may now overlap another event on the same parameter
+        try:
+            _events.check_overlaps(events)
+        except _events.EventError as exc:
+            name = next((n for n in changes if n in str(exc)), next(iter(changes)))
+            key = next(iter(keys[name].values()))
+            told = ", ".join(f"event.{n}.{f} = {v:.6g}{' s' if f != 'value' else ''}"
+                             for n, c in changes.items() for f, v in c.items())
+            raise ScenarioError(campaign.path, key, f"{run}{told}: {s.path.name}: {exc}") from None
     if not moved:
         return events, s.criteria
     tables = {t.get("name"): (j, t) for j, t in enumerate(raw_criteria or [])

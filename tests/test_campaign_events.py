@@ -330,3 +330,35 @@ def test_time_and_until_dispersed_together_are_checked_jointly(tmp_path, infos):
     assert info.value.key == "monte_carlo.dispersions[0]"
     assert "the dispersion's bound: event.elevator_stuck.time = 5 s: stuck_elevator.toml: " \
         "events[0].until: 5 s must be after time 5 s" in str(info.value), str(info.value)
+
+
+def test_a_sweep_that_makes_two_parameter_events_overlap_is_refused_at_check_time(tmp_path):
+    """Each changed event is checked alone by the scenario's rules; the set is
+    checked too: moving one parameter event into another's window on the same
+    parameter is refused when the campaign file loads, naming the key."""
+    base = scenario_copy(tmp_path, "two_pockets", ("[[events]]", '''[[events]]
+name = "pocket_a"
+time = 10.0
+until = 20.0
+set = "plant.rho0"
+value = 1.1
+relative = true
+
+[[events]]
+name = "pocket_b"
+time = 30.0
+until = 40.0
+set = "plant.rho0"
+value = 1.2
+relative = true
+
+[[events]]'''))
+    # one after the other (b from 20 s, where a ends): accepted
+    cmp.load_campaign(campaign_file(tmp_path, SWEEP, base, axis='target = "event.pocket_b.time"\n'
+                                    'values = [20.0, 35.0]'))
+    with pytest.raises(ScenarioError) as info:
+        cmp.load_campaign(campaign_file(tmp_path, SWEEP, base, axis='target = "event.pocket_b.time"\n'
+                                        'values = [15.0, 35.0]'))
+    assert info.value.key == "sweep.axes[0]", str(info.value)
+    assert "event.pocket_b.time = 15 s" in str(info.value) and "must not overlap" in str(info.value)
+    assert "\n" not in str(info.value)
