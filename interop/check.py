@@ -173,7 +173,8 @@ def requirements(fmu: Path) -> list[str]:
 
 def static_imports(fmu: Path) -> set[str]:
     """Top-level modules named by the module-level import statements of the
-    FMU's bundled sources (inside ``if``/``try`` blocks and class bodies too),
+    FMU's bundled sources (inside ``if``/``try`` blocks and class bodies too;
+    not under ``if TYPE_CHECKING:``),
     minus the standard library, the bundled packages and the project's own
     packages.
 
@@ -190,6 +191,9 @@ def static_imports(fmu: Path) -> set[str]:
     def visit(nodes):
         for node in nodes:
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                continue
+            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+                visit(node.orelse)  # the body is for type checkers only: it never runs
                 continue
             if isinstance(node, ast.Import):
                 found.update(a.name.split(".")[0] for a in node.names)

@@ -244,8 +244,8 @@ def test_check_table_lists_problems():
     bad = check.FmuReport("Bad", ["no unit"], {"fmpy": [], "libcosim": ["refused"]})
     table = check.format_table([ok, bad])
     lines = table.splitlines()
-    assert lines[0].split() == ["FMU", "problems", "fmpy", "libcosim", "ecos"]
-    assert lines[2].split() == ["Good", "0", "yes", "yes", "yes"]
-    assert lines[3].split() == ["Bad", "1", "yes", "NO", "-"]
+    assert lines[0].split() == ["FMU", "problems", "fmpy", "libcosim", "ecos", check.OMSIMULATOR]
+    assert lines[2].split() == ["Good", "0", "yes", "yes", "yes", "-"]
+    assert lines[3].split() == ["Bad", "1", "yes", "NO", "-", "-"]
     assert "  Bad: no unit" in lines and "  Bad [libcosim]: refused" in lines
     assert ok.ok and not bad.ok
