@@ -22,11 +22,11 @@ from pathlib import Path
 
 import pytest
 
+import portable_host
 from fmi_host import split_serialized_state
 from tooling import native
 
 ROOT = Path(__file__).resolve().parent.parent
-HOST_SOURCE = ROOT / "tests" / "c_host" / "host.c"
 MODELS = ("HypersonicVehicle", "CommandGenerator", "OuterLoop", "InnerLoop")
 
 
@@ -34,20 +34,10 @@ MODELS = ("HypersonicVehicle", "CommandGenerator", "OuterLoop", "InnerLoop")
 @pytest.fixture(scope="session")
 def c_host(tmp_path_factory):
     """tests/c_host/host.c compiled against fmpy's FMI 2.0 headers."""
-    exe = tmp_path_factory.mktemp("c_host") / "host"
-    subprocess.run([native.compiler(), "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
-                    f"-I{native.fmi2_include()}", str(HOST_SOURCE), "-o", str(exe), "-ldl", "-lpthread"],
-                   check=True, capture_output=True, text=True)
-    return exe
+    return portable_host.compile_c_host(tmp_path_factory.mktemp("c_host"))
 
 
-def _extract(fmu: Path, dest: Path) -> tuple[Path, str, dict[str, int]]:
-    from fmpy import read_model_description
-
-    with zipfile.ZipFile(fmu) as zf:
-        zf.extractall(dest)
-    md = read_model_description(str(fmu))
-    return dest, md.guid, {v.name: v.valueReference for v in md.modelVariables}
+_extract = portable_host.extract
 
 
 @pytest.fixture(scope="session")
