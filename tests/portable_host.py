@@ -93,8 +93,10 @@ def logged(run) -> list[str]:
 
 
 def other_pythons() -> dict[str, Path]:
-    """``{"3.X": executable}`` for this machine's CPython 3.9+ other than the
-    build's (pyenv's versions, Debian's python3.X), newest patch per minor."""
+    """``{label: executable}`` for this machine's CPython 3.9+ other than the
+    build's: pyenv's versions (label ``3.X``, newest patch per minor) and the
+    system's ``/usr/bin/python3.X`` (label ``3.X-system``: Debian's, with its
+    shared libpython and no numpy)."""
     found: dict[str, Path] = {}
     if PYENV_VERSIONS.is_dir():
         for folder in sorted(PYENV_VERSIONS.iterdir(), key=lambda p: p.name):
@@ -103,6 +105,10 @@ def other_pythons() -> dict[str, Path]:
                 exe = folder / "bin" / f"python{parts[0]}.{parts[1]}"
                 if exe.is_file() and folder.resolve() != BUILD_PYTHON:
                     found[f"3.{parts[1]}"] = exe
+    for exe in sorted(Path("/usr/bin").glob("python3.*")):
+        minor = exe.name[len("python3."):]
+        if minor.isdigit() and int(minor) >= 9 and Path(sys.base_prefix).resolve() != Path("/usr"):
+            found[f"3.{minor}-system"] = exe
     return found
 
 

@@ -205,7 +205,7 @@ print("@@" + json.dumps(out))
 
 def _fmpy_venv(python: Path) -> Path:
     """A venv of ``python`` with fmpy and what ``simulate_fmu`` imports, kept in fmus/.hosts/."""
-    folder = ROOT / "fmus" / ".hosts" / f"fmpy-{python.name}"
+    folder = ROOT / "fmus" / ".hosts" / f"fmpy-{python.name}{'-system' if python.parent == Path('/usr/bin') else ''}"
     exe = folder / "bin" / "python"
     if exe.is_file() and subprocess.run([str(exe), "-c", "import fmpy.simulation"],
                                         capture_output=True).returncode == 0:
@@ -252,17 +252,22 @@ def test_fmpy_in_the_build_python_says_it_runs_the_compiled_runtime(fmpy_referen
 
 
 @needs_unshare
-@pytest.mark.parametrize("minor", [m for m, _ in _others()] or ["none"])
+@pytest.mark.parametrize("label", [m for m, _ in _others()] or ["none"])
 def test_fmpy_under_every_other_cpython_runs_each_fmu_bit_identically_with_the_build_python_hidden(
-        minor, built_fmus, fmpy_reference, tmp_path):
-    if minor == "none":
+        label, built_fmus, fmpy_reference, tmp_path):
+    if label == "none":
         pytest.skip("no CPython 3.9+ other than the build's on this machine")
-    python = _fmpy_venv(ph.other_pythons()[minor])
+    minor = label.split("-")[0]
+    python = _fmpy_venv(ph.other_pythons()[label])
     got = _fmpy_results(python, [built_fmus[m] for m in MODELS], hide=[ph.BUILD_PYTHON], empty=tmp_path)
     for model in MODELS:
         line = got[model]["runtime"]
-        assert line and line[0].startswith(f"runtime: Python sources in Python {minor}.") and \
-            "compiled runtime is for cpython-3" in line[0], (minor, model, line)
+        if minor == ph.build_minor():  # the compiled runtime's own minor: it loads there too
+            assert line and line[0].startswith(f"runtime: compiled (mypyc extensions) in Python {minor}."), \
+                (label, model, line)
+        else:
+            assert line and line[0].startswith(f"runtime: Python sources in Python {minor}.") and \
+                "compiled runtime is for cpython-3" in line[0], (label, model, line)
         if got["fmpy"] != fmpy_reference["fmpy"]:
             continue  # another fmpy drives the FMU otherwise (3.9: 0.3.21); the C host test compares
         mine, theirs = got[model]["hash"], fmpy_reference[model]["hash"]
