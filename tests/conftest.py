@@ -1,21 +1,48 @@
-"""Shared fixtures: the FMUs are built once per test session, from the sources."""
+"""Shared fixtures and markers: the FMUs are built once per test session, from the sources.
 
-import sys
-from pathlib import Path
+The project root is on ``sys.path`` through pytest's ``pythonpath`` option
+and the markers are registered in ``pyproject.toml``.  A test is marked here
+from the fixtures it uses, directly or through other fixtures
+(:data:`FIXTURE_MARKERS`), so that a new test that requests ``built_fmus``
+is ``fmu`` without a line of its own; the few tests that build, host or
+schedule without such a fixture carry their marker in their file.
+"""
 
 import pytest
-
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 # The source tree's packages, imported before any test loads an FMU: a
 # pythonfmu FMU loaded into this process would otherwise supply them from its
 # own resources folder (fmu_common/bundle.py), and tooling.build would then
 # look for the FMUs next to that folder instead of in fmus/.
-import controllers  # noqa: E402,F401
-import tooling.build  # noqa: E402,F401
-import plant  # noqa: E402,F401
+import controllers  # noqa: F401
+import tooling.build  # noqa: F401
+import plant  # noqa: F401
+
+
+# fixture -> the markers of every test that uses it.  Each name is one fixture
+# of the test suite (tests/test_packaging.py checks that it is defined once).
+FIXTURE_MARKERS = {
+    "built_fmus": ("fmu",),         # the project's FMUs, below
+    "ticker": ("fmu",),             # test_master.py: the Ticker test FMU
+    "probe": ("fmu",),              # test_native_binary.py: the probe FMU
+    "other_probe": ("fmu",),        # test_native_binary.py: a second build of it
+    "leaky_fmu": ("fmu",),          # test_interop_fmus.py: an FMU broken on purpose
+    "probes": ("fmu",),             # test_interop_ssp.py: the clock and echo FMUs
+    "scratch_build": ("fmu",),      # test_compiled_runtime.py: a build into tmp_path
+    "c_host": ("hosts",),           # test_native_binary.py: the C test host
+    "host": ("hosts",),             # test_portable.py: the C host in a mount namespace
+    "two_workers": ("dask",),       # test_campaign.py: a campaign on 2 Dask workers
+    "finished": ("dask",),          # test_campaign_safety.py: a campaign on 2 Dask workers
+}
+
+
+def pytest_collection_modifyitems(items):
+    """Add the markers of :data:`FIXTURE_MARKERS` from each test's fixture closure."""
+    for item in items:
+        used = set(getattr(item, "fixturenames", ()))
+        for fixture in used & FIXTURE_MARKERS.keys():
+            for name in FIXTURE_MARKERS[fixture]:
+                item.add_marker(name)
 
 
 @pytest.fixture(scope="session")

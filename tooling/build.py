@@ -161,8 +161,6 @@ def build_fmu(source: FmuSource, binary: str = "native", compiled_tree: Path | N
     check_source_tree()
     compiled = native.compile_binary() if binary == "native" else None
 
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
     FMU_DIR.mkdir(exist_ok=True)
     module = _import_script(source)
     cls = getattr(module, source.name)
