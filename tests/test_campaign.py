@@ -280,6 +280,7 @@ def test_same_runs_csv_whatever_the_worker_count(two_workers):
         rows_without_wall(folder / "dask" / "small" / "runs.csv")
 
 
+@pytest.mark.dask
 def test_failed_runs_are_results(tmp_path, built_fmus):
     path = write(tmp_path, FAILING, "failing")
     assert cli(path, "--workers", 2, "--results", tmp_path) == 0

@@ -283,6 +283,7 @@ def test_event_campaign_runs_equal_hand_written_scenarios(tmp_path, built_fmus):
     assert a["alpha"][:4] == b["alpha"][:4] and a["alpha"][4:] != b["alpha"][4:]
 
 
+@pytest.mark.dask
 def test_event_time_dispersion_same_runs_csv_on_1_and_2_workers(tmp_path, built_fmus):
     from cosim import campaign_report as report
     from tooling.cli import main

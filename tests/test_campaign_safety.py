@@ -365,6 +365,7 @@ def test_truncated_draws_are_the_rejection_samplers(tmp_path, infos):
 # 6. Ctrl-C in a terminal; 16. the progress line and --help
 
 
+@pytest.mark.dask
 def test_ctrl_c_in_a_terminal_is_one_line_and_exit_130(tmp_path, built_fmus):
     """SIGINT to the whole process group, as a terminal sends it, during a campaign
     of 200 000 runs (which also shows that it starts at once: the runs are

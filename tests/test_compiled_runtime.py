@@ -402,6 +402,7 @@ def test_an_extension_module_in_the_source_tree_is_refused(tmp_path, monkeypatch
         build.check_source_tree()
 
 
+@pytest.mark.fmu
 def test_a_type_error_in_a_compiled_module_is_one_line_naming_file_and_line(tmp_path,
                                                                           monkeypatch):
     """A copy of the sources with one wrong annotation: mypyc refuses it (mypy's

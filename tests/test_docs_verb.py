@@ -16,6 +16,7 @@ PAPER_FIGURES = sorted((ROOT / "docs" / "figures").glob("paper_square_wave_*.png
 WRITTEN = [docs.README, doc_tables.DOC, *PAPER_FIGURES]
 
 
+@pytest.mark.fmu
 def test_docs_in_a_fresh_clone_runs_and_touches_only_its_own_files(tmp_path):
     """A clone of this worktree's HEAD: the verb builds the FMUs (compiled), runs the
     paper scenario after importing the adapters' sources for docs/plant.md, and

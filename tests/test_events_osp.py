@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 
 from cosim import events as ev
 from cosim import system
@@ -52,6 +53,7 @@ def test_parameter_event_maps_to_override_and_back():
         {"time": 1.5, "model": "plant", "variable": "rho0", "action": "override", "value": 2.0}]
 
 
+@pytest.mark.hosts
 def test_libcosim_applies_the_scenario_file_as_our_master_does(built_fmus, tmp_path):
     fmu_dir = ROOT / "fmus"
     base = ssp.step_plan(system.COMPONENTS).base_step

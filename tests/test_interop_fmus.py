@@ -50,6 +50,7 @@ def test_runtime_imports_are_declared_and_numpy_and_scipy_free(fmus, model):
     assert check.import_problems(fmus[model]) == []
 
 
+@pytest.mark.hosts
 @pytest.mark.parametrize("model", MODELS)
 def test_loads_in_fmpy_libcosim_and_ecos(fmus, model):
     assert check.run_fmpy(fmus[model]) == []

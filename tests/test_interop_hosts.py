@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from interop import hosts
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,6 +30,7 @@ def test_ecos_command_needs_no_environment():
     assert bare.returncode != 0 and "libtbb.so.12" in bare.stderr
 
 
+@pytest.mark.hosts
 def test_ecos_runs_the_plant_fmu_20_times_with_clean_exits_and_no_environment(built_fmus, tmp_path):
     plant = built_fmus["HypersonicVehicle"]
     for i in range(20):

@@ -88,6 +88,7 @@ def own_steps(paper, tmp_path_factory):
     return parameters, steps, _libcosim(path, parameters, steps, tmp_path_factory.mktemp("own"))
 
 
+@pytest.mark.hosts
 def test_at_equal_steps_every_hand_over_is_libcosims_from_the_first_step(equal_steps):
     parameters, steps, lc = equal_steps
     result, ours = _master(parameters, steps)
@@ -107,6 +108,7 @@ def test_at_equal_steps_every_hand_over_is_libcosims_from_the_first_step(equal_s
                                                                       rel=1e-6)
 
 
+@pytest.mark.hosts
 def test_without_the_plant_first_our_master_lags_libcosim_by_one_base_step(equal_steps, monkeypatch):
     """The order the comparison once ran (its components lacked the plant's
     initial_outputs_from_state, and the master's fallback broke the loop at
@@ -138,6 +140,7 @@ def test_without_the_plant_first_our_master_lags_libcosim_by_one_base_step(equal
     assert data["plant.delta_e"][1] == pytest.approx(DELTA_E_MAX, abs=1e-12)
 
 
+@pytest.mark.hosts
 def test_at_own_steps_libcosim_hands_the_outer_loops_sample_on_one_base_step_later(own_steps):
     parameters, steps, lc = own_steps
     times = sorted(lc)
@@ -199,6 +202,7 @@ print("@@trace@@" + json.dumps(calls))
 '''
 
 
+@pytest.mark.hosts
 def test_libcosim_iterates_initialization_until_the_plant_has_the_inner_loops_elevator(paper,
                                                                                        tmp_path):
     import json

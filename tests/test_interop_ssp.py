@@ -135,6 +135,7 @@ def test_step_plan_refuses_steps_that_are_not_multiples_of_the_base():
         ssp.step_plan(system.COMPONENTS, {"inner": -0.01})
 
 
+@pytest.mark.hosts
 def test_parameter_values_in_the_ssp_reach_libcosim_and_ecos(built_fmus, tmp_path):
     plant = (system.component("plant"),)
     path = ssp.write_ssp(tmp_path / "plant.ssp", ROOT / "fmus", plant, (),
@@ -146,6 +147,7 @@ def test_parameter_values_in_the_ssp_reach_libcosim_and_ecos(built_fmus, tmp_pat
     assert run.read_csv()["plant::h"][0] == 100000.0
 
 
+@pytest.mark.hosts
 def test_an_fmu_error_in_libcosim_is_reported_with_the_fmus_message(built_fmus):
     """libcosim aborts its process on an FMU's fatal status: runs are isolated."""
     with pytest.raises(libcosim.LibcosimError, match="SIGABRT.*parameter m = -1.0 is below its minimum"):
@@ -153,6 +155,7 @@ def test_an_fmu_error_in_libcosim_is_reported_with_the_fmus_message(built_fmus):
                          real_parameters={"m": -1.0})
 
 
+@pytest.mark.hosts
 def test_libcosim_equals_master_jacobi_at_equal_steps(system_ssp):
     base = ssp.step_plan(system.COMPONENTS).base_step
     equal = {c.name: base for c in system.COMPONENTS}
@@ -161,6 +164,7 @@ def test_libcosim_equals_master_jacobi_at_equal_steps(system_ssp):
         assert diffs[name] <= bound, (name, diffs[name])
 
 
+@pytest.mark.hosts
 def test_libcosim_at_own_steps_equals_master_jacobi_given_libcosims_hand_over(system_ssp):
     """The paper scenario's values, each FMU at its own step: our Jacobi mode
     with a delay of H - h on the outer loop's outputs is libcosim to
@@ -178,6 +182,7 @@ def test_libcosim_at_own_steps_equals_master_jacobi_given_libcosims_hand_over(sy
     assert plain["plant.h"] > 1.0, plain     # measured 4.7 ft: the convention, not round-off
 
 
+@pytest.mark.hosts
 def test_the_comparison_detects_a_miswired_ssp(system_ssp, tmp_path):
     """The throttle wired to the arcsin argument of eq. (8) (about 0) instead of the
     throttle command: the plant decelerates, far outside the bounds.  (An
@@ -195,6 +200,7 @@ def test_the_comparison_detects_a_miswired_ssp(system_ssp, tmp_path):
     assert diffs["plant.V"] > 1e6 * check.EQUAL_STEP_TOLERANCE["plant.V"]
 
 
+@pytest.mark.hosts
 def test_ecos_runs_the_ssp_repeatedly_and_equals_master_jacobi(system_ssp):
     base = ssp.step_plan(system.COMPONENTS).base_step
     assert check.run_ecos(system_ssp, runs=3, steps=int(round(HORIZON / base)), step=base,
@@ -268,6 +274,7 @@ def _first_seen(times, echoed, sample):
     return next(round(t, 6) for t, y in zip(times, echoed) if math.isclose(y, sample))
 
 
+@pytest.mark.hosts
 def test_slow_outputs_reach_a_fast_fmu_one_slow_step_late_in_libcosim(probes):
     """The clock samples at 0.05 s.  Our Jacobi mode and ecos give the echo
     that sample from its step at 0.06 s (one base step later); libcosim from
@@ -300,6 +307,7 @@ def test_slow_outputs_reach_a_fast_fmu_one_slow_step_late_in_libcosim(probes):
     assert _first_seen(columns["time"], columns["echo::y"], 0.05) == 0.07
 
 
+@pytest.mark.hosts
 def test_build_py_check_prints_the_table_and_passes(built_fmus):
     proc = subprocess.run([sys.executable, "build.py", "check", "--ecos-runs", "1", "--horizon", "0.5"],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
@@ -316,6 +324,7 @@ def test_build_py_check_prints_the_table_and_passes(built_fmus):
     assert "check: all passed" in proc.stdout
 
 
+@pytest.mark.hosts
 def test_the_system_ssp_runs_the_paper_scenario_not_the_fmu_defaults(system_ssp, paper_parameters):
     """fmpy.ssp reads the paper's command (square wave starting high) and libcosim flies it."""
     from fmpy.ssp.ssd import read_ssd
@@ -399,6 +408,7 @@ def test_the_ssp_for_omsimulator_has_no_annotation_in_a_component(both_forms):
         ssp.write_scenario_ssp(oms.with_name("x.ssp"), ROOT / "fmus", tool="ecos")
 
 
+@pytest.mark.hosts
 def test_libcosim_runs_the_ssp_for_libcosim_at_its_step_hints(both_forms):
     lc = both_forms["libcosim"]
     steps = ssp.scenario_settings("paper_square_wave", ROOT / "fmus")[1]

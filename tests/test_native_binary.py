@@ -113,6 +113,7 @@ class Probe:
 
 
 # ---------------------------------------------------------------- the binary itself
+@pytest.mark.fmu
 def test_binary_links_no_python_symbol_and_exports_only_fmi2():
     so = native.compile_binary()
     undefined = subprocess.run(["nm", "-D", "--undefined-only", str(so)], capture_output=True,
@@ -149,6 +150,7 @@ def test_build_hash_covers_the_c_source_and_the_binary_choice(tmp_path, monkeypa
     assert build.build_hash(source, "pythonfmu") == hashes["pythonfmu"]
 
 
+@pytest.mark.fmu
 def test_missing_compiler_and_headers_are_one_line(monkeypatch, tmp_path):
     from tooling import build
 

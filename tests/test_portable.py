@@ -117,6 +117,7 @@ def test_fmus_carry_only_the_binary_the_project_builds_and_tests(built_fmus, con
         assert keys <= {"module", "class", "guid", "error_class", "python"}, (fmu, record)
 
 
+@pytest.mark.fmu
 def test_binary_needs_glibc_2_17_at_most_and_takes_dlopen_at_its_first_version():
     binary = native.compile_binary()
     assert native.glibc_floor(binary) <= (2, 17)
@@ -128,6 +129,7 @@ def test_binary_needs_glibc_2_17_at_most_and_takes_dlopen_at_its_first_version()
     assert "RPATH" not in needed and "RUNPATH" not in needed
 
 
+@pytest.mark.hosts
 def test_pyconfig_layout_table_matches_the_headers_of_every_python_here(tmp_path):
     """The binary sets four PyConfig fields by offset (they move between minor
     versions); each Python with headers on this machine is measured."""
@@ -163,6 +165,7 @@ def _others():
     return sorted(ph.other_pythons().items())
 
 
+@pytest.mark.hosts
 @needs_unshare
 @pytest.mark.parametrize("model", MODELS)
 def test_with_the_build_python_hidden_the_c_host_runs_each_fmu_with_every_other_python(
@@ -251,6 +254,7 @@ def test_fmpy_in_the_build_python_says_it_runs_the_compiled_runtime(fmpy_referen
         assert got["runtime"] and got["runtime"][0].startswith("runtime: compiled"), (model, got)
 
 
+@pytest.mark.hosts
 @needs_unshare
 @pytest.mark.parametrize("label", [m for m, _ in _others()] or ["none"])
 def test_fmpy_under_every_other_cpython_runs_each_fmu_bit_identically_with_the_build_python_hidden(
@@ -317,6 +321,7 @@ def test_a_setting_that_names_no_usable_python_is_one_line_naming_it(host, unzip
         assert expected in lines[0] and "status=3" in lines[0], (setting, lines)
 
 
+@pytest.mark.hosts
 def test_a_python_host_older_than_3_9_gets_one_line(unzipped):
     old = ph.PYENV_VERSIONS / "3.8.18" / "bin" / "python3.8"
     if not old.is_file():
