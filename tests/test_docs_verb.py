@@ -44,6 +44,7 @@ def test_docs_in_a_fresh_clone_runs_and_touches_only_its_own_files(tmp_path):
         assert (clone / figure.relative_to(ROOT)).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.fmu   # the run is stubbed, the FMUs it prepares are the built ones
 def test_a_paper_run_that_stops_writes_nothing_and_is_one_line(monkeypatch, capsys):
     """An FMU error mid-run (as item 7 of issue 23 caused): exit 1, one line naming the
     run and the first line of its error; README.md, docs/plant.md and the figures

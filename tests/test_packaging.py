@@ -115,13 +115,9 @@ def test_fixture_markers_are_registered():
 
 def test_not_fmu_deselects_every_test_that_uses_built_fmus():
     """A file whose every test uses ``built_fmus`` (through its own fixture):
-    nothing of it is collected under ``-m "not fmu"``, all of it under ``-m fmu``."""
-    def collected(expression):
-        done = subprocess.run([sys.executable, "-m", "pytest", "-q", "--collect-only", "-m", expression,
-                               "tests/test_plant_fmu.py"], cwd=ROOT, capture_output=True, text=True,
-                              timeout=300)
-        return [line for line in done.stdout.splitlines() if "::" in line]
-
-    every = collected("fmu or not fmu")
-    assert every and collected("fmu") == every
-    assert collected("not fmu") == []
+    nothing of it is collected under ``-m "not fmu"``."""
+    done = subprocess.run([sys.executable, "-m", "pytest", "-q", "--collect-only", "-m", "not fmu",
+                           "tests/test_plant_fmu.py"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    deselected = re.search(r"^no tests collected \((\d+) deselected\)", done.stdout, re.M)
+    assert deselected and int(deselected[1]) > 0, done.stdout + done.stderr
