@@ -547,6 +547,76 @@ def linearization(x: State, delta_e: float, p: VehicleParameters) -> tuple[Rows,
     return tuple(tuple(row) for row in A), tuple(tuple(row) for row in B)
 
 
+# Which states and inputs each rate of :func:`rates` depends on, structurally
+# (for any parameters: the exponential atmosphere and eq1_as_printed
+# included): the sparsity of :func:`linearization`'s A and B, row by row
+# (V_dot, h_dot, gamma_dot, alpha_dot, q_dot, beta_dot, beta_ddot).  The
+# Model Exchange FMU declares these as the dependencies of its derivatives.
+RATE_DEPENDENCIES: Final = (
+    ("V", "h", "gamma", "alpha", "beta"),                   # (1)
+    ("V", "gamma"),                                          # (2)
+    ("V", "h", "gamma", "alpha", "beta"),                   # (3)
+    ("V", "h", "gamma", "alpha", "q", "beta"),              # (4)
+    ("V", "h", "alpha", "q", "delta_e"),                     # (5)
+    ("beta_dot",),                                           # (21), beta' = beta_dot
+    ("beta", "beta_dot", "beta_c"),                          # (21)
+)
+# The order of magnitude of each state at the cruise point: the nominals
+# of the Model Exchange FMU's continuous states (FMI 2.0: a solver's
+# absolute tolerance is its relative tolerance times the nominal).
+STATE_NOMINALS: Final = (1.0e4, 1.0e5, 0.1, 0.1, 0.1, 1.0, 1.0)
+# The forces of :func:`forces` as outputs, in the order of
+# :func:`forces_linearization`'s rows.
+FORCE_NAMES: Final = ("qbar", "lift", "drag", "thrust", "moment")
+
+
+def forces_linearization(x: State, delta_e: float, p: VehicleParameters) -> Rows:
+    """Analytic linearization of :func:`forces` (Section 2): the rows of
+    d(qbar, L, D, T, M_yy) / d(V, h, gamma, alpha, q, beta, beta_dot, delta_e).
+
+    Parameters
+    ----------
+    x : State
+    delta_e : float
+        Elevator [rad].
+    p : VehicleParameters
+
+    Returns
+    -------
+    tuple of 5 rows of 8 floats
+        Units: those of the force per unit of the state or input.  At
+        beta = 1 the thrust law's slope is the lower branch's, as in
+        :func:`linearization`.
+    """
+    v, h, gamma, alpha, q, beta, _ = x
+    rho = air_density(h, p)
+    drho = air_density_slope(h, p)
+    qbar = 0.5 * rho * v * v
+    qbar_v = rho * v
+    qbar_h = 0.5 * drho * v * v
+    S = p.S
+    qs, qs_v, qs_h = qbar * S, qbar_v * S, qbar_h * S
+    cl = lift_coefficient(alpha)
+    cd, cd_a = drag_coefficient(alpha), 2.0 * CD_ALPHA2 * alpha + CD_ALPHA
+    ct = thrust_coefficient(beta)
+    ct_b = CT_LOW_SLOPE if beta <= 1.0 else CT_HIGH_SLOPE
+    cm = moment_coefficient(v, alpha, q, delta_e, p)
+    damp = pitch_damping_polynomial(alpha)
+    cm_v = -p.cbar / (2.0 * v * v) * q * damp
+    cm_a = (2.0 * p.cm_alpha2 * alpha + CM_ALPHA - p.ce
+            + p.cbar / (2.0 * v) * q * (2.0 * CMQ_ALPHA2 * alpha + CMQ_ALPHA))
+    cm_q = p.cbar / (2.0 * v) * damp
+    c = p.cbar
+    return (
+        (qbar_v, qbar_h, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        (qs_v * cl, qs_h * cl, 0.0, qs * CL_ALPHA, 0.0, 0.0, 0.0, 0.0),
+        (qs_v * cd, qs_h * cd, 0.0, qs * cd_a, 0.0, 0.0, 0.0, 0.0),
+        (qs_v * ct, qs_h * ct, 0.0, 0.0, 0.0, qs * ct_b, 0.0, 0.0),
+        (c * (qs_v * cm + qs * cm_v), c * qs_h * cm, 0.0, c * qs * cm_a, c * qs * cm_q,
+         0.0, 0.0, c * qs * p.ce),
+    )
+
+
 def jacobian(x, u, p: VehicleParameters) -> tuple[np.ndarray, np.ndarray]:
     """:func:`linearization` as arrays: A = df/dx, B = df/du.
 

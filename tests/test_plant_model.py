@@ -1,6 +1,7 @@
 """Tests of the pure vehicle model, plant/model.py (eqs. (1)-(5), (21), trim, Jacobian, RK4)."""
 
 import math
+import random
 
 import numpy as np
 import pytest
@@ -481,3 +482,54 @@ def test_the_cruise_point_is_the_papers_and_defined_once():
     starts = {m[0]: m[3] for m in MEASURED}
     assert (starts["V"], starts["h"]) == (model.CRUISE_V, model.CRUISE_H)
     assert VehicleParameters().h_atm == model.CRUISE_H
+
+
+# ---------------------------------------------------------------- the Jacobian's structure, the forces' Jacobian
+def random_states(n: int, seed: int = 19):
+    """Valid states around the cruise point, off trim."""
+    rng = random.Random(seed)
+    trim = model.cruise_trim()
+    for _ in range(n):
+        v, h, _, alpha, _, beta, _ = trim.state
+        yield ((v * rng.uniform(0.8, 1.2), h * rng.uniform(0.8, 1.2), rng.uniform(-0.2, 0.2),
+                alpha + rng.uniform(-0.1, 0.1), rng.uniform(-0.2, 0.2), beta * rng.uniform(0.2, 8.0),
+                rng.uniform(-1.0, 1.0)), rng.uniform(-0.2, 0.2))
+
+
+# ---------------------------------------------------------------- the Python layer, no binary
+
+
+@pytest.mark.parametrize("changes", [{}, {"atmosphere": "exponential"}, {"eq1_as_printed": True}])
+def test_rate_dependencies_are_the_structure_of_the_jacobian(changes):
+    p = model.VehicleParameters().replace(**changes)
+    knowns = model.STATE_NAMES + model.INPUT_NAMES
+    seen = [set() for _ in model.STATE_NAMES]
+    for x, delta_e in random_states(50):
+        a, b = model.linearization(x, delta_e, p)
+        for i, row in enumerate(a):
+            for j, value in enumerate(row + b[i]):
+                if value != 0.0:
+                    assert knowns[j] in model.RATE_DEPENDENCIES[i], (model.STATE_NAMES[i], knowns[j])
+                    seen[i].add(knowns[j])
+    if changes.get("atmosphere") == "exponential":   # every declared one occurs
+        assert [tuple(sorted(s)) for s in seen] == [tuple(sorted(d)) for d in model.RATE_DEPENDENCIES]
+
+
+def test_forces_linearization_agrees_with_central_differences():
+    p = model.VehicleParameters(atmosphere="exponential")
+    for x, delta_e in random_states(10):
+        exact = np.array(model.forces_linearization(x, delta_e, p))
+        z = np.array(x + (delta_e,))
+
+        def f(z):
+            f_ = model.forces(tuple(z[:7]), z[7], p)
+            return np.array([f_.qbar, f_.lift, f_.drag, f_.thrust, f_.moment])
+
+        for j in range(8):
+            step = 1e-6 * max(1.0, abs(z[j]))
+            e = np.zeros(8)
+            e[j] = step
+            difference = (f(z + e) - f(z - e)) / (2 * step)
+            # truncation O(step^2 f''') and rounding eps |f| / step
+            scale = np.abs(f(z)) / max(1.0, abs(z[j]))
+            assert np.all(np.abs(difference - exact[:, j]) <= 1e-6 * scale + 1e-9 * np.abs(exact[:, j])), j
