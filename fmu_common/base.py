@@ -171,6 +171,10 @@ class VariableInfo:
     # within a step (``dependencies == ()``), but its initialization computes
     # them from the inputs then held.
     initial_dependencies: Optional[tuple[str, ...]] = None
+    # A state derivative (Model Exchange): the name of the continuous state it
+    # is the derivative of (FMI 2.0 ``derivative=``); its ``dependencies``
+    # then name the states and inputs it depends on.
+    derivative: Optional[str] = None
 
 
 class FmuBase(Fmi2Slave):
@@ -236,7 +240,8 @@ class FmuBase(Fmi2Slave):
                  maximum: float | None = None, variability: str | None = None,
                  dependencies: tuple[str, ...] | None = None,
                  getter: Callable[[], float] | None = None,
-                 initial_dependencies: tuple[str, ...] | None = None) -> None:
+                 initial_dependencies: tuple[str, ...] | None = None,
+                 derivative: str | None = None) -> None:
         """Register a Real variable held in attribute ``name``.
 
         Parameters and inputs get a guarded setter: finite values only, inside
@@ -244,8 +249,8 @@ class FmuBase(Fmi2Slave):
         (parameters are ``fixed`` unless ``variability="tunable"``).  An
         output that depends directly on an input can pass ``getter``: the
         host's fmi2GetReal then calls it, so the value follows an fmi2SetReal
-        of the input without a step.  ``initial_dependencies``: see
-        :class:`VariableInfo`.
+        of the input without a step.  ``initial_dependencies``,
+        ``derivative``: see :class:`VariableInfo`.
         """
         setattr(self, name, float(start) if start is not None else 0.0)
         if getter is not None:
@@ -260,7 +265,7 @@ class FmuBase(Fmi2Slave):
                                                 start, minimum, maximum,
                                                 fmi_variability.name
                                                 if fmi_variability else None,
-                                                dependencies, initial_dependencies)
+                                                dependencies, initial_dependencies, derivative)
 
     def add_boolean(self, name: str, causality: str, description: str,
                     start: bool = False, dependencies: tuple[str, ...] | None = None,

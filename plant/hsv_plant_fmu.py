@@ -5,7 +5,10 @@ every FMU into one interpreter, where equal module names collide.
 
 What the adapter adds to the model, and nothing more: variables with units,
 the actuator limits applied to the inputs (flagged by ``elevator_limited``,
-``throttle_limited``), the trim at initialization, and the FMU state.
+``throttle_limited``), the trim at initialization, the FMU state, and for
+FMI 2.0 Model Exchange (:mod:`fmu_common.model_exchange`) the states, their
+derivatives (:func:`plant.model.rates`) and the exact Jacobian
+(:func:`plant.model.linearization`, :func:`plant.model.forces_linearization`).
 ``docs/plant.md`` documents the interface, the limits and the errors.
 """
 
@@ -15,7 +18,8 @@ from __future__ import annotations
 from pythonfmu import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-from fmu_common import BEFORE_INITIALIZATION_END, PHASE_INSTANTIATED, PHASE_SET_UP, FmuBase
+from fmu_common import BEFORE_INITIALIZATION_END, PHASE_INSTANTIATED, PHASE_SET_UP
+from fmu_common.model_exchange import ModelExchangeFmu
 from plant import model
 from plant.fmu_interface import TUNABLE_IN_FLIGHT, add_vehicle_parameters, vehicle_parameters
 from plant.model import VehicleParameters
@@ -68,15 +72,25 @@ _COMPUTED_INDEX = {name: i for i, name in enumerate(
 _FIRST_APPLIED = _COMPUTED_INDEX["delta_e_applied"]
 assert [n for n, i in sorted(_COMPUTED_INDEX.items(), key=lambda kv: kv[1])][_FIRST_APPLIED:] == [
     "delta_e_applied", "beta_c_applied", "elevator_limited", "throttle_limited"]
+# The unit of each state's derivative (Model Exchange: der(V) ...).
+_RATE_UNITS = ("ft/s2", "ft/s", "rad/s", "rad/s", "rad/s2", "1/s", "1/s2")
+# Model Exchange: the Jacobian's unknowns (the derivatives, then the Real
+# outputs in registration order) and knowns (the states, then the inputs).
+_DERIVATIVES = tuple(f"der({name})" for name in model.STATE_NAMES)
+_REAL_OUTPUTS = model.STATE_NAMES + ("theta",) + tuple(o[0] for o in _COMPUTED_OUTPUTS)
+_KNOWNS = model.STATE_NAMES + model.INPUT_NAMES
+_FORCE_OUTPUTS = ("qbar", "lift", "drag", "thrust", "pitching_moment")
+assert tuple(o[0] for o in _COMPUTED_OUTPUTS[:5]) == _FORCE_OUTPUTS and len(model.FORCE_NAMES) == 5
 
 
-class HypersonicVehicle(FmuBase):
+class HypersonicVehicle(ModelExchangeFmu):
     """Longitudinal dynamics of NASA Langley's generic hypersonic vehicle,
     eqs. (1)-(5), with the engine's second-order throttle dynamics, eq. (21)."""
 
     description = ("Longitudinal dynamics of the generic hypersonic vehicle (eqs. (1)-(5)) "
                    "with second-order engine dynamics (eq. (21)); units ft, s, rad, slug")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=200.0, step_size=0.01)
+    state_names = model.STATE_NAMES
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -129,6 +143,15 @@ class HypersonicVehicle(FmuBase):
                 ("delta_e_trim", "rad", "trim elevator deflection at V0, h0 (at initialization)",
                  trim.delta_e)):
             self.add_real(name, "calculatedParameter", unit, text, start=value)
+        # Model Exchange: the derivative of each state, registered last (the
+        # co-simulation value references stay as they were).
+        for i, (name, _, text) in enumerate(_STATE_OUTPUTS):
+            deps = model.RATE_DEPENDENCIES[i]
+            self.add_real(f"der({name})", "local", _RATE_UNITS[i],
+                          f"time derivative of the {text} (Model Exchange; eqs. (1)-(5), (21))",
+                          start=0.0, derivative=name, dependencies=deps,
+                          initial_dependencies=tuple(d for d in deps if d in model.INPUT_NAMES),
+                          getter=self._derivative_getter(i))
         self.state: tuple[float, ...] = trim.state
         self.params = defaults
         self._computed_key = self._applied_key = None
@@ -230,6 +253,57 @@ class HypersonicVehicle(FmuBase):
             if index >= _FIRST_APPLIED:
                 return self._applied()[index - _FIRST_APPLIED]
             return self._computed()[index]
+        return getter
+
+    # ------------------------------------------------------------------ Model Exchange
+    def continuous_states(self) -> tuple[float, ...]:
+        return self.state
+
+    def set_continuous_states(self, x: tuple[float, ...]) -> None:
+        self._set_state(x)
+
+    def _valid_state(self) -> None:
+        violation = model.validity_violation(self.state)
+        if violation:
+            raise ValueError(f"the state leaves the model's validity: {violation}")
+
+    def state_derivatives(self) -> tuple[float, ...]:
+        """eqs. (1)-(5), (21) at the state and the applied inputs (:func:`plant.model.rates`)."""
+        self._valid_state()
+        delta_e, beta_c = self._applied()[:2]
+        return model.rates(*self.state, delta_e, beta_c, self.params)
+
+    def nominal_states(self) -> tuple[float, ...]:
+        return model.STATE_NOMINALS
+
+    def jacobian(self):
+        """d(derivatives, Real outputs) / d(states, inputs) at the state and the inputs
+        held now: :func:`plant.model.linearization` and
+        :func:`plant.model.forces_linearization`; an input beyond its actuator
+        limit (``elevator_limited``, ``throttle_limited``) has derivative 0."""
+        self._valid_state()
+        delta_e, _, elevator_limited, throttle_limited = self._applied()
+        se = 0.0 if elevator_limited else 1.0
+        sb = 0.0 if throttle_limited else 1.0
+        a, b = model.linearization(self.state, delta_e, self.params)
+        rows = [a[i] + (b[i][0] * se, b[i][1] * sb) for i in range(len(a))]
+        n = len(_KNOWNS)
+        for i in range(len(model.STATE_NAMES)):
+            rows.append(tuple(1.0 if j == i else 0.0 for j in range(n)))
+        rows.append(tuple(1.0 if j in (model.GAMMA, model.ALPHA) else 0.0 for j in range(n)))
+        for row in model.forces_linearization(self.state, delta_e, self.params):
+            rows.append(row[:7] + (row[7] * se, 0.0))
+        rows.append((0.0,) * 7 + (se, 0.0))
+        rows.append((0.0,) * 7 + (0.0, sb))
+        return _DERIVATIVES + _REAL_OUTPUTS, _KNOWNS, tuple(rows)
+
+    def _derivative_getter(self, index: int):
+        name = _DERIVATIVES[index]
+
+        def getter():
+            if self.phase in (PHASE_INSTANTIATED, PHASE_SET_UP):
+                return getattr(self, name)
+            return self.state_derivatives()[index]
         return getter
 
     # ------------------------------------------------------------------ FMU state

@@ -120,8 +120,9 @@ def test_binary_links_no_python_symbol_and_exports_only_fmi2():
     assert not [l for l in undefined.splitlines() if "Py" in l], undefined
     exported = [line.split()[-1] for line in subprocess.run(
         ["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout.splitlines()]
-    # the 25 common and 9 co-simulation functions of FMI 2.0, nothing else
-    assert len(exported) == 34 and all(s.startswith("fmi2") for s in exported), exported
+    # the 25 common, 9 co-simulation and 10 Model Exchange functions of FMI 2.0, nothing else
+    assert len(exported) == 44 and all(s.startswith("fmi2") for s in exported), exported
+    assert {"fmi2SetTime", "fmi2GetDerivatives", "fmi2CompletedIntegratorStep"} <= set(exported)
 
 
 def test_every_fmu_carries_the_binary_and_the_record(built_fmus):

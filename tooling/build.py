@@ -182,7 +182,7 @@ def build_fmu(source: FmuSource, binary: str = "native", compiled_tree: Path | N
         if compiled_tree is not None:
             _add_extensions(zf, Path(compiled_tree), source.packages)
     if compiled is not None:
-        native.install(Path(built), compiled)
+        native.install(Path(built), compiled, model_exchange=getattr(cls, "model_exchange", False))
     return Path(built)
 
 

@@ -8,7 +8,10 @@ FMU, so that a user who opens the FMU in another tool knows what each signal
 is.
 
 Dependencies (FMI 2.0, ``ModelStructure``): an ``Outputs`` entry lists the
-inputs the output depends on directly at a communication point; an
+inputs the output depends on directly at a communication point; a
+``Derivatives`` entry (Model Exchange) the states and inputs a state
+derivative depends on (``VariableInfo.dependencies``, the structure of the
+model's Jacobian); an
 ``InitialUnknowns`` entry lists the knowns of Initialization Mode its value
 after initialization depends on: inputs and variables with
 ``initial="exact"`` (our parameters).  Without the attribute a tool must
@@ -122,6 +125,8 @@ def complete(root: ET.Element, variable_info: dict, model_description_text: str 
             type_el.set("min", repr(float(info.minimum)) if info.type == "Real" else str(info.minimum))
         if info.maximum is not None:
             type_el.set("max", repr(float(info.maximum)) if info.type == "Real" else str(info.maximum))
+        if info.derivative is not None:
+            type_el.set("derivative", str(index[info.derivative]))
 
     structure = root.find("ModelStructure")
     for child in list(structure):
@@ -134,10 +139,20 @@ def complete(root: ET.Element, variable_info: dict, model_description_text: str 
             if info.dependencies is not None:
                 attrib["dependencies"] = " ".join(str(index[d]) for d in info.dependencies)
             ET.SubElement(outputs_el, "Unknown", attrib)
-    # FMI 2.0: the outputs with initial="calculated" and the calculated
-    # parameters, each with the knowns it depends on (module docstring).
+    # Model Exchange: each state derivative with the states and inputs it
+    # depends on (its declared dependencies).
+    derivatives = [info for info in variable_info.values() if info.derivative is not None]
+    if derivatives:
+        derivatives_el = ET.SubElement(structure, "Derivatives")
+        for info in derivatives:
+            ET.SubElement(derivatives_el, "Unknown", {
+                "index": str(index[info.name]),
+                "dependencies": " ".join(str(i) for i in sorted(index[d] for d in info.dependencies or ()))})
+    # FMI 2.0: the outputs with initial="calculated", the calculated
+    # parameters and the state derivatives, each with the knowns it depends
+    # on (module docstring).
     initial = [info for info in variable_info.values()
-               if info.causality == "calculatedParameter"
+               if info.causality == "calculatedParameter" or info.derivative is not None
                or (info.causality == "output" and scalar[index[info.name] - 1].get("initial") == "calculated")]
     if initial:
         initial_el = ET.SubElement(structure, "InitialUnknowns")

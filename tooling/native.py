@@ -221,7 +221,7 @@ def write_archive(path: Path, entries: dict[str, bytes]) -> None:
         raise
 
 
-def install(fmu: Path, binary: Path) -> None:
+def install(fmu: Path, binary: Path, model_exchange: bool = False) -> None:
     """Replace pythonfmu's Linux binary in ``fmu`` by ``binary``; add the record
     and the bootstrap (``resources/fmi2_python_bootstrap.py``).
 
@@ -230,7 +230,10 @@ def install(fmu: Path, binary: Path) -> None:
 
     The modelDescription's CoSimulation element then states what the binary
     does not support (directional derivatives, asynchronous steps, input
-    interpolation, output derivatives).
+    interpolation, output derivatives).  ``model_exchange`` (a
+    :class:`fmu_common.model_exchange.ModelExchangeFmu`): a ``ModelExchange``
+    element is added before it, for the same binary, with directional
+    derivatives and no event indicators.
     """
     fmu = Path(fmu)
     with zipfile.ZipFile(fmu) as zf:
@@ -247,7 +250,17 @@ def install(fmu: Path, binary: Path) -> None:
     end = text.index(">", start)
     attributes = " ".join(f'{k}="{v}"' for k, v in cosim.attrib.items())
     closing = "/>" if text[end - 1] == "/" else ">"
-    entries["modelDescription.xml"] = (text[:start] + f"<CoSimulation {attributes}" + closing
+    me = ""
+    if model_exchange:
+        me_attributes = {"modelIdentifier": identifier, "needsExecutionTool": "false",
+                         "completedIntegratorStepNotNeeded": "true",
+                         "canBeInstantiatedOnlyOncePerProcess": "false",
+                         "canNotUseMemoryManagementFunctions": "true",
+                         "canGetAndSetFMUstate": cosim.get("canGetAndSetFMUstate", "false"),
+                         "canSerializeFMUstate": cosim.get("canSerializeFMUstate", "false"),
+                         "providesDirectionalDerivative": "true"}
+        me = "<ModelExchange " + " ".join(f'{k}="{v}"' for k, v in me_attributes.items()) + "/>\n  "
+    entries["modelDescription.xml"] = (text[:start] + me + f"<CoSimulation {attributes}" + closing
                                        + text[end + 1:]).encode("utf-8")
     for name in [n for n in entries if n.startswith("binaries/")]:
         del entries[name]  # pythonfmu's, for every platform: ours is built and tested for linux64 only

@@ -330,8 +330,19 @@ class FmuUnavailable(RuntimeMismatch):
     fmi2Error at fmi2Instantiate, the cause in the first line."""
 
 
-def instantiate(resources, instance_name, guid, visible, logging_on):
+# The refusal of fmuType fmi2ModelExchange by a class that offers co-simulation only.
+CO_SIMULATION_ONLY = ("fmi2Instantiate: this FMU supports co-simulation only "
+                      "(fmuType fmi2ModelExchange refused)")
+
+
+def instantiate(resources, instance_name, guid, visible, logging_on, model_exchange=False):
     """Create the FMU's slave object.
+
+    ``model_exchange``: the host's fmuType is fmi2ModelExchange; accepted for
+    a class whose ``model_exchange`` attribute is true
+    (:class:`fmu_common.model_exchange.ModelExchangeFmu`), which is then told
+    so (``_fmi2_begin_model_exchange``); any other class is refused
+    (:data:`CO_SIMULATION_ONLY`).
 
     Returns
     -------
@@ -356,8 +367,12 @@ def instantiate(resources, instance_name, guid, visible, logging_on):
         raise
     except Exception as exc:
         raise FmuUnavailable(_unavailable_line(exc, logging_on)) from None
+    if model_exchange and not getattr(cls, "model_exchange", False):
+        raise RuntimeMismatch(CO_SIMULATION_ONLY)
     slave = cls(instance_name=instance_name, resources=resources, visible=visible)
     slave._fmi2_native = True
+    if model_exchange:
+        slave._fmi2_begin_model_exchange()
     if os.path.exists(os.path.join(resources, MANIFEST)):  # the project's FMUs (their runtime)
         slave.log(runtime_line(resources), category="logAll")
     codes = "".join(_TYPE_CODES[type(var).__name__] for var in slave.vars.values())

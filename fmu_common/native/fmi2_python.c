@@ -1,5 +1,6 @@
 /*
- * fmi2_python.c -- the project's FMI 2.0 co-simulation binary for its Python FMUs.
+ * fmi2_python.c -- the project's FMI 2.0 binary for its Python FMUs: co-simulation, and
+ * Model Exchange for a class that offers it (fmu_common.model_exchange; the bootstrap decides).
  *
  * One shared library, copied into every FMU as binaries/linux64/<modelIdentifier>.so.
  * It runs the FMU's Python class (a pythonfmu Fmi2Slave, the project's FmuBase)
@@ -127,6 +128,7 @@ typedef struct {
     char *categories[MAX_CATEGORIES];
     int category_on[MAX_CATEGORIES];
     int fatal;                       /* after fmi2Fatal only fmi2FreeInstance */
+    int model_exchange;              /* instantiated as fmi2ModelExchange (else fmi2CoSimulation) */
     fmi2Real last_successful_time;
     fmi2Status last_step_status;
     /* Python objects (owned references, released in release_slave) */
@@ -1259,7 +1261,7 @@ static void release_slave(Instance *in) {
 /* Create the Python slave (fmi2Instantiate, fmi2Reset): GIL held. */
 static int create_slave(Instance *in) {
     PyObject *instantiate = bootstrap_function("instantiate");
-    PyObject *args[5], *result;
+    PyObject *args[6], *result;
     PyObject *types = NULL;
     int ok = 0, i;
     /* until the slave names its own: the bootstrap's refusals are fmi2Error too */
@@ -1270,8 +1272,10 @@ static int create_slave(Instance *in) {
     args[2] = p_PyUnicode_FromString(in->guid);
     args[3] = p_PyBool_FromLong(in->visible);
     args[4] = p_PyBool_FromLong(in->logging_on);
-    result = instantiate && args[0] && args[1] && args[2] && args[3] && args[4] ? call(instantiate, args, 5) : NULL;
-    for (i = 0; i < 5; ++i)
+    args[5] = p_PyBool_FromLong(in->model_exchange); /* the bootstrap refuses it for a co-simulation-only class */
+    result = instantiate && args[0] && args[1] && args[2] && args[3] && args[4] && args[5]
+                 ? call(instantiate, args, 6) : NULL;
+    for (i = 0; i < 6; ++i)
         if (args[i]) p_Py_DecRef(args[i]);
     if (!result) goto failed;
     if (result) {
@@ -1459,12 +1463,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free_instance_memory(in);
         return NULL;
     }
-    if (fmuType != fmi2CoSimulation) {
-        log_text(in, fmi2Error, "logStatusError",
-                 "fmi2Instantiate: this FMU supports co-simulation only (fmuType fmi2ModelExchange refused)");
+    if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) {
+        log_message(in, fmi2Error, "logStatusError", "fmi2Instantiate: fmuType %d is neither fmi2ModelExchange "
+                    "nor fmi2CoSimulation", (int)fmuType);
         free_instance_memory(in);
         return NULL;
     }
+    in->model_exchange = fmuType == fmi2ModelExchange; /* accepted or refused by the bootstrap */
     in->resources = fmuResourceLocation && *fmuResourceLocation ? uri_to_path(fmuResourceLocation) : NULL;
     if (!in->resources) in->resources = resources_beside_library();
     if (!in->resources) {
@@ -1893,6 +1898,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     fmi2Status status;
     CHECK_INSTANCE(c, "fmi2DoStep")
     (void)noSetFMUStatePriorToCurrentPoint;
+    if (in->model_exchange) {
+        log_text(in, fmi2Error, "logStatusError", "fmi2DoStep: this instance is Model Exchange (fmuType "
+                 "fmi2ModelExchange): the host integrates it, there is no doStep");
+        return fmi2Error;
+    }
     gil = enter_python();
     if (in->m_fast_step) {
         status = fast_step(in, currentCommunicationPoint, communicationStepSize);
@@ -2246,16 +2256,263 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     return status;
 }
 
-/* ------------------------------------------------------------------ not supported */
+/* ------------------------------------------------------------------ Model Exchange */
+/* An instance of fmuType fmi2ModelExchange (FMI 2.0 chapter 3; the class is a
+ * fmu_common.model_exchange.ModelExchangeFmu, which the bootstrap checked).
+ * Each function is one call of the slave's _me_* method: the state checks,
+ * the count checks (nx, ni) and every message are Python's; here only the
+ * arguments and results cross.  On an instance of fmuType fmi2CoSimulation
+ * they are refused in one line. */
+#define CHECK_MODEL_EXCHANGE(in, function)                                                     \
+    if (!(in)->model_exchange) {                                                               \
+        log_message(in, fmi2Error, "logStatusError", "%s: this instance is co-simulation (fmuType " \
+                    "fmi2CoSimulation); Model Exchange functions need fmi2ModelExchange", function); \
+        return fmi2Error;                                                                      \
+    }
+
+/* The sequence of exactly n items the slave's method `name` returns (new
+ * reference), or NULL with *status set (logged).  GIL held. */
+static PyObject *call_for_sequence(Instance *in, const char *name, PyObject *const *args, size_t nargs, size_t n,
+                                   const char *function, fmi2Status *status) {
+    PyObject *method, *result, *fast;
+    in->cache_valid = 0;
+    if (!flush_inputs(in)) {
+        *status = python_failed(in, function);
+        return NULL;
+    }
+    method = p_PyObject_GetAttrString(in->slave, name);
+    result = method ? call(method, args, nargs) : NULL;
+    if (method) p_Py_DecRef(method);
+    fast = result ? p_PySequence_Fast(result, "the FMU must return a sequence") : NULL;
+    if (result) p_Py_DecRef(result);
+    if (!fast) {
+        *status = python_failed(in, function);
+        return NULL;
+    }
+    if ((size_t)PySequence_Fast_GET_SIZE(fast) != n) {
+        log_message(in, fmi2Fatal, "logStatusFatal", "%s: the FMU returned %zd values for %zu", function,
+                    PySequence_Fast_GET_SIZE(fast), n);
+        in->fatal = 1;
+        *status = fmi2Fatal;
+        p_Py_DecRef(fast);
+        return NULL;
+    }
+    drain_log(in);
+    *status = fmi2OK;
+    return fast;
+}
+
+/* The n floats the slave's method `name` returns, into out[].  GIL held. */
+static fmi2Status call_for_reals(Instance *in, const char *name, PyObject *const *args, size_t nargs,
+                                 fmi2Real out[], size_t n, const char *function) {
+    fmi2Status status;
+    PyObject *fast = call_for_sequence(in, name, args, nargs, n, function, &status);
+    size_t i;
+    if (!fast) return status;
+    for (i = 0; i < n; ++i) out[i] = p_PyFloat_AsDouble(PySequence_Fast_ITEMS(fast)[i]);
+    p_Py_DecRef(fast);
+    return p_PyErr_Occurred() ? python_failed(in, function) : fmi2OK;
+}
+
+/* fmi2Get{ContinuousStates,Derivatives,NominalsOfContinuousStates,EventIndicators}:
+ * method(n) returns n floats (Python refuses a wrong n). */
+static fmi2Status get_vector(fmi2Component c, const char *name, fmi2Real out[], size_t n, const char *function) {
+    PyGILState_STATE gil;
+    PyObject *count;
+    fmi2Status status;
+    CHECK_INSTANCE(c, function)
+    CHECK_MODEL_EXCHANGE(in, function)
+    if (n > 0 && !out) {
+        log_message(in, fmi2Error, "logStatusError", "%s: value array is NULL", function);
+        return fmi2Error;
+    }
+    gil = enter_python();
+    count = p_PyLong_FromUnsignedLong((unsigned long)n);
+    status = count ? call_for_reals(in, name, &count, 1, out, n, function) : python_failed(in, function);
+    if (count) p_Py_DecRef(count);
+    leave_python(gil);
+    return status;
+}
+
+/* A tuple of n floats (new reference), or NULL (a Python exception set). */
+static PyObject *real_tuple(const fmi2Real values[], size_t n) {
+    PyObject *t = p_PyTuple_New((Py_ssize_t)n);
+    size_t i;
+    for (i = 0; t && i < n; ++i) {
+        PyObject *v = p_PyFloat_FromDouble(values[i]);
+        if (!v || p_PyTuple_SetItem(t, (Py_ssize_t)i, v) != 0) {
+            p_Py_DecRef(t);
+            return NULL;
+        }
+    }
+    return t;
+}
+
+static fmi2Status call_model_exchange(fmi2Component c, const char *name, const char *function) {
+    PyGILState_STATE gil;
+    fmi2Status status;
+    CHECK_INSTANCE(c, function)
+    CHECK_MODEL_EXCHANGE(in, function)
+    gil = enter_python();
+    status = call_method(in, name, NULL, 0, function);
+    leave_python(gil);
+    return status;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    PyGILState_STATE gil;
+    PyObject *t;
+    fmi2Status status;
+    CHECK_INSTANCE(c, "fmi2SetTime")
+    CHECK_MODEL_EXCHANGE(in, "fmi2SetTime")
+    gil = enter_python();
+    t = p_PyFloat_FromDouble(time);
+    status = t ? call_method(in, "_me_set_time", &t, 1, "fmi2SetTime") : python_failed(in, "fmi2SetTime");
+    if (t) p_Py_DecRef(t);
+    leave_python(gil);
+    return status;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    PyGILState_STATE gil;
+    PyObject *values;
+    fmi2Status status;
+    CHECK_INSTANCE(c, "fmi2SetContinuousStates")
+    CHECK_MODEL_EXCHANGE(in, "fmi2SetContinuousStates")
+    if (nx > 0 && !x) {
+        log_text(in, fmi2Error, "logStatusError", "fmi2SetContinuousStates: value array is NULL");
+        return fmi2Error;
+    }
+    gil = enter_python();
+    values = real_tuple(x, nx);
+    status = values ? call_method(in, "_me_set_continuous_states", &values, 1, "fmi2SetContinuousStates")
+                    : python_failed(in, "fmi2SetContinuousStates");
+    if (values) p_Py_DecRef(values);
+    leave_python(gil);
+    return status;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    return get_vector(c, "_me_get_continuous_states", x, nx, "fmi2GetContinuousStates");
+}
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    return get_vector(c, "_me_get_derivatives", derivatives, nx, "fmi2GetDerivatives");
+}
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    return get_vector(c, "_me_get_nominals", x_nominal, nx, "fmi2GetNominalsOfContinuousStates");
+}
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    return get_vector(c, "_me_get_event_indicators", eventIndicators, ni, "fmi2GetEventIndicators");
+}
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    return call_model_exchange(c, "_me_enter_event_mode", "fmi2EnterEventMode");
+}
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    return call_model_exchange(c, "_me_enter_continuous_time_mode", "fmi2EnterContinuousTimeMode");
+}
+
+/* The truth of item i of `fast` into *flag; 0 on a Python error. */
+static int flag_at(PyObject *fast, Py_ssize_t i, fmi2Boolean *flag) {
+    int truth = p_PyObject_IsTrue(PySequence_Fast_ITEMS(fast)[i]);
+    *flag = truth > 0 ? fmi2True : fmi2False;
+    return truth >= 0;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
+    PyGILState_STATE gil;
+    PyObject *fast;
+    fmi2Status status;
+    CHECK_INSTANCE(c, "fmi2NewDiscreteStates")
+    CHECK_MODEL_EXCHANGE(in, "fmi2NewDiscreteStates")
+    if (!info) {
+        log_text(in, fmi2Error, "logStatusError", "fmi2NewDiscreteStates: fmi2EventInfo is NULL");
+        return fmi2Error;
+    }
+    gil = enter_python();
+    /* (newDiscreteStatesNeeded, terminateSimulation, nominalsOfContinuousStatesChanged,
+     *  valuesOfContinuousStatesChanged, nextEventTimeDefined, nextEventTime) */
+    fast = call_for_sequence(in, "_me_new_discrete_states", NULL, 0, 6, "fmi2NewDiscreteStates", &status);
+    if (fast) {
+        if (!flag_at(fast, 0, &info->newDiscreteStatesNeeded) || !flag_at(fast, 1, &info->terminateSimulation) ||
+            !flag_at(fast, 2, &info->nominalsOfContinuousStatesChanged) ||
+            !flag_at(fast, 3, &info->valuesOfContinuousStatesChanged) ||
+            !flag_at(fast, 4, &info->nextEventTimeDefined))
+            status = python_failed(in, "fmi2NewDiscreteStates");
+        else if ((info->nextEventTime = p_PyFloat_AsDouble(PySequence_Fast_ITEMS(fast)[5])) == -1.0 &&
+                 p_PyErr_Occurred())
+            status = python_failed(in, "fmi2NewDiscreteStates");
+        p_Py_DecRef(fast);
+    }
+    leave_python(gil);
+    return status;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
+    PyGILState_STATE gil;
+    PyObject *fast, *arg;
+    fmi2Status status;
+    CHECK_INSTANCE(c, "fmi2CompletedIntegratorStep")
+    CHECK_MODEL_EXCHANGE(in, "fmi2CompletedIntegratorStep")
+    if (!enterEventMode || !terminateSimulation) {
+        log_text(in, fmi2Error, "logStatusError", "fmi2CompletedIntegratorStep: an output argument is NULL");
+        return fmi2Error;
+    }
+    gil = enter_python();
+    arg = p_PyBool_FromLong(noSetFMUStatePriorToCurrentPoint != fmi2False);
+    fast = arg ? call_for_sequence(in, "_me_completed_integrator_step", &arg, 1, 2, "fmi2CompletedIntegratorStep",
+                                   &status)
+               : NULL;
+    if (!arg) status = python_failed(in, "fmi2CompletedIntegratorStep");
+    if (fast) {
+        if (!flag_at(fast, 0, enterEventMode) || !flag_at(fast, 1, terminateSimulation))
+            status = python_failed(in, "fmi2CompletedIntegratorStep");
+        p_Py_DecRef(fast);
+    }
+    if (arg) p_Py_DecRef(arg);
+    leave_python(gil);
+    return status;
+}
+
+/* Model Exchange instances: the slave's exact Jacobian (_me_directional_derivative:
+ * which unknowns and knowns it has, and the messages, are Python's).  A
+ * co-simulation instance does not provide it (its CoSimulation element says
+ * providesDirectionalDerivative="false"). */
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
+    PyGILState_STATE gil;
+    PyObject *args[3];
+    fmi2Status status;
+    int i;
     CHECK_INSTANCE(c, "fmi2GetDirectionalDerivative")
-    (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown; (void)dvUnknown;
-    log_text(in, fmi2Error, "logStatusError",
-             "fmi2GetDirectionalDerivative: not supported (providesDirectionalDerivative=false)");
-    return fmi2Error;
+    if (!in->model_exchange) {
+        log_text(in, fmi2Error, "logStatusError",
+                 "fmi2GetDirectionalDerivative: not supported (providesDirectionalDerivative=false)");
+        return fmi2Error;
+    }
+    if (!check_references(in, vUnknown_ref, nUnknown, TYPE_REAL, "fmi2GetDirectionalDerivative") ||
+        !check_references(in, vKnown_ref, nKnown, TYPE_REAL, "fmi2GetDirectionalDerivative"))
+        return fmi2Error;
+    if ((nKnown > 0 && !dvKnown) || (nUnknown > 0 && !dvUnknown)) {
+        log_text(in, fmi2Error, "logStatusError", "fmi2GetDirectionalDerivative: value array is NULL");
+        return fmi2Error;
+    }
+    gil = enter_python();
+    args[0] = reference_tuple(vUnknown_ref, nUnknown);
+    args[1] = reference_tuple(vKnown_ref, nKnown);
+    args[2] = real_tuple(dvKnown, nKnown);
+    status = args[0] && args[1] && args[2]
+                 ? call_for_reals(in, "_me_directional_derivative", args, 3, dvUnknown, nUnknown,
+                                  "fmi2GetDirectionalDerivative")
+                 : python_failed(in, "fmi2GetDirectionalDerivative");
+    for (i = 0; i < 3; ++i)
+        if (args[i]) p_Py_DecRef(args[i]);
+    leave_python(gil);
+    return status;
 }
+
+/* ------------------------------------------------------------------ not supported */
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     CHECK_INSTANCE(c, "fmi2SetRealInputDerivatives")

@@ -1,9 +1,10 @@
 /*
- * A minimal FMI 2.0 co-simulation host, compiled by the tests
+ * A minimal FMI 2.0 host (co-simulation, and Model Exchange with --model-exchange), compiled by the tests
  * (tests/test_native_binary.py) to run our FMUs with no Python in the process.
  *
  *   host DIR ID GUID STEPS STEP VRS [--reloads N] [--thread] [--bench N] [--no-uri]
  *        [--inputs VR=VALUE,...] [--refuse VR=VALUE] [--misuse] [--other DIR2 GUID2]
+ *        [--model-exchange NX]
  *
  * DIR is an extracted FMU, ID its modelIdentifier, VRS comma-separated Real
  * value references to read.  Per load of the library (1 + --reloads times):
@@ -32,6 +33,12 @@
  * this same library (its resources given by URI) must refuse the first
  * instance's FMU state, in memory and serialized, with fmi2Error; prints
  * "other refused".
+ * --model-exchange NX: instead of the above, instantiate as fmi2ModelExchange,
+ * initialize, enter continuous-time mode and integrate NX continuous states
+ * with STEPS explicit Euler steps of STEP (fmi2GetDerivatives, fmi2SetTime,
+ * fmi2SetContinuousStates, fmi2CompletedIntegratorStep), printing
+ * "derivatives <values>" at the start; fmi2DoStep must be refused; then
+ * terminate and free.
  * Prints "result <vr>=<value> ..." per load; exit 0 only if all went well.
  */
 #define _GNU_SOURCE
@@ -46,7 +53,7 @@
 #include "fmi2Functions.h"
 
 static const char *dir, *identifier, *guid, *other_dir, *other_guid;
-static int steps, n_vrs, bench, no_uri, n_inputs, refuse_index = -1, misuse;
+static int steps, n_vrs, bench, no_uri, n_inputs, refuse_index = -1, misuse, model_exchange_nx;
 static double step, refuse_value;
 static fmi2ValueReference vrs[64], inputs[64];
 static double input_values[64];
@@ -104,6 +111,51 @@ static int read_twice(fmi2GetRealTYPE *GetReal, fmi2Component c, int i, int prin
     return 1;
 }
 
+/* --model-exchange: explicit Euler through the Model Exchange functions. */
+static int run_model_exchange(void *lib, const char *uri, fmi2CallbackFunctions *callbacks) {
+    fmi2Real x[64], dx[64], values[64], t = 0.0;
+    fmi2Boolean enter_event, terminate;
+    fmi2EventInfo info;
+    size_t nx = (size_t)model_exchange_nx;
+    fmi2Component c;
+    int i, j;
+    LOAD(Instantiate) LOAD(SetupExperiment) LOAD(EnterInitializationMode) LOAD(ExitInitializationMode)
+    LOAD(NewDiscreteStates) LOAD(EnterContinuousTimeMode) LOAD(GetContinuousStates) LOAD(GetDerivatives)
+    LOAD(SetTime) LOAD(SetContinuousStates) LOAD(CompletedIntegratorStep) LOAD(GetReal) LOAD(DoStep)
+    LOAD(Terminate) LOAD(FreeInstance)
+    if (nx > 64) return 2;
+    c = Instantiate("host", fmi2ModelExchange, guid, no_uri ? NULL : uri, callbacks, fmi2False, fmi2False);
+    if (!c) { printf("fmi2Instantiate (fmi2ModelExchange) failed\n"); return 1; }
+    CHECK(SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+    CHECK(EnterInitializationMode(c));
+    CHECK(ExitInitializationMode(c));
+    do CHECK(NewDiscreteStates(c, &info)); while (info.newDiscreteStatesNeeded);
+    CHECK(EnterContinuousTimeMode(c));
+    CHECK(GetContinuousStates(c, x, nx));
+    for (i = 0; i < steps; ++i) {
+        CHECK(GetDerivatives(c, dx, nx));
+        if (i == 0) {
+            printf("derivatives");
+            for (j = 0; j < (int)nx; ++j) printf(" %.17g", dx[j]);
+            printf("\n");
+        }
+        for (j = 0; j < (int)nx; ++j) x[j] += step * dx[j];
+        t += step;
+        CHECK(SetTime(c, t));
+        CHECK(SetContinuousStates(c, x, nx));
+        CHECK(CompletedIntegratorStep(c, fmi2True, &enter_event, &terminate));
+        if (enter_event || terminate) { printf("unexpected event\n"); return 1; }
+    }
+    REFUSED(DoStep(c, t, step, fmi2True));
+    CHECK(GetReal(c, vrs, (size_t)n_vrs, values));
+    CHECK(Terminate(c));
+    FreeInstance(c);
+    printf("result");
+    for (i = 0; i < n_vrs; ++i) printf(" %u=%.17g", vrs[i], values[i]);
+    printf("\n");
+    return 0;
+}
+
 static int run_once(void) {
     char path[4096], uri[4200];
     void *lib;
@@ -119,6 +171,11 @@ static int run_once(void) {
     snprintf(uri, sizeof uri, "file://%s/resources", dir);
     lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!lib) { printf("dlopen: %s\n", dlerror()); return 1; }
+    if (model_exchange_nx) {
+        int rc = run_model_exchange(lib, uri, &callbacks);
+        if (dlclose(lib) != 0) { printf("dlclose: %s\n", dlerror()); return 1; }
+        return rc;
+    }
     {
         LOAD(Instantiate) LOAD(SetupExperiment) LOAD(EnterInitializationMode) LOAD(ExitInitializationMode)
         LOAD(DoStep) LOAD(GetReal) LOAD(SetReal) LOAD(GetFMUstate) LOAD(SetFMUstate) LOAD(FreeFMUstate)
@@ -298,7 +355,8 @@ int main(int argc, char **argv) {
     char *list, *token;
     if (argc < 7) {
         fprintf(stderr, "usage: host DIR ID GUID STEPS STEP VRS [--reloads N] [--thread] [--bench N] [--no-uri] "
-                        "[--inputs VR=VALUE,...] [--refuse VR=VALUE] [--misuse] [--other DIR2 GUID2]\n");
+                        "[--inputs VR=VALUE,...] [--refuse VR=VALUE] [--misuse] [--other DIR2 GUID2] "
+                        "[--model-exchange NX]\n");
         return 2;
     }
     dir = argv[1], identifier = argv[2], guid = argv[3], steps = atoi(argv[4]), step = atof(argv[5]);
@@ -312,6 +370,7 @@ int main(int argc, char **argv) {
         else if (strcmp(argv[i], "--bench") == 0 && i + 1 < argc) bench = atoi(argv[++i]);
         else if (strcmp(argv[i], "--no-uri") == 0) no_uri = 1;
         else if (strcmp(argv[i], "--misuse") == 0) misuse = 1;
+        else if (strcmp(argv[i], "--model-exchange") == 0 && i + 1 < argc) model_exchange_nx = atoi(argv[++i]);
         else if (strcmp(argv[i], "--other") == 0 && i + 2 < argc) other_dir = argv[++i], other_guid = argv[++i];
         else if (strcmp(argv[i], "--inputs") == 0 && i + 1 < argc) {
             list = strdup(argv[++i]);
