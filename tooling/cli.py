@@ -548,6 +548,7 @@ def cmd_osp_scenario(args) -> int:
 
 def make_parser() -> argparse.ArgumentParser:
     from tooling.campaign import add_campaign_parser
+    from tooling.linearize import add_linearize_parser
 
     parser = argparse.ArgumentParser(
         prog="build.py",
@@ -569,6 +570,7 @@ def make_parser() -> argparse.ArgumentParser:
     add_convergence_parser(sub)
     add_docs_parser(sub)
     add_figures_parser(sub)
+    add_linearize_parser(sub)
     add_campaign_parser(sub)
     return parser
 
