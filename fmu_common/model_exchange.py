@@ -132,6 +132,29 @@ class ModelExchangeFmu(FmuBase):
         super().exit_initialization_mode()
         self._me_mode = MODE_EVENT
 
+    # An FMU state of a Model Exchange instance holds its mode too (in
+    # "internal", under _MODE_KEY), so fmi2SetFMUstate restores eventMode or
+    # continuousTimeMode with the values; a co-simulation state is unchanged.
+    _MODE_KEY = "model_exchange_mode"
+
+    def _snapshot(self) -> dict:
+        snapshot = super()._snapshot()
+        if self._me_instance:
+            snapshot["internal"] = dict(snapshot["internal"], **{self._MODE_KEY: self._me_mode})
+        return snapshot
+
+    def _apply(self, state: dict) -> None:
+        internal = state["internal"]
+        mode = internal.get(self._MODE_KEY) if isinstance(internal, dict) else None
+        if mode is not None:
+            if mode not in (MODE_EVENT, MODE_CONTINUOUS):
+                raise ValueError(f"internal state '{self._MODE_KEY}' = {mode!r} is not "
+                                 f"'{MODE_EVENT}' or '{MODE_CONTINUOUS}'")
+            state = dict(state, internal={k: v for k, v in internal.items() if k != self._MODE_KEY})
+        super()._apply(state)
+        if mode is not None:
+            self._me_mode = mode
+
     def _count(self, function: str, what: str, n: int, expected: int) -> None:
         if n != expected:
             self.fail(f"{function}: {what} = {n}, but this FMU has {expected}")

@@ -88,6 +88,27 @@ def test_derivatives_are_the_models_rates_at_the_applied_inputs_and_validity_is_
         plant._me_set_continuous_states((x[0], math.nan) + x[2:])
 
 
+def test_an_fmu_state_restores_the_model_exchange_mode_and_the_states():
+    plant = _me_plant()
+    plant._me_enter_continuous_time_mode()
+    x, _ = next(random_states(1))
+    plant._me_set_continuous_states(x)
+    saved = plant._fmu_state_from_bytes(plant._fmu_state_to_bytes(plant._get_fmu_state()))
+    assert saved["internal"]["model_exchange_mode"] == "continuousTimeMode"
+    plant._me_enter_event_mode()
+    plant._me_enter_continuous_time_mode()
+    plant._me_set_continuous_states(model.cruise_trim().state)
+    plant._me_enter_event_mode()
+    plant._set_fmu_state(saved)
+    assert plant.me_state() == "continuousTimeMode" and plant._me_get_continuous_states(7) == x
+    saved["internal"]["model_exchange_mode"] = "stepComplete"
+    with pytest.raises(FmuError, match="'model_exchange_mode' = 'stepComplete' is not 'eventMode' or"):
+        plant._set_fmu_state(saved)
+    # a co-simulation instance's state has no mode (unchanged)
+    cs = HypersonicVehicle(instance_name="cs")
+    assert "model_exchange_mode" not in cs._snapshot()["internal"]
+
+
 # ---------------------------------------------------------------- through fmpy
 class MEInstance:
     """An fmpy FMU2Model of the plant FMU (Model Exchange), recording its log."""
@@ -309,21 +330,25 @@ def test_model_exchange_functions_on_a_co_simulation_instance_are_refused(plant_
 
 # ---------------------------------------------------------------- a C host, no Python in the process
 def test_c_host_integrates_the_model_exchange_fmu_with_a_clean_exit(plant_fmu, tmp_path):
+    """Off trim (elevator and throttle steps): the host's explicit Euler through
+    fmi2GetDerivatives equals the same Euler on plant.model.rates bit for bit."""
     host = portable_host.compile_c_host(tmp_path)
     extracted = portable_host.extract(plant_fmu, tmp_path / "fmu")
-    steps, h = 50, 0.01
+    vr = extracted[2]
+    steps, h, delta_e, beta_c = 50, 0.01, -0.02, 0.5
     run = portable_host.run_host(host, extracted, "HypersonicVehicle", steps, h, STATES, "--model-exchange", "7",
+                                 "--inputs", f"{vr['delta_e']}={delta_e!r},{vr['beta_c']}={beta_c!r}",
                                  "--reloads", "1")
     assert run.returncode == 0, run.stdout + run.stderr
-    trim, p = model.cruise_trim(), model.VehicleParameters()
-    x = trim.state
-    first = model.rates(*x, trim.delta_e, trim.beta, p)
+    p = model.VehicleParameters()
+    x = model.cruise_trim().state
+    first = model.rates(*x, delta_e, beta_c, p)
     for _ in range(steps):      # the host's explicit Euler, in Python: the same operations
-        dx = model.rates(*x, trim.delta_e, trim.beta, p)
+        dx = model.rates(*x, delta_e, beta_c, p)
         x = tuple(a + h * b for a, b in zip(x, dx))
+    assert x[model.Q] != 0.0 and x[model.BETA] != model.cruise_trim().beta     # it moved
     lines = run.stdout.splitlines()
     assert [l for l in lines if l.startswith("derivatives ")] == [
         "derivatives " + " ".join(f"{v:.17g}" for v in first)] * 2
-    vr = extracted[2]
     assert portable_host.results(run) == [
         "result " + " ".join(f"{vr[n]}={v:.17g}" for n, v in zip(STATES, x))] * 2

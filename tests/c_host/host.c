@@ -34,7 +34,8 @@
  * instance's FMU state, in memory and serialized, with fmi2Error; prints
  * "other refused".
  * --model-exchange NX: instead of the above, instantiate as fmi2ModelExchange,
- * initialize, enter continuous-time mode and integrate NX continuous states
+ * initialize, enter continuous-time mode, set the --inputs once (their VALUE),
+ * and integrate NX continuous states
  * with STEPS explicit Euler steps of STEP (fmi2GetDerivatives, fmi2SetTime,
  * fmi2SetContinuousStates, fmi2CompletedIntegratorStep), printing
  * "derivatives <values>" at the start; fmi2DoStep must be refused; then
@@ -121,7 +122,7 @@ static int run_model_exchange(void *lib, const char *uri, fmi2CallbackFunctions 
     int i, j;
     LOAD(Instantiate) LOAD(SetupExperiment) LOAD(EnterInitializationMode) LOAD(ExitInitializationMode)
     LOAD(NewDiscreteStates) LOAD(EnterContinuousTimeMode) LOAD(GetContinuousStates) LOAD(GetDerivatives)
-    LOAD(SetTime) LOAD(SetContinuousStates) LOAD(CompletedIntegratorStep) LOAD(GetReal) LOAD(DoStep)
+    LOAD(SetTime) LOAD(SetContinuousStates) LOAD(CompletedIntegratorStep) LOAD(GetReal) LOAD(SetReal) LOAD(DoStep)
     LOAD(Terminate) LOAD(FreeInstance)
     if (nx > 64) return 2;
     c = Instantiate("host", fmi2ModelExchange, guid, no_uri ? NULL : uri, callbacks, fmi2False, fmi2False);
@@ -131,6 +132,7 @@ static int run_model_exchange(void *lib, const char *uri, fmi2CallbackFunctions 
     CHECK(ExitInitializationMode(c));
     do CHECK(NewDiscreteStates(c, &info)); while (info.newDiscreteStatesNeeded);
     CHECK(EnterContinuousTimeMode(c));
+    if (n_inputs) CHECK(SetReal(c, inputs, (size_t)n_inputs, input_values));
     CHECK(GetContinuousStates(c, x, nx));
     for (i = 0; i < steps; ++i) {
         CHECK(GetDerivatives(c, dx, nx));
