@@ -36,7 +36,7 @@ from __future__ import annotations
 import functools
 import math
 
-from fmu_common.base import (PHASE_ERROR, PHASE_INITIALIZATION, PHASE_INSTANTIATED, PHASE_SET_UP,
+from fmu_common.base import (ALLOWED_STATES, PHASE_ERROR, PHASE_INITIALIZATION, PHASE_INSTANTIATED, PHASE_SET_UP,
                               PHASE_STEPPING, PHASE_TERMINATED, FmuBase, FmuError, _callback_failed)
 
 MODE_EVENT = "eventMode"
@@ -127,6 +127,14 @@ class ModelExchangeFmu(FmuBase):
             except ValueError as exc:
                 self.fail(f"{function}: a tunable parameter changed: {exc}")
             self._tuned = False
+
+    def _begin(self, function: str) -> None:
+        # FmuBase's functions (fmi2SetupExperiment, fmi2GetReal ...): refused in
+        # the Model Exchange state's own name, not in FmuBase's stepping phase's.
+        if (self._me_instance and self.phase == PHASE_STEPPING
+                and PHASE_STEPPING not in ALLOWED_STATES[function] and not self._describing):
+            self.fail(f"{function} is not allowed in state '{self._me_mode}'")
+        super()._begin(function)
 
     def exit_initialization_mode(self):
         super().exit_initialization_mode()

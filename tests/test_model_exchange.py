@@ -47,6 +47,9 @@ def test_the_model_exchange_state_machine_and_its_refusals():
     with pytest.raises(FmuError, match=r"fmi2SetContinuousStates is not allowed in state 'eventMode'"):
         plant._me_set_continuous_states(plant.state)
     plant = _me_plant()
+    with pytest.raises(FmuError, match=r"fmi2SetupExperiment is not allowed in state 'eventMode'$"):
+        plant.setup_experiment(0.0)
+    plant = _me_plant()
     assert plant._me_new_discrete_states() == (False, False, False, False, False, 0.0)
     plant._me_enter_continuous_time_mode()
     assert plant.me_state() == "continuousTimeMode"
@@ -352,3 +355,19 @@ def test_c_host_integrates_the_model_exchange_fmu_with_a_clean_exit(plant_fmu, t
         "derivatives " + " ".join(f"{v:.17g}" for v in first)] * 2
     assert portable_host.results(run) == [
         "result " + " ".join(f"{vr[n]}={v:.17g}" for n, v in zip(STATES, x))] * 2
+
+
+@pytest.mark.parametrize("label", sorted(portable_host.other_pythons()))
+def test_c_host_model_exchange_in_every_other_python_gives_the_same_numbers(plant_fmu, tmp_path, label):
+    """CPython 3.9-3.13 (HSV_FMU_PYTHON; the bundled compiled runtime is the
+    build's, so the others run the sources): the same derivatives and states."""
+    host = portable_host.compile_c_host(tmp_path)
+    extracted = portable_host.extract(plant_fmu, tmp_path / "fmu")
+    vr = extracted[2]
+    extra = ("--model-exchange", "7", "--inputs", f"{vr['delta_e']}=-0.02,{vr['beta_c']}=0.5")
+    runs = [portable_host.run_host(host, extracted, "HypersonicVehicle", 20, 0.01, STATES, *extra, env=env)
+            for env in ({}, {"HSV_FMU_PYTHON": str(portable_host.other_pythons()[label])})]
+    assert [r.returncode for r in runs] == [0, 0], runs[1].stdout + runs[1].stderr
+    assert portable_host.results(runs[1]) == portable_host.results(runs[0])
+    assert [l for l in runs[1].stdout.splitlines() if l.startswith("derivatives ")] == [
+        l for l in runs[0].stdout.splitlines() if l.startswith("derivatives ")]
