@@ -39,6 +39,8 @@ import math
 from fmu_common.base import (ALLOWED_STATES, PHASE_ERROR, PHASE_INITIALIZATION, PHASE_INSTANTIATED, PHASE_SET_UP,
                               PHASE_STEPPING, PHASE_TERMINATED, FmuBase, FmuError, _callback_failed)
 
+_isfinite = math.isfinite
+
 MODE_EVENT = "eventMode"
 MODE_CONTINUOUS = "continuousTimeMode"
 
@@ -205,6 +207,8 @@ class ModelExchangeFmu(FmuBase):
             raise
         except (ValueError, ArithmeticError) as exc:
             self.fail(f"fmi2GetDerivatives: {exc}")
+        if len(dx) == len(self.state_names) and _isfinite(sum(dx)):   # a finite sum: all finite
+            return dx
         return self._finite("fmi2GetDerivatives", [f"der({s})" for s in self.state_names], dx)
 
     @_guarded

@@ -91,6 +91,14 @@ def test_derivatives_are_the_models_rates_at_the_applied_inputs_and_validity_is_
         plant._me_set_continuous_states((x[0], math.nan) + x[2:])
 
 
+def test_a_non_finite_derivative_is_refused_naming_it(monkeypatch):
+    plant = _me_plant()
+    plant._me_enter_continuous_time_mode()
+    monkeypatch.setattr(plant, "state_derivatives", lambda: (0.0, math.inf) + (0.0,) * 5)
+    with pytest.raises(FmuError, match=r"fmi2GetDerivatives: der\(h\) = inf is not finite; refused"):
+        plant._me_get_derivatives(7)
+
+
 def test_an_fmu_state_restores_the_model_exchange_mode_and_the_states():
     plant = _me_plant()
     plant._me_enter_continuous_time_mode()
