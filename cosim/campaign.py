@@ -8,6 +8,13 @@ scenario and either
   relative to its nominal value or absolute, optionally truncated; or
 * ``[sweep]``: ``[[sweep.axes]]``, one or two, each a list of values for one
   target (or several targets set to the same value), run as a full grid.
+* ``[sensitivity]``: uncertain parameters, each uniform over a range, a
+  method (``sobol``: Saltelli's design and Sobol indices; ``morris``:
+  elementary effects), a seed and the outputs to analyse; the table, the
+  design and the indices are :mod:`cosim.sensitivity`'s (the parameters
+  are held as uniform :class:`Dispersion` s, so they are checked and
+  applied as Monte Carlo dispersions are; run ``i`` is the design's row
+  ``i``).
 
 A target is ``component.parameter`` (any FMU's parameter, e.g. ``plant.m``,
 ``inner.k``), ``vehicle.NAME`` (a vehicle parameter: by default only the
@@ -138,6 +145,10 @@ class Dispersion:
                 x = rng.normal(0.0, self.sigma)
                 if self.truncate is None or abs(x) <= self.truncate * self.sigma:
                     break
+        return self.at(x, nominal)
+
+    def at(self, x: float, nominal: float) -> float:
+        """The value at offset ``x``: nominal * (1 + x) (relative) or nominal + x."""
         return float(nominal * (1.0 + x) if self.kind == "relative" else nominal + x)
 
     def bounds(self, nominal: float) -> Optional[tuple[float, float]]:
@@ -171,7 +182,7 @@ class Campaign:
     name: str
     description: str
     scenario: Scenario            # the base scenario, stop_time applied
-    kind: str                     # "monte_carlo" | "sweep"
+    kind: str                     # "monte_carlo" | "sweep" | "sensitivity"
     runs: int
     seed: Optional[int]
     dispersions: tuple[Dispersion, ...] = ()
@@ -179,11 +190,13 @@ class Campaign:
     trajectory_interval: float = 1.0
     dropped_criteria: tuple[str, ...] = ()
     text: str = field(default="", repr=False)
+    sensitivity: Optional[object] = None   # cosim.sensitivity.Sensitivity; its parameters
+                                           # are the dispersions (uniform)
 
     @property
     def columns(self) -> list[str]:
         """The parameter columns of ``runs.csv``: every target, in file order."""
-        if self.kind == "monte_carlo":
+        if self.kind != "sweep":
             return [d.target.text for d in self.dispersions]
         return [t.text for a in self.axes for t in a.targets]
 
@@ -394,10 +407,17 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
                                              f"scenario's output_interval "
                                              f"{scenario.output_interval:g} s")
 
-    if r.has("monte_carlo") == r.has("sweep"):
-        raise r.error("monte_carlo", "give exactly one of [monte_carlo] and [sweep]")
+    if sum(map(r.has, ("monte_carlo", "sweep", "sensitivity"))) != 1:
+        raise r.error("monte_carlo", "give exactly one of [monte_carlo], [sweep] and "
+                                     "[sensitivity]")
     common = dict(path=path, name=name, description=description, scenario=scenario,
                   trajectory_interval=interval, dropped_criteria=tuple(dropped), text=text)
+    if r.has("sensitivity"):   # cosim.sensitivity: the table, the design, the indices
+        from cosim import sensitivity as sens
+        s, parameters, runs = sens.read(r, scenario, MAX_RUNS)
+        r.finish()
+        return Campaign(kind="sensitivity", runs=runs, seed=s.seed, dispersions=parameters,
+                        sensitivity=s, **common)
     if r.has("monte_carlo"):
         mc = r.sub("monte_carlo")
         runs = mc.table.get("runs")
@@ -564,7 +584,7 @@ def _grid_index(campaign: Campaign, where: list[int]) -> int:
 
 def _targets(campaign: Campaign) -> dict[str, tuple[Target, str, str]]:
     """target text -> (target, key for messages, apply_to)."""
-    if campaign.kind == "monte_carlo":
+    if campaign.kind != "sweep":
         return {d.target.text: (d.target, d.key, d.apply_to) for d in campaign.dispersions}
     return {t.text: (t, a.key, a.apply_to) for a in campaign.axes for t in a.targets}
 
@@ -724,7 +744,7 @@ def nominal_values(campaign: Campaign, infos: Mapping) -> dict[str, float]:
             raise ScenarioError(campaign.path, f"{key}.target",
                                 f"{text!r} is {v.type}; only Real and Integer parameters "
                                 "can be dispersed or swept")
-        if campaign.kind == "monte_carlo" and v.type != "Real":
+        if campaign.kind != "sweep" and v.type != "Real":
             raise ScenarioError(campaign.path, f"{key}.target",
                                 f"{text!r} is {v.type}; only Real parameters are dispersed")
         out[text] = float(merged[comp].get(t.name, v.start))
@@ -788,6 +808,7 @@ class Plan(Sequence):
         self.targets = _targets(campaign)
         self.merged = resolve_vehicle(campaign.scenario, infos)
         self.raw = _raw_criteria(campaign)
+        self._design = None     # a sensitivity campaign's sample matrix, made when first used
 
     def __len__(self) -> int:
         return self.runs
@@ -810,6 +831,12 @@ class Plan(Sequence):
     def values(self, i: int, seed: Optional[int] = None) -> dict[str, float]:
         """Run ``i``'s target values (Monte Carlo: drawn from its own seed)."""
         c = self.campaign
+        if c.kind == "sensitivity":   # row i of the design (cosim.sensitivity.design)
+            if self._design is None:
+                from cosim import sensitivity as sens
+                self._design = sens.design(c.sensitivity, c.dispersions)
+            return {d.target.text: d.at(x, self.nominal[d.target.text])
+                    for d, x in zip(c.dispersions, self._design[i])}
         if c.kind != "monte_carlo":
             return _grid_point(c, i)
         rng = np.random.default_rng(self.seed(i) if seed is None else seed)
@@ -857,7 +884,7 @@ class Plan(Sequence):
         campaign, infos, base = self.campaign, self.infos, self.campaign.scenario
         by_run = any(t.kind == "event" for t, _, _ in self.targets.values())
         unbounded = []      # dispersions without bounds on a parameter with a declared range
-        if campaign.kind == "monte_carlo":
+        if campaign.kind != "sweep":
             for d in campaign.dispersions:
                 b = d.bounds(self.nominal[d.target.text])
                 if b is None:
@@ -918,12 +945,16 @@ def plan(campaign: Campaign, infos: Mapping, runs: Optional[int] = None) -> Plan
         scenario file would refuse, too many runs.
     """
     if runs is not None and campaign.kind != "monte_carlo":
-        raise ScenarioError(campaign.path, "sweep", "--runs applies to Monte Carlo campaigns; "
-                                                    "a sweep runs its whole grid")
+        raise ScenarioError(campaign.path, campaign.kind,
+                            "--runs applies to Monte Carlo campaigns; a sweep runs its whole "
+                            "grid, a sensitivity study its whole design")
     if runs is not None and not 1 <= runs <= MAX_RUNS:
         raise ScenarioError(campaign.path, "monte_carlo.runs",
                             f"--runs {runs}: expected an integer in [1, {MAX_RUNS}]")
     p = Plan(campaign, infos, campaign.runs if runs is None else runs)
+    if campaign.kind == "sensitivity":
+        from cosim import sensitivity as sens
+        sens.check_outputs(campaign, infos)
     p.check()
     return p
 

@@ -12,8 +12,11 @@
 * ``summary.json`` -- the targets' nominal values, pass rate of each criterion and of all, percentiles
   5/50/95 and the maximum of every metric and criterion value (completed runs),
   each criterion's use of its bound (value / bound), the worst run;
-* ``figure_envelope.png`` (Monte Carlo: percentile bands of h - h_d, V - V_d
-  and alpha over time), ``figure_histograms.png`` (Monte Carlo: the criterion
+* sensitivity campaigns: the ``sensitivity`` entry of ``summary.json``
+  (:func:`cosim.sensitivity.analyse`), ``indices.csv`` and
+  ``figure_indices_<k>.png`` (:mod:`cosim.sensitivity_report`);
+* ``figure_envelope.png`` (Monte Carlo and sensitivity: percentile bands of h - h_d, V - V_d
+  and alpha over time), ``figure_histograms.png`` (Monte Carlo and sensitivity: the criterion
   values), ``figure_sweep.png`` (sweeps: each criterion against the swept
   parameter; a run that stopped has no value and is marked above the panel)
   and ``figure_trajectories.png`` (sweeps: the trajectories, a distinct colour
@@ -185,6 +188,9 @@ def summary(campaign: Campaign, records: Sequence[dict], planned: int, extra: di
                      if r["status"] != "completed"][:50],
         **extra,
     }
+    if campaign.kind == "sensitivity":   # the indices (cosim.sensitivity)
+        from cosim import sensitivity as sens
+        out["sensitivity"] = sens.analyse(campaign, records)
     return json_safe(out)
 
 
@@ -523,9 +529,13 @@ def write_all(campaign: Campaign, records: Sequence[dict], folder: Path, planned
     (folder / "runs.csv").write_text(csv_text(campaign, records), encoding="utf-8")
     s = summary(campaign, records, planned, extra)
     (folder / "summary.json").write_text(json.dumps(s, indent=2, allow_nan=False) + "\n")
+    if campaign.kind == "sensitivity":   # indices.csv, figure_indices_<k>.png
+        from cosim import sensitivity_report
+        sensitivity_report.write(campaign, s["sensitivity"], folder,
+                                 figures=bool(figures and records))
     if figures and records:
         from plant.model import ALPHA_MAX
-        if campaign.kind == "monte_carlo":
+        if campaign.kind != "sweep":
             plot_envelope(campaign, records, folder / "figure_envelope.png", ALPHA_MAX)
             plot_histograms(campaign, records, folder / "figure_histograms.png")
         else:

@@ -57,7 +57,8 @@ EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 # What a worker of an existing cluster needs of the project: the packages a run imports.
 PROJECT_PACKAGES = ("cosim", "plant", "controllers", "fmu_common")
 OUTPUTS = ("runs.csv", "summary.json", "journal.jsonl", "campaign.json", "figure_envelope.png",
-           "figure_histograms.png", "figure_sweep.png", "figure_trajectories.png")
+           "figure_histograms.png", "figure_sweep.png", "figure_trajectories.png",
+           "indices.csv")   # and a sensitivity campaign's figure_indices_<k>.png
 LOCK = "campaign.lock"
 PREVIOUS = "previous-"   # + UTC time: the outputs a run without --resume moved aside
 
@@ -65,12 +66,12 @@ PREVIOUS = "previous-"   # + UTC time: the outputs a run without --resume moved 
 def add_campaign_parser(sub) -> None:
     """Register ``campaign`` on the CLI's subparsers (``tooling/cli.py``)."""
     p = sub.add_parser(
-        "campaign", help="run a Monte Carlo or sweep campaign on Dask, write results/<campaign>/",
+        "campaign", help="run a Monte Carlo, sweep or sensitivity campaign on Dask, write results/<campaign>/",
         description="Check the campaign file (scenarios/campaigns/NAME.toml), build the FMUs "
                     "if needed, run every co-simulation on a Dask cluster (default: a local "
                     "one, one worker process per core) and write results/<campaign>/ in the "
                     "project folder (whatever the current folder): runs.csv, summary.json, "
-                    "figures.  Run again without --resume, a campaign moves the previous "
+                    "figures (a sensitivity campaign: also indices.csv and its ranking).  Run again without --resume, a campaign moves the previous "
                     "outputs of its folder into results/<campaign>/previous-<UTC time>/ (once "
                     "its cluster is up; nothing is deleted); with --resume it keeps them and "
                     "runs only the missing runs.  One campaign at a time per folder "
@@ -272,6 +273,7 @@ def move_aside(folder: Path) -> Path | None:
     """Move the campaign outputs in ``folder`` into ``folder/previous-<UTC time>/``
     (nothing is deleted); the new folder, or None if there was nothing to move."""
     present = [name for name in OUTPUTS if (folder / name).exists()]
+    present += sorted(p.name for p in folder.glob("figure_indices_*.png"))
     if not present:
         return None
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
@@ -688,6 +690,10 @@ def _print_summary(s: dict, folder: Path) -> None:
                                                  if nominal.get(k) else "")
                            for k, v in w["values"].items())
         print(f"  worst: run {w['run']} ({w['why']}); {values}")
+    if s.get("sensitivity"):
+        from cosim.sensitivity_report import ranking_lines
+        for line in ranking_lines(s["sensitivity"]):
+            print(f"  {line}")
     try:
         shown = folder.relative_to(Path.cwd())
     except ValueError:
