@@ -10,8 +10,9 @@ Written next to the campaign's ``runs.csv`` and ``summary.json``
   ``mu_star_conf``, ``sigma`` (Morris); a refused output has one row with
   its ``status`` and ``reason`` and no indices;
 * ``figure_indices_<k>.png`` -- output ``k`` (1-based, in the file's order):
-  S1 and ST (Sobol) or mu* (Morris) per parameter, sorted, the bootstrap
-  confidence interval as an error bar (mu* with sigma beside it).
+  S1 and ST (Sobol) or mu* (Morris, with sigma beside it; a criterion's in
+  the unit of its histogram, angles in degrees) per parameter, sorted, the
+  bootstrap confidence interval as an error bar.
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ def figure(campaign, analysis: dict, name: str):
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from cosim import campaign_report as report
+
     entry = analysis["outputs"][name]
     ranking = entry["ranking"]
     idx = entry["indices"]
@@ -75,13 +78,18 @@ def figure(campaign, analysis: dict, name: str):
         size = (f"N = {analysis['samples']}, {analysis['runs']} runs"
                 + (", second order" if analysis["second_order"] else ""))
     else:
+        # a criterion's value in the unit its histogram shows (angles in degrees); a
+        # metric in its own unit (its name ends with it)
+        criterion = next((c for c in campaign.scenario.criteria if c.name == name), None)
+        label, scale = (report._criterion_axis(criterion)[:2] if criterion is not None
+                        else (name, 1.0))
         h = 0.38
-        ax.barh(y - h / 2, [idx[p]["mu_star"] for p in ranking], height=h, color="C0",
-                xerr=[idx[p]["mu_star_conf"] for p in ranking], capsize=3,
+        ax.barh(y - h / 2, [scale * idx[p]["mu_star"] for p in ranking], height=h, color="C0",
+                xerr=[scale * idx[p]["mu_star_conf"] for p in ranking], capsize=3,
                 error_kw={"lw": 0.9}, label=f"mu* ({level} bootstrap interval)")
-        ax.barh(y + h / 2, [idx[p]["sigma"] for p in ranking], height=h, color="C2",
+        ax.barh(y + h / 2, [scale * idx[p]["sigma"] for p in ranking], height=h, color="C2",
                 label="sigma (interactions, non-linearity)")
-        ax.set_xlabel("elementary effect over the parameter's whole range [output's unit]")
+        ax.set_xlabel(f"elementary effect over the parameter's whole range:\n{label}")
         size = (f"r = {analysis['trajectories']} trajectories, {analysis['levels']} levels, "
                 f"{analysis['runs']} runs")
     ax.set_yticks(y, ranking)
