@@ -277,7 +277,9 @@ def analyse(campaign, records: Sequence[dict]) -> dict:
     ranking, whether their confidence intervals are disjoint), and per
     parameter S1, S1_conf, ST, ST_conf (and S2, S2_conf over the pairs) or mu,
     mu_star, mu_star_conf, sigma.  The intervals are +- ``*_conf`` at
-    :data:`CONFIDENCE` (bootstrap, :data:`RESAMPLES` resamples).
+    :data:`CONFIDENCE` (bootstrap, :data:`RESAMPLES` resamples).  Sobol:
+    ``convergence``, S1 and ST of the first half of the design (the design
+    of N / 2) and their largest change to those of N.
     """
     import warnings
 
@@ -339,11 +341,37 @@ def analyse(campaign, records: Sequence[dict]) -> dict:
             entry["S2"] = {f"{names[a]} x {names[b]}": {"S2": float(si["S2"][a, b]),
                                                         "S2_conf": float(si["S2_conf"][a, b])}
                            for a in range(len(names)) for b in range(a + 1, len(names))}
+        if s.method == "sobol" and s.samples >= 4:
+            entry["convergence"] = _half_design(s, params, y, entry["indices"])
         ranking = sorted(names, key=lambda n: (-entry["indices"][n][rank_by], names.index(n)))
         entry["ranking"] = ranking
         entry["separated"] = [separated(entry["indices"][a], entry["indices"][b], rank_by, conf_of)
                               for a, b in zip(ranking, ranking[1:])]
     return out
+
+
+def _half_design(s: Sensitivity, params, y: np.ndarray, full: dict) -> dict:
+    """The convergence check: S1 and ST from the first half of the design, which is the
+    design of N / 2 (Saltelli's rows come in blocks per base point of a Sobol' sequence,
+    whose first N / 2 points are those of the shorter sequence), and the largest change
+    to the indices of N."""
+    import warnings
+
+    from dataclasses import replace
+
+    from SALib.analyze import sobol
+
+    half = replace(s, samples=s.samples // 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        si = sobol.analyze(problem(params), y[:runs_of(half, len(params))],
+                           calc_second_order=s.second_order, num_resamples=RESAMPLES,
+                           conf_level=CONFIDENCE, seed=s.seed)
+    names = [p.target.text for p in params]
+    indices = {n: {k: float(si[k][j]) for k in ("S1", "ST")} for j, n in enumerate(names)}
+    return {"samples": half.samples, "indices": indices,
+            **{f"max_abs_change_{k}": max(abs(full[n][k] - indices[n][k]) for n in names)
+               for k in ("S1", "ST")}}
 
 
 def separated(a: dict, b: dict, value: str, conf: str) -> bool:

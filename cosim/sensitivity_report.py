@@ -135,4 +135,9 @@ def ranking_lines(analysis: dict) -> list[str]:
             if j < len(entry["separated"]):
                 sep = "  >" if entry["separated"][j] else "  ~ (intervals overlap the next)"
             lines.append(f"    {j + 1}. {p:<14} {text}{sep}")
+        c = entry.get("convergence")
+        if c:
+            lines.append(f"    with N = {c['samples']} (the design's first half): largest "
+                         f"change of ST {c['max_abs_change_ST']:.3f}, of S1 "
+                         f"{c['max_abs_change_S1']:.3f}")
     return lines

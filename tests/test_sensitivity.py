@@ -4,6 +4,7 @@ through the FMUs on Dask, the same on 1 and 2 workers and after an interruption.
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -143,6 +144,15 @@ def test_sobol_indices_of_the_ishigami_function_through_the_campaign(tmp_path, i
         got = entry["S2"][f"{names[a]} x {names[b]}"]
         assert abs(got["S2"] - exact) <= 2 * got["S2_conf"], (a, b, got, exact)
     assert entry["ranking"] == ["plant.m", "plant.Iyy", "plant.S"]
+    # the convergence check: the first half of the design is the design of N / 2
+    half = entry["convergence"]
+    assert half["samples"] == 512
+    c2 = replace(c, text=c.text.replace("samples = 1024", "samples = 512"),
+                 sensitivity=replace(c.sensitivity, samples=512), runs=512 * 8)
+    small = sens.analyse(c2, records[:512 * 8])["outputs"][OUTPUT]["indices"]
+    assert half["indices"] == {n: {k: small[n][k] for k in ("S1", "ST")} for n in names}
+    assert half["max_abs_change_ST"] == max(abs(entry["indices"][n]["ST"] - small[n]["ST"])
+                                            for n in names)
     text = (tmp_path / "out" / "indices.csv").read_text()
     assert text.splitlines()[0] == "output,status,rank,parameter,S1,S1_conf,ST,ST_conf,reason"
     assert len(text.splitlines()) == 1 + 3
@@ -191,7 +201,6 @@ def test_the_design_of_2n_starts_with_the_design_of_n(tmp_path):
     """The convergence check at N and 2N reads the first half of the 2N campaign."""
     c = cmp.load_campaign(write(tmp_path, ISHIGAMI, "ishigami"))
     small = sens.design(c.sensitivity, c.dispersions)
-    from dataclasses import replace
     big = sens.design(replace(c.sensitivity, samples=2048), c.dispersions)
     assert np.array_equal(big[:len(small)], small)
 
