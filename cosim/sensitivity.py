@@ -220,6 +220,11 @@ def check_outputs(campaign, infos: Mapping) -> None:
                             stop_time=campaign.scenario.stop_time)
     metrics = list(res.summary(fake))
     for name in campaign.sensitivity.outputs:
+        dropped = next((d for d in campaign.dropped_criteria if d.startswith(name)), None)
+        if dropped is not None:
+            raise ScenarioError(campaign.path, "sensitivity.outputs",
+                                f"{name!r}: the criterion is not evaluated in this campaign "
+                                f"({dropped}; outside the run's stop time otherwise)")
         if name not in criteria and name not in metrics:
             raise ScenarioError(campaign.path, "sensitivity.outputs",
                                 f"{name!r} is no criterion of the base scenario and no run "

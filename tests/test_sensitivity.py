@@ -280,6 +280,13 @@ def test_outputs_and_ranges_checked_against_the_fmus(tmp_path, infos):
     with pytest.raises(ScenarioError) as info:
         cmp.plan(cmp.load_campaign(write(tmp_path, MORRIS, "small")), infos, runs=3)
     assert info.value.key == "sensitivity"
+    # a criterion --direct cannot evaluate (it records no elevator flag)
+    name = "elevator command on a limit at most 1 % of the time"
+    path.write_text(text.replace('"max_abs_alpha_rad", ', f'"{name}", '))
+    c = cmp.for_direct_loop(cmp.load_campaign(path))
+    with pytest.raises(ScenarioError) as info:
+        cmp.plan(c, infos)
+    assert info.value.key == "sensitivity.outputs" and "not recorded by --direct" in str(info.value)
 
 
 def test_shipped_sensitivity_campaigns(infos):
