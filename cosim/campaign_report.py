@@ -15,9 +15,9 @@
 * sensitivity campaigns: the ``sensitivity`` entry of ``summary.json``
   (:func:`cosim.sensitivity.analyse`), ``indices.csv`` and
   ``figure_indices_<k>.png`` (:mod:`cosim.sensitivity_report`);
-* ``figure_envelope.png`` (Monte Carlo and sensitivity: percentile bands of h - h_d, V - V_d
-  and alpha over time), ``figure_histograms.png`` (Monte Carlo and sensitivity: the criterion
-  values), ``figure_sweep.png`` (sweeps: each criterion against the swept
+* ``figure_envelope.png`` (Monte Carlo and sensitivity: percentile bands of
+  h - h_d, V - V_d and alpha over time), ``figure_histograms.png`` (Monte
+  Carlo and sensitivity: the criterion values), ``figure_sweep.png`` (sweeps: each criterion against the swept
   parameter; a run that stopped has no value and is marked above the panel)
   and ``figure_trajectories.png`` (sweeps: the trajectories, a distinct colour
   per swept value up to 10 of them); axes carry the FMUs' units, angles in

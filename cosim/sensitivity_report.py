@@ -101,7 +101,7 @@ def figure(campaign, analysis: dict, name: str):
 
 
 def write(campaign, analysis: dict, folder: Path, figures: bool = True) -> None:
-    """Write ``indices.csv`` and (``figures``) one ``figure_indices_<k>.png`` per computed output."""
+    """Write ``indices.csv`` and (``figures``) a ``figure_indices_<k>.png`` per computed output."""
     folder = Path(folder)
     (folder / "indices.csv").write_text(indices_csv(analysis), encoding="utf-8")
     if not figures:

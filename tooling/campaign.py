@@ -66,14 +66,16 @@ PREVIOUS = "previous-"   # + UTC time: the outputs a run without --resume moved 
 def add_campaign_parser(sub) -> None:
     """Register ``campaign`` on the CLI's subparsers (``tooling/cli.py``)."""
     p = sub.add_parser(
-        "campaign", help="run a Monte Carlo, sweep or sensitivity campaign on Dask, write results/<campaign>/",
+        "campaign", help="run a Monte Carlo, sweep or sensitivity campaign on Dask, write "
+                         "results/<campaign>/",
         description="Check the campaign file (scenarios/campaigns/NAME.toml), build the FMUs "
                     "if needed, run every co-simulation on a Dask cluster (default: a local "
                     "one, one worker process per core) and write results/<campaign>/ in the "
                     "project folder (whatever the current folder): runs.csv, summary.json, "
-                    "figures (a sensitivity campaign: also indices.csv and its ranking).  Run again without --resume, a campaign moves the previous "
-                    "outputs of its folder into results/<campaign>/previous-<UTC time>/ (once "
-                    "its cluster is up; nothing is deleted); with --resume it keeps them and "
+                    "figures (a sensitivity campaign: also indices.csv and its ranking).  Run "
+                    "again without --resume, a campaign moves the previous outputs of its "
+                    "folder into results/<campaign>/previous-<UTC time>/ (once its cluster is "
+                    "up; nothing is deleted); with --resume it keeps them and "
                     "runs only the missing runs.  One campaign at a time per folder "
                     "(campaign.lock).  Exit code 0: every run has a result (failed runs "
                     "included); 1: some runs could not be made, or the outputs could not be "
