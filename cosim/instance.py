@@ -1,4 +1,4 @@
-"""One FMU instance on fmpy's ``FMU2Slave``, with a fast path for the master.
+"""One FMU instance on fmpy's ``FMU2Slave`` (or ``FMU3Slave``), with a fast path for the master.
 
 fmpy's ``FMU2Slave.setReal`` / ``getReal`` build fresh ctypes arrays and go
 through a logging wrapper on every call (a ``getReal`` of 5 plant outputs:
@@ -7,6 +7,11 @@ thousands of times per run, so :class:`FmuInstance` pre-builds the
 value-reference arrays and value buffers once and calls the shared library's
 ``fmi2SetReal`` / ``fmi2DoStep`` / ``fmi2GetReal`` directly, checking the
 returned status itself.
+
+An FMI 3.0 co-simulation FMU gets a :class:`Fmu3Instance` (:func:`open_instance`
+decides by the modelDescription's ``fmiVersion``): the same methods on
+``fmi3InstantiateCoSimulation``, ``fmi3SetFloat64``, ``fmi3DoStep``,
+``fmi3GetFloat64`` ..., so the master runs either version the same way.
 
 Logging: pythonfmu FMUs forward their messages (an error names the variable
 and its value before the status reaches the host) only when the instance is
@@ -103,6 +108,7 @@ class ModelInfo:
     guid: str
     description: str
     variables: dict[str, Variable]
+    fmi_version: str = "2.0"
 
     def names(self, causality: str) -> list[str]:
         return [v.name for v in self.variables.values() if v.causality == causality]
@@ -127,8 +133,10 @@ def model_info(path: str | Path) -> ModelInfo:
             raise ValueError(f"{path}: not a co-simulation FMU")
         variables = {}
         for sv in md.modelVariables:
+            if sv.causality == "independent":   # FMI 3.0's time: the master's own clock
+                continue
             variables[sv.name] = Variable(
-                sv.name, sv.valueReference, sv.type, sv.causality, sv.variability,
+                sv.name, sv.valueReference, _FMI2_TYPE.get(sv.type, sv.type), sv.causality, sv.variability,
                 sv.unit or (sv.declaredType.unit if sv.declaredType is not None else None),
                 sv.start, _float_or_none(sv.min), _float_or_none(sv.max),
                 sv.description or "", None)
@@ -145,8 +153,14 @@ def model_info(path: str | Path) -> ModelInfo:
                 variables[sv.name] = Variable(**{**v.__dict__, "initial_dependencies": tuple(
                     d.name for d in unknown.dependencies)})
         _MODEL_CACHE[key] = ModelInfo(path, md.modelName, md.coSimulation.modelIdentifier,
-                                      md.guid, md.description or "", variables)
+                                      md.guid, md.description or "", variables, md.fmiVersion)
     return _MODEL_CACHE[key]
+
+
+# FMI 3.0 type names as the FMI 2.0 ones the master speaks (the same C types).
+_FMI2_TYPE = {"Float64": "Real", "Int32": "Integer"}
+# The calls that read an FMU's outputs after its step (cosim.master._step_counts).
+OUTPUT_READS = ("fmi2GetReal", "fmi3GetFloat64")
 
 
 def _float_or_none(value) -> Optional[float]:
@@ -532,3 +546,192 @@ class FastPath:
 
         self.set_inputs, self.do_step, self.get_outputs = set_inputs, do_step, get_outputs
         self.calls = (set_real, do_step_f, get_real, component, in_vrs, n_in_c, out_vrs, n_out_c)
+
+
+def open_instance(name: str, path: str | Path, log: Callable | None = None) -> FmuInstance:
+    """:class:`FmuInstance` for an FMI 2.0 FMU, :class:`Fmu3Instance` for an FMI 3.0 one."""
+    if model_info(path).fmi_version.startswith("3"):
+        return Fmu3Instance(name, path, log=log)
+    return FmuInstance(name, path, log=log)
+
+
+class Fmu3Instance(FmuInstance):
+    """One instantiated FMI 3.0 co-simulation FMU (fmpy's ``FMU3Slave``), with
+    :class:`FmuInstance`'s methods.
+
+    The FMI 3.0 calls take ``nValues`` after the values (equal to the count:
+    no variable here is an array), ``fmi3DoStep`` four result pointers, and
+    ``fmi3EnterInitializationMode`` the experiment that FMI 2.0 sets with
+    ``fmi2SetupExperiment`` (kept by :meth:`setup_experiment` until then).
+    The master's hot loop calls the three closures of :class:`FastPath3`.
+    """
+
+    def __init__(self, name: str, path: str | Path, log: Callable | None = None,
+                 keep_messages: int = 20):
+        from fmpy.fmi3 import (FMU3Slave, fmi3Boolean, fmi3Float64, fmi3Int32,
+                               fmi3IntermediateUpdateCallback, fmi3LogMessageCallback)
+
+        self.name = name
+        self.path = Path(path)
+        self.info = model_info(self.path)
+        self.messages = deque(maxlen=keep_messages)
+        self._log = log
+        self.time = None
+        self.failed = False
+        self.initialized = False
+        self._experiment = (0.0, None)
+        self._ctypes = {"Real": fmi3Float64, "Integer": fmi3Int32, "Enumeration": fmi3Int32,
+                        "Boolean": fmi3Boolean}
+        self._slave = FMU3Slave(guid=self.info.guid, unzipDirectory=_extracted(self.path),
+                                modelIdentifier=self.info.model_identifier, instanceName=name)
+        f = self._slave._functions
+        self._functions = f
+        self._set_real, self._get_real, self._do_step = f["fmi3SetFloat64"], f["fmi3GetFloat64"], f["fmi3DoStep"]
+        # The callbacks must outlive the instance: kept on self.
+        self._logger = fmi3LogMessageCallback(self._on_log3)
+        self._intermediate = fmi3IntermediateUpdateCallback()
+        self.component = self._call_raw(
+            "fmi3InstantiateCoSimulation", name.encode(), self.info.guid.encode(),
+            (str(Path(self._slave.unzipDirectory) / "resources") + "/").encode(),
+            False, True, False, False, None, 0, None, self._logger, self._intermediate, check=False)
+        if not self.component:
+            self.failed = True
+            self.component = None
+            self._unload()
+            raise FmuCallError(name, "fmi3InstantiateCoSimulation", FMI2_FATAL, None, self.messages)
+
+    def _on_log3(self, environment, status, category, message):
+        self._on_log(None, None, status, category, message)
+
+    def setup_experiment(self, start: float, stop: float | None = None) -> None:
+        self._experiment = (start, stop)
+        self.time = None
+
+    def enter_initialization(self) -> None:
+        start, stop = self._experiment
+        self.call("fmi3EnterInitializationMode", False, 0.0, start, stop is not None,
+                  stop if stop is not None else 0.0)
+
+    def exit_initialization(self, start: float) -> None:
+        self.call("fmi3ExitInitializationMode")
+        self.time = start
+        self.initialized = True
+
+    def set_values(self, values: dict[str, object]) -> None:
+        """Set variables by name (parameters, start values; slow path)."""
+        setters = {"Real": ("fmi3SetFloat64", float), "Integer": ("fmi3SetInt32", int),
+                   "Enumeration": ("fmi3SetInt32", int), "Boolean": ("fmi3SetBoolean", bool)}
+        for name, value in values.items():
+            v = self.info.variables[name]
+            if v.type not in setters:
+                raise TypeError(f"{self.name}.{name}: {v.type} variables cannot be set")
+            function, convert = setters[v.type]
+            vr = (fmi2ValueReference * 1)(v.value_reference)
+            self.call(function, vr, 1, (self._ctypes[v.type] * 1)(convert(value)), 1)
+
+    def _typed_groups(self, names: Sequence[str]) -> list[tuple]:
+        groups = []
+        for type_name, getter in (("Real", "fmi3GetFloat64"), ("Integer", "fmi3GetInt32"),
+                                  ("Boolean", "fmi3GetBoolean")):
+            idx = [i for i, n in enumerate(names)
+                   if self.info.variables[n].type == type_name
+                   or (type_name == "Integer" and self.info.variables[n].type == "Enumeration")]
+            if idx:
+                groups.append((getter, self._ctypes[type_name], (fmi2ValueReference * len(idx))(
+                    *[self.info.variables[names[i]].value_reference for i in idx]), idx))
+        return groups
+
+    def reader(self, names: Sequence[str]) -> Callable[[], list[float]]:
+        """As :meth:`FmuInstance.reader`, through the fmi3Get functions."""
+        groups = [(self._functions[getter], vrs, len(idx), (ctype * len(idx))(), idx, getter)
+                  for getter, ctype, vrs, idx in self._typed_groups(names)]
+        out = [0.0] * len(names)
+        component, check = self.component, self.check
+
+        def read() -> list[float]:
+            for function, vrs, n, buffer, idx, getter in groups:
+                status = function(component, vrs, n, buffer, n)
+                if status:
+                    check(getter, status)
+                for j, i in enumerate(idx):
+                    out[i] = float(buffer[j])
+            return out
+        return read
+
+    def row_reader(self, names: Sequence[str], positions: Sequence[int]):
+        """As :meth:`FmuInstance.row_reader` (the same floats), through :meth:`reader`."""
+        read = self.reader(names)
+        positions = list(positions)
+
+        def read_into(row) -> None:
+            for i, value in zip(positions, read()):
+                row[i] = value
+        return read_into
+
+    def fast_path(self, inputs: Sequence[str], outputs: Sequence[str]) -> "FastPath3":
+        return FastPath3(self, inputs, outputs)
+
+    @property
+    def raw(self):
+        raise NotImplementedError("the call-cost benchmark measures FMI 2.0 calls only")
+
+    def terminate_and_free(self) -> None:
+        """Terminate (after initialization, unless failed) and free the instance, unload."""
+        try:
+            if self.component is not None:
+                try:
+                    if self.initialized and not self.failed:
+                        self._functions["fmi3Terminate"](self.component)
+                finally:
+                    self._functions["fmi3FreeInstance"](self.component)
+        finally:
+            self.component = None
+            self._unload()
+
+    @property
+    def pythonfmu_binary(self) -> bool:
+        return False
+
+
+class FastPath3:
+    """:class:`FastPath` for a :class:`Fmu3Instance`: ``fmi3SetFloat64`` /
+    ``fmi3DoStep`` / ``fmi3GetFloat64`` closures over pre-built buffers
+    (``calls`` None: the master calls the closures)."""
+
+    __slots__ = FastPath.__slots__
+
+    def __init__(self, instance: Fmu3Instance, inputs: Sequence[str], outputs: Sequence[str]):
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64
+
+        self.instance = instance
+        self.input_names, self.output_names = list(inputs), list(outputs)
+        in_vrs, in_buf = instance.real_buffers(self.input_names)
+        out_vrs, out_buf = instance.real_buffers(self.output_names)
+        self.inputs, self.outputs = in_buf, out_buf
+        self.calls = None
+        fail = instance.fail
+        set_real, do_step_f, get_real = instance._set_real, instance._do_step, instance._get_real
+        component = instance.component
+        n_in, n_out = len(in_buf), len(out_buf)
+        event, terminate, early, last = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
+        flags = (ctypes.byref(event), ctypes.byref(terminate), ctypes.byref(early), ctypes.byref(last))
+        warning = FMI2_WARNING
+
+        def set_inputs(t: float) -> None:
+            if n_in:
+                s = set_real(component, in_vrs, n_in, in_buf, n_in)
+                if s > warning:
+                    fail("fmi3SetFloat64", s, t)
+
+        def do_step(t: float, h: float) -> None:
+            s = do_step_f(component, t, h, True, *flags)
+            if s > warning:
+                fail("fmi3DoStep", s, t)
+
+        def get_outputs(t: float) -> None:
+            if n_out:
+                s = get_real(component, out_vrs, n_out, out_buf, n_out)
+                if s > warning:
+                    fail("fmi3GetFloat64", s, t)
+
+        self.set_inputs, self.do_step, self.get_outputs = set_inputs, do_step, get_outputs

@@ -54,7 +54,8 @@ from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from cosim.instance import FMI2_WARNING, FastPath, FmuCallError, FmuInstance, ModelInfo, model_info
+from cosim.instance import (FMI2_WARNING, OUTPUT_READS, FastPath, FmuCallError, FmuInstance, ModelInfo,
+                            model_info, open_instance)
 from cosim.system import Connection
 
 GAUSS_SEIDEL = "gauss-seidel"
@@ -704,7 +705,7 @@ def _initialize(components: Sequence[ComponentSetup], links: Sequence[Connection
     """
     by_name = {c.name: c for c in components}
     for name in order:
-        inst = FmuInstance(name, by_name[name].path, log=log)
+        inst = open_instance(name, by_name[name].path, log=log)
         instances[name] = inst
         inst.setup_experiment(start_f, stop_f)
         inst.set_values(dict(by_name[name].parameters))
@@ -879,11 +880,11 @@ def _step_counts(order: Sequence[str], ratios: Mapping[str, int], clock: _Clock,
     steps = {name: -(-ticks // ratios[name]) for name in order}
     if failed is not None and clock.mid_tick and failed.component in steps:
         due = [name for name in order if ticks % ratios[name] == 0]
-        if jacobi and failed.function == "fmi2GetReal":
+        if jacobi and failed.function in OUTPUT_READS:
             stepped = due
         else:
             stepped = due[:due.index(failed.component)] if failed.component in due else []
-            if failed.function == "fmi2GetReal":
+            if failed.function in OUTPUT_READS:
                 stepped.append(failed.component)
         for name in stepped:
             steps[name] += 1

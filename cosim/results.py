@@ -42,13 +42,16 @@ ROOT = Path(__file__).resolve().parent.parent
 RESULTS_DIR = ROOT / "results"
 
 
-def results_folder(root: Path, scenario: Scenario, algorithm: Optional[str] = None) -> Path:
+def results_folder(root: Path, scenario: Scenario, algorithm: Optional[str] = None,
+                   fmi_version: int = 2) -> Path:
     """Where a run's results go: ``root/<scenario>/`` for the scenario's own
     coupling algorithm, ``root/<scenario>-<algorithm>/`` for another one (so a
-    Jacobi run never overwrites the Gauss-Seidel results it is compared with)."""
+    Jacobi run never overwrites the Gauss-Seidel results it is compared with);
+    a run of the FMI 3.0 FMUs adds ``-fmi3``."""
+    suffix = "-fmi3" if fmi_version == 3 else ""
     if algorithm is None or algorithm == scenario.algorithm:
-        return Path(root) / scenario.name
-    return Path(root) / f"{scenario.name}-{algorithm}"
+        return Path(root) / f"{scenario.name}{suffix}"
+    return Path(root) / f"{scenario.name}-{algorithm}{suffix}"
 
 
 class ResultsError(OSError):

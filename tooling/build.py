@@ -35,6 +35,8 @@ from tooling.model_description import rewrite_fmu
 ROOT = Path(__file__).resolve().parent.parent
 FMU_DIR = ROOT / "fmus"
 HASH_FILE = FMU_DIR / ".build-hashes.json"
+# The FMI 3.0 co-simulation versions of the FMUs (tooling.native.derive_fmi3).
+FMI3_DIR = FMU_DIR / "fmi3"
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,11 @@ class FmuSource:
     @property
     def fmu_path(self) -> Path:
         return FMU_DIR / f"{self.name}.fmu"
+
+    @property
+    def fmi3_path(self) -> Path:
+        """The FMI 3.0 co-simulation version (the same Python class and runtime)."""
+        return FMI3_DIR / f"{self.name}.fmu"
 
     def bundled_files(self) -> list[Path]:
         files = [self.script_path]
@@ -336,10 +343,31 @@ def build_all(force: bool = False, log=print, binary: str = "native",
                 HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
                 log(f"{source.name}: built {_shown(source.fmu_path)} ({runtime} runtime)")
             paths.append(source.fmu_path)
+            if binary == "native":
+                _build_fmi3(source, hashes, digest, log)
     finally:
         _forget_build_imports(modules_before, path_before)
     write_system_ssp(log=log)
     return paths
+
+
+def _build_fmi3(source: FmuSource, hashes: dict, digest: str, log) -> None:
+    """Write ``fmus/fmi3/<name>.fmu`` from the FMI 2.0 FMU just built or up to
+    date, unless it is already made from that build (same hash, newer file)."""
+    from tooling import native
+
+    key = f"fmi3/{source.name}"
+    target = source.fmi3_path
+    # the FMI 2.0 FMU's build, and how the FMI 3.0 one is derived from it
+    digest = hashlib.sha256((digest + "".join(
+        (ROOT / "tooling" / f).read_text() for f in ("native.py", "model_description.py"))).encode()).hexdigest()
+    if (hashes.get(key) == digest and target.exists()
+            and target.stat().st_mtime_ns >= source.fmu_path.stat().st_mtime_ns):
+        return
+    native.derive_fmi3(source.fmu_path, native.compile_binary(fmi_version=3), target)
+    hashes[key] = digest
+    HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
+    log(f"{source.name}: FMI 3.0 version {_shown(target)}")
 
 
 # What a machine without a C compiler gets (README.md, "Build"); the one line

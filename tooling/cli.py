@@ -130,6 +130,10 @@ def add_run_parser(sub) -> None:
                    help="write each scenario's results into DIR/<scenario>/ (created if "
                         "needed) instead of results/<scenario>/ in the project folder, which "
                         "is used whatever the current folder")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="run the FMI 2.0 FMUs (fmus/, the default) or their FMI 3.0 "
+                        "co-simulation versions (fmus/fmi3/, through fmpy's FMU3Slave); "
+                        "FMI 3 results go to <scenario>-fmi3/")
     p.add_argument("--no-build", action="store_true",
                    help="use the FMUs in fmus/ as they are")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -214,10 +218,12 @@ def _results_root(args) -> Path:
 def cmd_run(args) -> int:
     from cosim import results as res
     from cosim.master import ConfigurationError
-    from cosim.runner import prepare, run
+    from cosim.runner import FMU_DIR, prepare, run
     from cosim.scenario import ScenarioError, load_scenario
+    from tooling.build import FMI3_DIR
 
     names = args.scenarios or [DEFAULT_SCENARIO]
+    fmu_dir = FMI3_DIR if args.fmi == 3 else FMU_DIR
     try:
         root = _results_root(args)
         scenarios = [load_scenario(n) for n in names]
@@ -228,9 +234,9 @@ def cmd_run(args) -> int:
         from tooling.build import build_all
         build_all(log=lambda m: print(m, file=sys.stderr) if not args.quiet else None)
     try:
-        setups = [prepare(s) for s in scenarios]
+        setups = [prepare(s, fmu_dir) for s in scenarios]
         for s in scenarios:   # every folder a result goes to, before anything runs
-            res.check_writable(res.results_folder(root, s, args.algorithm or s.algorithm))
+            res.check_writable(res.results_folder(root, s, args.algorithm or s.algorithm, args.fmi))
     except (ScenarioError, res.ResultsError) as exc:
         _err(str(exc))
         return EXIT_USAGE
@@ -269,14 +275,14 @@ def cmd_run(args) -> int:
                             f"{s.start_time + result.simulated_time:.6g} s")
         verdicts = res.evaluate(s, result)
         try:
-            folder = res.write(s, result, verdicts, res.results_folder(root, s, algorithm),
+            folder = res.write(s, result, verdicts, res.results_folder(root, s, algorithm, args.fmi),
                                figures=not args.no_figures)
         except res.ResultsError as exc:   # a disk that filled during the run, ...
             _err(f"{exc}: this run's results are not saved (the folder keeps the previous "
                  "run's files, unchanged)")
             return EXIT_FAILED
         except OSError as exc:             # ... or while drawing the figures
-            _err(f"{res.results_folder(root, s, algorithm)}: the figures could not be written "
+            _err(f"{res.results_folder(root, s, algorithm, args.fmi)}: the figures could not be written "
                  f"({exc.strerror or exc}); results.csv and metrics.json are")
             return EXIT_FAILED
         rtf = result.simulated_time / result.wall_time if result.wall_time else float("nan")

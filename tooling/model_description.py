@@ -205,3 +205,120 @@ def rewrite_fmu(fmu_path: Path, variable_info: dict, description: str | None = N
             for info, data in entries:
                 out.writestr(info, data)
         shutil.move(tmp_path, fmu_path)
+
+
+# ---------------------------------------------------------------------------- FMI 3.0
+# The FMI 3.0 co-simulation description of an FMU is written from its
+# completed FMI 2.0 one (above: pythonfmu's variables plus the class's
+# VariableInfo), element for element, so both versions state the same
+# variables, units, ranges, starts, dependencies and experiment: one
+# definition of each, in the FMU class.
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+# Display units offered with a unit (FMI 3.0 <DisplayUnit>): degrees for angles.
+DISPLAY_UNITS = {"rad": ("deg", 180.0 / 3.141592653589793), "rad/s": ("deg/s", 180.0 / 3.141592653589793)}
+# The co-simulation capabilities of fmu_common/native/fmi3_python.c.
+FMI3_COSIMULATION = {"needsExecutionTool": "false", "canBeInstantiatedOnlyOncePerProcess": "false",
+                     "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
+                     "providesDirectionalDerivatives": "false", "providesAdjointDerivatives": "false",
+                     "canHandleVariableCommunicationStepSize": "true", "maxOutputDerivativeOrder": "0",
+                     "providesIntermediateUpdate": "false", "mightReturnEarlyFromDoStep": "false",
+                     "canReturnEarlyAfterIntermediateUpdate": "false", "hasEventMode": "false",
+                     "providesEvaluateDiscreteStates": "false"}
+
+
+def fmi3_description(fmi2_xml: bytes, generation_tool: str | None = None) -> bytes:
+    """The FMI 3.0 co-simulation modelDescription.xml of the completed FMI 2.0 one.
+
+    The GUID becomes the ``instantiationToken``; each ``ScalarVariable`` a
+    typed element (``Float64``, ``Int32``, ``Boolean``, ``String``) with the
+    same attributes; the ``ModelStructure`` the same dependencies, named by
+    value reference (FMI 3.0) instead of index.  Co-simulation only: a
+    Model Exchange element, its ``Derivatives`` and ``derivative`` attributes
+    and the initial unknowns that only Model Exchange has (state
+    derivatives) are not carried over.
+
+    Raises
+    ------
+    ValueError
+        For a variable type FMI 3.0 has no counterpart for here (Enumeration).
+    """
+    old = ET.fromstring(fmi2_xml)
+    keep = ("modelName", "description", "author", "version", "copyright", "license",
+            "generationTool", "generationDateAndTime", "variableNamingConvention")
+    root = ET.Element("fmiModelDescription", {"fmiVersion": "3.0", "modelName": old.get("modelName"),
+                                              "instantiationToken": old.get("guid")})
+    for key in keep:
+        if old.get(key) is not None:
+            root.set(key, old.get(key))
+    if generation_tool:
+        root.set("generationTool", generation_tool)
+    cosim = old.find("CoSimulation")
+    ET.SubElement(root, "CoSimulation", {"modelIdentifier": cosim.get("modelIdentifier"), **FMI3_COSIMULATION})
+    units = old.find("UnitDefinitions")
+    if units is not None:
+        new_units = ET.SubElement(root, "UnitDefinitions")
+        for unit in units:
+            new_unit = ET.SubElement(new_units, "Unit", dict(unit.attrib))
+            for base in unit:
+                ET.SubElement(new_unit, "BaseUnit", dict(base.attrib))
+            if unit.get("name") in DISPLAY_UNITS:
+                name, factor = DISPLAY_UNITS[unit.get("name")]
+                ET.SubElement(new_unit, "DisplayUnit", {"name": name, "factor": repr(factor)})
+    categories = old.find("LogCategories")
+    if categories is not None:
+        new_categories = ET.SubElement(root, "LogCategories")
+        for category in categories:
+            text = (category.get("description") or "").replace("fmi2", "fmi3")
+            ET.SubElement(new_categories, "Category", {"name": category.get("name"), "description": text})
+    experiment = old.find("DefaultExperiment")
+    if experiment is not None:
+        ET.SubElement(root, "DefaultExperiment", dict(experiment.attrib))
+
+    variables = ET.SubElement(root, "ModelVariables")
+    scalars = list(old.find("ModelVariables"))
+    # FMI 3.0 requires the independent variable; its value reference follows
+    # the FMU's own (it has no value to get or set: the time is the host's).
+    time_vr = max((int(sv.get("valueReference")) for sv in scalars), default=-1) + 1
+    ET.SubElement(variables, "Float64", {"name": "time", "valueReference": str(time_vr),
+                                         "description": "simulation time", "causality": "independent",
+                                         "variability": "continuous", "unit": "s"})
+    vr_of = {}                        # FMI 2.0 index -> value reference
+    causality = {}
+    for i, sv in enumerate(scalars, start=1):
+        typed = sv[0]
+        if typed.tag not in FMI3_TYPES:
+            raise ValueError(f"variable {sv.get('name')!r}: type {typed.tag} has no FMI 3.0 form here")
+        attrib = {key: sv.get(key) for key in ("name", "valueReference", "description", "causality",
+                                               "variability", "initial") if sv.get(key) is not None}
+        vr_of[i] = sv.get("valueReference")
+        causality[i] = sv.get("causality", "local")
+        for key in ("declaredType", "quantity", "unit", "displayUnit", "min", "max", "nominal"):
+            if typed.get(key) is not None:
+                attrib[key] = typed.get(key)
+        if typed.tag == "Real" and typed.get("unit") in DISPLAY_UNITS and "displayUnit" not in attrib:
+            attrib["displayUnit"] = DISPLAY_UNITS[typed.get("unit")][0]
+        if typed.tag != "String" and typed.get("start") is not None:
+            attrib["start"] = typed.get("start")
+        element = ET.SubElement(variables, FMI3_TYPES[typed.tag], attrib)
+        if typed.tag == "String" and typed.get("start") is not None:
+            ET.SubElement(element, "Start", {"value": typed.get("start")})
+
+    structure = ET.SubElement(root, "ModelStructure")
+    old_structure = old.find("ModelStructure")
+
+    def unknowns(section: str, tag: str, admit) -> None:
+        found = old_structure.find(section) if old_structure is not None else None
+        for unknown in (found if found is not None else ()):
+            index = int(unknown.get("index"))
+            if not admit(index):
+                continue
+            attrib = {"valueReference": vr_of[index]}
+            if unknown.get("dependencies") is not None:
+                attrib["dependencies"] = " ".join(vr_of[int(d)] for d in unknown.get("dependencies").split())
+            ET.SubElement(structure, tag, attrib)
+    unknowns("Outputs", "Output", lambda i: True)
+    unknowns("InitialUnknowns", "InitialUnknown",
+             lambda i: causality[i] in ("output", "calculatedParameter"))
+    for element in root.iter():
+        element.tail = None
+    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")

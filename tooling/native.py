@@ -37,6 +37,10 @@ from xml.etree import ElementTree as ET
 
 ROOT = Path(__file__).resolve().parent.parent
 SOURCE = ROOT / "fmu_common" / "native" / "fmi2_python.c"
+# The FMI 3.0 binary: the FMI 2.0 implementation and its FMI 3.0 face
+# (fmu_common/native/fmi3_python.c), exporting only the fmi3 functions.
+SOURCE3 = ROOT / "fmu_common" / "native" / "fmi3_python.c"
+PLATFORM3 = "x86_64-linux"
 BOOTSTRAP = ROOT / "fmu_common" / "native" / "bootstrap.py"
 BUILD_DIR = ROOT / "fmus" / ".native"
 RECORD = "fmi2_python.txt"
@@ -93,6 +97,7 @@ def fingerprint() -> str:
     """What the compiled binary depends on: source, flags, interpreter (for the build hash)."""
     digest = hashlib.sha256()
     digest.update(SOURCE.read_bytes())
+    digest.update(SOURCE3.read_bytes())
     digest.update(BOOTSTRAP.read_bytes())
     digest.update(" ".join(CFLAGS + LIBS + DL_FUNCTIONS).encode())
     digest.update(sys.version.encode())
@@ -136,8 +141,13 @@ def glibc_floor(binary: Path) -> tuple[int, int]:
     return max(versions) if versions else (0, 0)
 
 
-def compile_binary(dest_dir: Path = BUILD_DIR) -> Path:
+def compile_binary(dest_dir: Path = BUILD_DIR, fmi_version: int = 2) -> Path:
     """Compile the binary (cached by :func:`fingerprint`) and return its path.
+
+    ``fmi_version`` 3: the FMI 3.0 co-simulation binary, :data:`SOURCE`
+    and :data:`SOURCE3` linked with a version script that exports the fmi3
+    functions only (the same build hash: a serialized FMU state of one is
+    accepted by the other).
 
     Raises
     ------
@@ -149,20 +159,32 @@ def compile_binary(dest_dir: Path = BUILD_DIR) -> Path:
     cc, include, fmi = compiler(), python_include(), fmi2_include()
     dest_dir = Path(dest_dir)
     build = fingerprint()[:16]
-    target = dest_dir / f"fmi2_python-{build}.so"
+    if fmi_version not in (2, 3):
+        raise ValueError(f"fmi_version {fmi_version!r}: expected 2 or 3")
+    target = dest_dir / f"fmi{fmi_version}_python-{build}.so"
     if target.exists():
         return target
     dest_dir.mkdir(parents=True, exist_ok=True)
     stub = dl_stub(dest_dir)
     tmp = dest_dir / f".{target.name}.{os.getpid()}"
+    sources, link = [str(SOURCE)], []
+    if fmi_version == 3:
+        if not (fmi / "fmi3Functions.h").is_file():
+            raise NativeBuildError(f"no FMI 3.0 headers: {fmi / 'fmi3Functions.h'} is missing "
+                                   "(fmpy 0.3.x ships them; upgrade fmpy)")
+        script = dest_dir / "fmi3-exports.map"
+        script.write_text("{ global: fmi3*; local: *; };\n")
+        sources.append(str(SOURCE3))
+        link.append(f"-Wl,--version-script={script}")
     # the build hash goes into every serialized FMU state (refused by another build)
-    command = [cc, *CFLAGS, f'-DFMI2_PYTHON_BUILD="{build}"', f"-I{fmi}", f"-I{include}", str(SOURCE),
-               "-o", str(tmp), f"-L{stub}", *LIBS]
+    command = [cc, *CFLAGS, f'-DFMI2_PYTHON_BUILD="{build}"', f"-I{fmi}", f"-I{include}", *sources,
+               "-o", str(tmp), *link, f"-L{stub}", *LIBS]
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
         tmp.unlink(missing_ok=True)
         first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
-        raise NativeBuildError(f"compiling {SOURCE.relative_to(ROOT)} failed: {first}")
+        raise NativeBuildError(f"compiling {' '.join(Path(f).relative_to(ROOT).as_posix() for f in sources)} "
+                               f"failed: {first}")
     if shutil.which("objdump"):
         floor = glibc_floor(tmp)
         if floor > GLIBC_FLOOR:
@@ -286,3 +308,29 @@ def record_guid(text: str) -> str:
         if key == "guid":
             return value
     raise ValueError("the record names no guid")
+
+
+def derive_fmi3(fmu: Path, binary3: Path, target: Path) -> Path:
+    """Write the FMI 3.0 co-simulation FMU ``target`` from the built FMI 2.0 ``fmu``.
+
+    The same resources (runtime, record, bootstrap, compiled extensions),
+    the FMI 3.0 description of the same variables
+    (:func:`tooling.model_description.fmi3_description`) and the FMI 3.0
+    binary ``binary3`` as ``binaries/x86_64-linux/<modelIdentifier>.so``.
+    """
+    from tooling.model_description import fmi3_description
+
+    fmu, target = Path(fmu), Path(target)
+    with zipfile.ZipFile(fmu) as zf:
+        entries = {info.filename: zf.read(info) for info in zf.infolist()}
+    if f"resources/{RECORD}" not in entries:
+        raise NativeBuildError(f"{fmu.name}: an FMI 3.0 version needs the project's binary "
+                               "(built with --binary pythonfmu)")
+    identifier = ET.fromstring(entries["modelDescription.xml"]).find("CoSimulation").get("modelIdentifier")
+    entries["modelDescription.xml"] = fmi3_description(entries["modelDescription.xml"])
+    for name in [n for n in entries if n.startswith("binaries/")]:
+        del entries[name]
+    entries[f"binaries/{PLATFORM3}/{identifier}.so"] = Path(binary3).read_bytes()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    write_archive(target, entries)
+    return target

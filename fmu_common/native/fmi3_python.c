@@ -1,0 +1,539 @@
+/*
+ * fmi3_python.c -- the project's FMI 3.0 co-simulation binary for its Python FMUs.
+ *
+ * One shared library, copied into every FMI 3.0 FMU as
+ * binaries/x86_64-linux/<modelIdentifier>.so (tooling/native.py).  It is
+ * this file compiled together with fmi2_python.c: the FMI 2.0 implementation
+ * (finding and starting a CPython 3.9+, the bootstrap, the calls into the
+ * slave, its refusals, the FMU state and its serialized form) is the one
+ * behind both versions, and each fmi3 function below is the FMI 3.0 face of
+ * the fmi2 function that does the work.  A version script (tooling/native.py)
+ * exports only the fmi3 functions from this binary: the fmi2 ones are
+ * internal here.
+ *
+ * What FMI 3.0 changes at this boundary:
+ *   - instantiation: fmi3InstantiateCoSimulation takes a resource path (not
+ *     a URI) and a logger of its own; eventModeUsed and earlyReturnAllowed
+ *     must be false (hasEventMode="false", no early return);
+ *   - the logger: (instanceEnvironment, status, category, message); the
+ *     message is plain text (no format: the '%' that FMI 2.0's escaping
+ *     doubles are undoubled), and a message of the FMI 2.0 core that starts
+ *     with an fmi2 function's name is given the name of the fmi3 function
+ *     the host called;
+ *   - fmi3EnterInitializationMode carries the experiment (fmi2SetupExperiment);
+ *   - fmi3DoStep reports earlyReturn false, no event handling, the last
+ *     successful time; fmi3Discard (the slave declined the step) comes with
+ *     terminateSimulation false, as fmi2Discard does;
+ *   - the value types: Float64 = fmi2Real, Int32 = fmi2Integer, fmi3Boolean
+ *     is a C bool (converted), String = fmi2String; no variable is an array,
+ *     so nValues must equal nValueReferences.
+ * Status codes are the same numbers in both versions (OK 0 ... Fatal 4).
+ * Every other fmi3 function exists and returns fmi3Error with one logged line.
+ */
+#include <stdio.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "fmi3Functions.h"
+
+#define INSTANCE3_TAG 0x464d49336e737431UL /* "FMI3nst1" */
+
+/* An fmi3Instance: the FMI 2.0 instance doing the work and the host's FMI 3.0 logger. */
+typedef struct {
+    unsigned long tag;                 /* INSTANCE3_TAG while live, 0 once freed */
+    fmi2Component component;           /* NULL only while instantiating */
+    fmi3InstanceEnvironment environment;
+    fmi3LogMessageCallback logger;
+    const char *function;              /* the fmi3 function being called, for the log */
+    const char *core;                  /* the fmi2 function doing its work */
+} Instance3;
+
+/* The live instance `instance`, or NULL (an unknown pointer has no logger to say so). */
+static Instance3 *instance3(fmi3Instance instance) {
+    Instance3 *in = (Instance3 *)instance;
+    return in && in->tag == INSTANCE3_TAG && in->component ? in : NULL;
+}
+
+static void log3(Instance3 *in, fmi3Status status, const char *category, const char *text) {
+    if (in && in->logger) in->logger(in->environment, status, category, text);
+}
+
+/* The FMI 2.0 core's logger: undo its '%' escaping, write the name of the
+ * fmi3 function the host called in place of the fmi2 function doing the work
+ * (the core's messages, and the slave's, name it), hand over to the FMI 3.0
+ * logger. */
+static void forward_log(fmi2ComponentEnvironment environment, fmi2String instanceName, fmi2Status status,
+                        fmi2String category, fmi2String message, ...) {
+    Instance3 *in = (Instance3 *)environment;
+    const char *text = message ? message : "", *p;
+    size_t core = in && in->core ? strlen(in->core) : 0, count = 0, i, j;
+    char *plain;
+    (void)instanceName;
+    if (!in || !in->logger) return;
+    for (p = core ? strstr(text, in->core) : NULL; p; p = strstr(p + core, in->core)) ++count;
+    plain = malloc(strlen(text) + count * (count ? strlen(in->function) : 0) + 1);
+    if (!plain) return;
+    for (i = 0, j = 0; text[i];) {
+        if (count && strncmp(text + i, in->core, core) == 0) {
+            strcpy(plain + j, in->function);
+            j += strlen(in->function);
+            i += core;
+            continue;
+        }
+        plain[j++] = text[i];
+        i += text[i] == '%' && text[i + 1] == '%' ? 2 : 1;
+    }
+    plain[j] = '\0';
+    in->logger(in->environment, (fmi3Status)status, category ? category : "logAll", plain);
+    free(plain);
+}
+
+/* The start of every entry point with an instance: the live Instance3 `in`
+ * (else fmi3Error), the function's name and its fmi2 counterpart's for the log. */
+#define ENTER(instance, name, fmi2name)         \
+    Instance3 *in = instance3(instance);        \
+    if (!in) return fmi3Error;                  \
+    in->function = name;                        \
+    in->core = fmi2name
+
+static fmi3Status unsupported(fmi3Instance instance, const char *function) {
+    Instance3 *in = instance3(instance);
+    char line[256];
+    if (!in) return fmi3Error;
+    snprintf(line, sizeof line, "%s: not supported by this FMU (FMI 3.0 co-simulation without event mode, "
+             "clocks, arrays of other types or derivatives: see its modelDescription)", function);
+    log3(in, fmi3Error, "logStatusError", line);
+    return fmi3Error;
+}
+
+/* file:// URI of a resource path (FMI 3.0 passes a path; the FMI 2.0 core takes a URI). */
+static char *path_to_uri(const char *path) {
+    size_t n = 0, i, j;
+    char *uri;
+    for (i = 0; path[i]; ++i) n += path[i] == '%' ? 3 : 1;
+    uri = malloc(n + sizeof "file://");
+    if (!uri) return NULL;
+    strcpy(uri, "file://");
+    for (i = 0, j = strlen(uri); path[i]; ++i) {
+        if (path[i] == '%') {
+            memcpy(uri + j, "%25", 3);
+            j += 3;
+        } else {
+            uri[j++] = path[i];
+        }
+    }
+    uri[j] = '\0';
+    return uri;
+}
+
+/* ------------------------------------------------------------------ the implemented functions */
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+    Instance3 *in;
+    fmi2CallbackFunctions callbacks;
+    char *uri = NULL;
+    (void)requiredIntermediateVariables;
+    (void)intermediateUpdate;
+    in = calloc(1, sizeof *in);
+    if (!in) return NULL;
+    in->environment = instanceEnvironment;
+    in->logger = logMessage;
+    in->function = "fmi3InstantiateCoSimulation";
+    in->core = "fmi2Instantiate";
+    if (eventModeUsed || earlyReturnAllowed || nRequiredIntermediateVariables > 0) {
+        log3(in, fmi3Error, "logStatusError",
+             eventModeUsed ? "fmi3InstantiateCoSimulation: eventModeUsed refused (hasEventMode=\"false\")"
+             : earlyReturnAllowed ? "fmi3InstantiateCoSimulation: earlyReturnAllowed refused (this FMU never "
+                                    "returns early from fmi3DoStep)"
+                                  : "fmi3InstantiateCoSimulation: requiredIntermediateVariables refused "
+                                    "(providesIntermediateUpdate=\"false\")");
+        free(in);
+        return NULL;
+    }
+    if (resourcePath && *resourcePath) {
+        uri = path_to_uri(resourcePath);
+        if (!uri) {
+            free(in);
+            return NULL;
+        }
+    }
+    memset(&callbacks, 0, sizeof callbacks);
+    callbacks.logger = forward_log;
+    callbacks.allocateMemory = calloc;
+    callbacks.freeMemory = free;
+    callbacks.componentEnvironment = in;
+    in->component = fmi2Instantiate(instanceName, fmi2CoSimulation, instantiationToken, uri, &callbacks,
+                                    visible ? fmi2True : fmi2False, loggingOn ? fmi2True : fmi2False);
+    free(uri);
+    if (!in->component) {
+        free(in);
+        return NULL;
+    }
+    in->tag = INSTANCE3_TAG;
+    return in;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateModelExchange: this FMI 3.0 FMU supports co-simulation only");
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible,
+                                               fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage,
+                                               fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
+    (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateScheduledExecution: this FMI 3.0 FMU supports co-simulation only");
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance) {
+    Instance3 *in = instance3(instance);
+    if (!in) return;
+    in->tag = 0;
+    in->function = "fmi3FreeInstance";
+    in->core = "fmi2FreeInstance";
+    fmi2FreeInstance(in->component);
+    free(in);
+}
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    ENTER(instance, "fmi3SetDebugLogging", "fmi2SetDebugLogging");
+    return (fmi3Status)fmi2SetDebugLogging(in->component, loggingOn ? fmi2True : fmi2False, nCategories,
+                                           categories);
+}
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                       fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    fmi2Status status;
+    ENTER(instance, "fmi3EnterInitializationMode", "fmi2SetupExperiment");
+    status = fmi2SetupExperiment(in->component, toleranceDefined ? fmi2True : fmi2False, tolerance, startTime,
+                                 stopTimeDefined ? fmi2True : fmi2False, stopTime);
+    if (status > fmi2Warning) return (fmi3Status)status;
+    in->core = "fmi2EnterInitializationMode";
+    return (fmi3Status)fmi2EnterInitializationMode(in->component);
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    ENTER(instance, "fmi3ExitInitializationMode", "fmi2ExitInitializationMode");
+    return (fmi3Status)fmi2ExitInitializationMode(in->component);
+}
+
+fmi3Status fmi3Terminate(fmi3Instance instance) {
+    ENTER(instance, "fmi3Terminate", "fmi2Terminate");
+    return (fmi3Status)fmi2Terminate(in->component);
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance) {
+    ENTER(instance, "fmi3Reset", "fmi2Reset");
+    return (fmi3Status)fmi2Reset(in->component);
+}
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
+                      fmi3Float64 *lastSuccessfulTime) {
+    fmi2Status status;
+    fmi2Real last = currentCommunicationPoint;
+    ENTER(instance, "fmi3DoStep", "fmi2DoStep");
+    status = fmi2DoStep(in->component, currentCommunicationPoint, communicationStepSize,
+                        noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False);
+    if (status <= fmi2Discard && fmi2GetRealStatus(in->component, fmi2LastSuccessfulTime, &last) != fmi2OK)
+        last = currentCommunicationPoint;
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (earlyReturn) *earlyReturn = fmi3False;
+    if (lastSuccessfulTime) *lastSuccessfulTime = last;
+    return (fmi3Status)status;
+}
+
+/* ------------------------------------------------------------------ get and set */
+/* No variable is an array: one value per value reference. */
+#define CHECK_COUNT(function)                                                                      \
+    if (nValues != nValueReferences) {                                                             \
+        char line[200];                                                                            \
+        snprintf(line, sizeof line, "%s: nValues %zu differs from nValueReferences %zu (no variable " \
+                 "of this FMU is an array)", function, nValues, nValueReferences);                 \
+        log3(in, fmi3Error, "logStatusError", line);                                               \
+        return fmi3Error;                                                                          \
+    }
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
+    ENTER(instance, "fmi3GetFloat64", "fmi2GetReal");
+    CHECK_COUNT("fmi3GetFloat64")
+    return (fmi3Status)fmi2GetReal(in->component, valueReferences, nValueReferences, values);
+}
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
+    ENTER(instance, "fmi3SetFloat64", "fmi2SetReal");
+    CHECK_COUNT("fmi3SetFloat64")
+    return (fmi3Status)fmi2SetReal(in->component, valueReferences, nValueReferences, values);
+}
+
+typedef char int32_is_fmi2Integer[sizeof(fmi3Int32) == sizeof(fmi2Integer) ? 1 : -1];
+
+fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Int32 values[], size_t nValues) {
+    ENTER(instance, "fmi3GetInt32", "fmi2GetInteger");
+    CHECK_COUNT("fmi3GetInt32")
+    return (fmi3Status)fmi2GetInteger(in->component, valueReferences, nValueReferences, (fmi2Integer *)values);
+}
+fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Int32 values[], size_t nValues) {
+    ENTER(instance, "fmi3SetInt32", "fmi2SetInteger");
+    CHECK_COUNT("fmi3SetInt32")
+    return (fmi3Status)fmi2SetInteger(in->component, valueReferences, nValueReferences,
+                                      (const fmi2Integer *)values);
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Boolean values[], size_t nValues) {
+    fmi2Boolean *flags;
+    fmi2Status status;
+    size_t i;
+    ENTER(instance, "fmi3GetBoolean", "fmi2GetBoolean");
+    CHECK_COUNT("fmi3GetBoolean")
+    flags = calloc(nValueReferences ? nValueReferences : 1, sizeof *flags);
+    if (!flags) return fmi3Error;
+    status = fmi2GetBoolean(in->component, valueReferences, nValueReferences, flags);
+    if (status <= fmi2Warning)
+        for (i = 0; i < nValueReferences; ++i) values[i] = flags[i] != fmi2False;
+    free(flags);
+    return (fmi3Status)status;
+}
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Boolean values[], size_t nValues) {
+    fmi2Boolean *flags;
+    fmi2Status status;
+    size_t i;
+    ENTER(instance, "fmi3SetBoolean", "fmi2SetBoolean");
+    CHECK_COUNT("fmi3SetBoolean")
+    flags = calloc(nValueReferences ? nValueReferences : 1, sizeof *flags);
+    if (!flags) return fmi3Error;
+    for (i = 0; i < nValueReferences; ++i) flags[i] = values[i] ? fmi2True : fmi2False;
+    status = fmi2SetBoolean(in->component, valueReferences, nValueReferences, flags);
+    free(flags);
+    return (fmi3Status)status;
+}
+
+fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, fmi3String values[], size_t nValues) {
+    ENTER(instance, "fmi3GetString", "fmi2GetString");
+    CHECK_COUNT("fmi3GetString")
+    return (fmi3Status)fmi2GetString(in->component, valueReferences, nValueReferences, values);
+}
+fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, const fmi3String values[], size_t nValues) {
+    ENTER(instance, "fmi3SetString", "fmi2SetString");
+    CHECK_COUNT("fmi3SetString")
+    return (fmi3Status)fmi2SetString(in->component, valueReferences, nValueReferences, values);
+}
+
+/* ------------------------------------------------------------------ FMU state */
+/* An fmi3FMUState is the FMI 2.0 core's fmi2FMUstate (the same checks, the
+ * same serialized form). */
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    ENTER(instance, "fmi3GetFMUState", "fmi2GetFMUstate");
+    return (fmi3Status)fmi2GetFMUstate(in->component, FMUState);
+}
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
+    ENTER(instance, "fmi3SetFMUState", "fmi2SetFMUstate");
+    return (fmi3Status)fmi2SetFMUstate(in->component, FMUState);
+}
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    ENTER(instance, "fmi3FreeFMUState", "fmi2FreeFMUstate");
+    return (fmi3Status)fmi2FreeFMUstate(in->component, FMUState);
+}
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
+    ENTER(instance, "fmi3SerializedFMUStateSize", "fmi2SerializedFMUstateSize");
+    return (fmi3Status)fmi2SerializedFMUstateSize(in->component, FMUState, size);
+}
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
+                                 size_t size) {
+    ENTER(instance, "fmi3SerializeFMUState", "fmi2SerializeFMUstate");
+    return (fmi3Status)fmi2SerializeFMUstate(in->component, FMUState, (fmi2Byte *)serializedState, size);
+}
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
+                                   fmi3FMUState *FMUState) {
+    ENTER(instance, "fmi3DeserializeFMUState", "fmi2DeSerializeFMUstate");
+    return (fmi3Status)fmi2DeSerializeFMUstate(in->component, (const fmi2Byte *)serializedState, size, FMUState);
+}
+
+/* ------------------------------------------------------------------ the rest of FMI 3.0: refused */
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wunused-parameter"
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    return unsupported(instance, "fmi3EnterEventMode");
+}
+fmi3Status fmi3GetFloat32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Float32 values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetFloat32");
+}
+fmi3Status fmi3GetInt8(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Int8 values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetInt8");
+}
+fmi3Status fmi3GetUInt8(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3UInt8 values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetUInt8");
+}
+fmi3Status fmi3GetInt16(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Int16 values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetInt16");
+}
+fmi3Status fmi3GetUInt16(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3UInt16 values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetUInt16");
+}
+fmi3Status fmi3GetUInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3UInt32 values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetUInt32");
+}
+fmi3Status fmi3GetInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Int64 values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetInt64");
+}
+fmi3Status fmi3GetUInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3UInt64 values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetUInt64");
+}
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, size_t valueSizes[], fmi3Binary values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetBinary");
+}
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Clock values[]) {
+    return unsupported(instance, "fmi3GetClock");
+}
+fmi3Status fmi3SetFloat32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Float32 values[], size_t nValues) {
+    return unsupported(instance, "fmi3SetFloat32");
+}
+fmi3Status fmi3SetInt8(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Int8 values[], size_t nValues) {
+    return unsupported(instance, "fmi3SetInt8");
+}
+fmi3Status fmi3SetUInt8(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3UInt8 values[], size_t nValues) {
+    return unsupported(instance, "fmi3SetUInt8");
+}
+fmi3Status fmi3SetInt16(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Int16 values[], size_t nValues) {
+    return unsupported(instance, "fmi3SetInt16");
+}
+fmi3Status fmi3SetUInt16(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3UInt16 values[], size_t nValues) {
+    return unsupported(instance, "fmi3SetUInt16");
+}
+fmi3Status fmi3SetUInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3UInt32 values[], size_t nValues) {
+    return unsupported(instance, "fmi3SetUInt32");
+}
+fmi3Status fmi3SetInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Int64 values[], size_t nValues) {
+    return unsupported(instance, "fmi3SetInt64");
+}
+fmi3Status fmi3SetUInt64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3UInt64 values[], size_t nValues) {
+    return unsupported(instance, "fmi3SetUInt64");
+}
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const size_t valueSizes[], const fmi3Binary values[], size_t nValues) {
+    return unsupported(instance, "fmi3SetBinary");
+}
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Clock values[]) {
+    return unsupported(instance, "fmi3SetClock");
+}
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference, size_t* nDependencies) {
+    return unsupported(instance, "fmi3GetNumberOfVariableDependencies");
+}
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent, size_t elementIndicesOfDependent[], fmi3ValueReference independents[], size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[], size_t nDependencies) {
+    return unsupported(instance, "fmi3GetVariableDependencies");
+}
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
+    return unsupported(instance, "fmi3GetDirectionalDerivative");
+}
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
+    return unsupported(instance, "fmi3GetAdjointDerivative");
+}
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
+    return unsupported(instance, "fmi3EnterConfigurationMode");
+}
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
+    return unsupported(instance, "fmi3ExitConfigurationMode");
+}
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[]) {
+    return unsupported(instance, "fmi3GetIntervalDecimal");
+}
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3UInt64 counters[], fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
+    return unsupported(instance, "fmi3GetIntervalFraction");
+}
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Float64 shifts[]) {
+    return unsupported(instance, "fmi3GetShiftDecimal");
+}
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3UInt64 counters[], fmi3UInt64 resolutions[]) {
+    return unsupported(instance, "fmi3GetShiftFraction");
+}
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Float64 intervals[]) {
+    return unsupported(instance, "fmi3SetIntervalDecimal");
+}
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
+    return unsupported(instance, "fmi3SetIntervalFraction");
+}
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Float64 shifts[]) {
+    return unsupported(instance, "fmi3SetShiftDecimal");
+}
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
+    return unsupported(instance, "fmi3SetShiftFraction");
+}
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
+    return unsupported(instance, "fmi3EvaluateDiscreteStates");
+}
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean* discreteStatesNeedUpdate, fmi3Boolean* terminateSimulation, fmi3Boolean* nominalsOfContinuousStatesChanged, fmi3Boolean* valuesOfContinuousStatesChanged, fmi3Boolean* nextEventTimeDefined, fmi3Float64* nextEventTime) {
+    return unsupported(instance, "fmi3UpdateDiscreteStates");
+}
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    return unsupported(instance, "fmi3EnterContinuousTimeMode");
+}
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean* enterEventMode, fmi3Boolean* terminateSimulation) {
+    return unsupported(instance, "fmi3CompletedIntegratorStep");
+}
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    return unsupported(instance, "fmi3SetTime");
+}
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    return unsupported(instance, "fmi3SetContinuousStates");
+}
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t nContinuousStates) {
+    return unsupported(instance, "fmi3GetContinuousStateDerivatives");
+}
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
+    return unsupported(instance, "fmi3GetEventIndicators");
+}
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    return unsupported(instance, "fmi3GetContinuousStates");
+}
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates) {
+    return unsupported(instance, "fmi3GetNominalsOfContinuousStates");
+}
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t* nEventIndicators) {
+    return unsupported(instance, "fmi3GetNumberOfEventIndicators");
+}
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t* nContinuousStates) {
+    return unsupported(instance, "fmi3GetNumberOfContinuousStates");
+}
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    return unsupported(instance, "fmi3EnterStepMode");
+}
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues) {
+    return unsupported(instance, "fmi3GetOutputDerivatives");
+}
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference, fmi3Float64 activationTime) {
+    return unsupported(instance, "fmi3ActivateModelPartition");
+}
+#pragma GCC diagnostic pop
