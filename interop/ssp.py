@@ -136,8 +136,19 @@ def _model_descriptions(components, fmu_dir: Path) -> dict:
         path = Path(fmu_dir) / f"{c.model}.fmu"
         if not path.exists():
             raise FileNotFoundError(f"component {c.name!r} needs {path} (python build.py build)")
-        found[c.name] = (path, read_model_description(str(path)))
+        md = read_model_description(str(path))
+        if md.fmiVersion.startswith("3"):
+            # SSP 1.0 connectors and values name the FMI 2.0 types; FMI 3.0's
+            # time variable is no connector
+            md.modelVariables = [v for v in md.modelVariables if v.causality != "independent"]
+            for v in md.modelVariables:
+                v.type = _SSP_TYPES.get(v.type, v.type)
+        found[c.name] = (path, md)
     return found
+
+
+# The SSP 1.0 type of an FMI 3.0 variable (the same C type as the FMI 2.0 one).
+_SSP_TYPES = {"Float64": "Real", "Int32": "Integer"}
 
 
 def system_problems(components, connections, model_descriptions: dict) -> list[str]:

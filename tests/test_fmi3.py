@@ -267,3 +267,23 @@ def test_c_host_runs_each_fmi3_fmu_with_a_clean_exit_and_no_environment(host3, f
     # the one logged error is the refused fmi3EnterEventMode
     assert [l for l in done.stderr.splitlines() if l.startswith("[3]")] == [
         l for l in done.stderr.splitlines() if "fmi3EnterEventMode: not supported" in l]
+
+
+def test_ssp_of_the_fmi3_fmus_is_the_fmi2_system_with_the_fmi3_fmus_inside(built_fmus, fmi3_fmus, tmp_path):
+    import re
+
+    from cosim.runner import FMU_DIR
+    from interop.ssp import write_scenario_ssp
+    from tooling.cli import main
+
+    assert main(["ssp", "paper_square_wave", "--fmi", "3", "--no-build", "-o", str(tmp_path / "3.ssp")]) == 0
+    write_scenario_ssp(tmp_path / "2.ssp", FMU_DIR, "paper_square_wave")
+
+    def ssd(path):
+        with zipfile.ZipFile(path) as zf:
+            text = zf.read("SystemStructure.ssd").decode()
+        return re.sub(r'generationDateAndTime="[^"]*"', "", text)
+    assert ssd(tmp_path / "3.ssp") == ssd(tmp_path / "2.ssp")
+    with zipfile.ZipFile(tmp_path / "3.ssp") as zf:
+        inside = {n: zf.read(n) for n in zf.namelist() if n.endswith(".fmu")}
+    assert inside == {f"resources/{m}.fmu": fmi3_fmus[m].read_bytes() for m in MODELS}

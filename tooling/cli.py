@@ -448,6 +448,9 @@ def add_ssp_parser(sub) -> None:
     p.add_argument("-o", "--output", type=Path, metavar="FILE",
                    help="the .ssp to write (default: fmus/<scenario>.ssp, "
                         "fmus/<scenario>.omsimulator.ssp with --for omsimulator)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="carry the FMI 2.0 FMUs (default) or their FMI 3.0 co-simulation "
+                        "versions (fmus/fmi3/; default output fmus/fmi3/<scenario>.ssp)")
     p.add_argument("--no-build", action="store_true", help="use the FMUs in fmus/ as they are")
     p.set_defaults(func=cmd_ssp)
 
@@ -456,6 +459,7 @@ def cmd_ssp(args) -> int:
     from cosim.runner import FMU_DIR
     from cosim.scenario import ScenarioError, load_scenario
     from interop.ssp import write_scenario_ssp
+    from tooling.build import FMI3_DIR
 
     try:
         scenario = load_scenario(args.scenario)
@@ -463,7 +467,8 @@ def cmd_ssp(args) -> int:
         _err(str(exc))
         return EXIT_USAGE
     suffix = ".omsimulator.ssp" if args.tool == "omsimulator" else ".ssp"
-    out = args.output or FMU_DIR / f"{scenario.name}{suffix}"
+    fmu_dir = FMI3_DIR if args.fmi == 3 else FMU_DIR
+    out = args.output or fmu_dir / f"{scenario.name}{suffix}"
     if out.is_dir():
         _err(f"-o {out}: is a folder; give the .ssp file to write")
         return EXIT_USAGE
@@ -472,7 +477,7 @@ def cmd_ssp(args) -> int:
         build_all(log=lambda m: print(m, file=sys.stderr))
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        write_scenario_ssp(out, FMU_DIR, scenario, tool=args.tool)
+        write_scenario_ssp(out, fmu_dir, scenario, tool=args.tool)
     except (ScenarioError, ValueError) as exc:
         _err(str(exc))
         return EXIT_USAGE
