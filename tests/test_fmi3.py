@@ -207,23 +207,35 @@ def test_instantiation_with_event_mode_is_refused_with_a_message(fmi3_fmus, tmp_
 
 
 def test_fmu_state_get_set_serialize_and_reset_through_fmpy(fmi3_fmus, tmp_path):
+    """And the independent variable "time": read-only, kept with a state."""
     p = Slave3(fmi3_fmus["HypersonicVehicle"], tmp_path)
     s = p.slave
-    s.enterInitializationMode(startTime=0.0)
+    time = p.vr["time"]
+    s.enterInitializationMode(startTime=1.0)
     s.exitInitializationMode()
+    assert s.getFloat64([time]) == [1.0]
     outputs = [p.vr[n] for n in ("V", "h", "alpha")]
     for k in range(5):
-        s.doStep(k * 0.01, 0.01)
+        s.doStep(1.0 + k * 0.01, 0.01)
     state = s.getFMUState()
+    at_state = s.getFloat64([time, *outputs])
     blob = s.serializeFMUState(state)
-    first = [s.doStep((5 + k) * 0.01, 0.01) for k in range(3)] and s.getFloat64(outputs)
+    [s.doStep(1.05 + k * 0.01, 0.01) for k in range(3)]
+    first = s.getFloat64(outputs)
+    assert s.getFloat64([outputs[0], time])[1] == 1.05 + 2 * 0.01 + 0.01
     s.setFMUState(state)
-    [s.doStep((5 + k) * 0.01, 0.01) for k in range(3)]
+    assert s.getFloat64([time, *outputs]) == at_state
+    [s.doStep(1.05 + k * 0.01, 0.01) for k in range(3)]
     assert s.getFloat64(outputs) == first
     restored = s.deserializeFMUState(blob)
     s.setFMUState(restored)
-    [s.doStep((5 + k) * 0.01, 0.01) for k in range(3)]
+    assert s.getFloat64([time, *outputs]) == at_state
+    [s.doStep(1.05 + k * 0.01, 0.01) for k in range(3)]
     assert s.getFloat64(outputs) == first
+    from fmpy.fmi3 import fmi3Float64
+    assert p.call("fmi3SetFloat64", (ctypes.c_uint32 * 1)(time), 1, (fmi3Float64 * 1)(0.0), 1) == 3
+    assert p.errors()[-1].startswith("fmi3SetFloat64: 'time' is the independent variable")
+    p.messages.clear()
     s.freeFMUState(state)
     s.freeFMUState(restored)
     s.reset()

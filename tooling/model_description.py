@@ -276,9 +276,13 @@ def fmi3_description(fmi2_xml: bytes, generation_tool: str | None = None) -> byt
 
     variables = ET.SubElement(root, "ModelVariables")
     scalars = list(old.find("ModelVariables"))
-    # FMI 3.0 requires the independent variable; its value reference follows
-    # the FMU's own (it has no value to get or set: the time is the host's).
-    time_vr = max((int(sv.get("valueReference")) for sv in scalars), default=-1) + 1
+    # FMI 3.0 requires the independent variable; its value reference is the
+    # first after the slave's 0 .. n-1 (fmu_common/native/fmi3_python.c
+    # answers it: read-only, the host's time).
+    time_vr = len(scalars)
+    if sorted(int(sv.get("valueReference")) for sv in scalars) != list(range(time_vr)):
+        raise ValueError("the value references are not 0 .. n-1: the FMI 3.0 binary's 'time' "
+                         "would collide")
     ET.SubElement(variables, "Float64", {"name": "time", "valueReference": str(time_vr),
                                          "description": "simulation time", "causality": "independent",
                                          "variability": "continuous", "unit": "s"})

@@ -37,8 +37,8 @@ from xml.etree import ElementTree as ET
 
 ROOT = Path(__file__).resolve().parent.parent
 SOURCE = ROOT / "fmu_common" / "native" / "fmi2_python.c"
-# The FMI 3.0 binary: the FMI 2.0 implementation and its FMI 3.0 face
-# (fmu_common/native/fmi3_python.c), exporting only the fmi3 functions.
+# The FMI 3.0 binary: fmu_common/native/fmi3_python.c, the FMI 3.0 face of
+# the FMI 2.0 implementation it includes, exporting only the fmi3 functions.
 SOURCE3 = ROOT / "fmu_common" / "native" / "fmi3_python.c"
 PLATFORM3 = "x86_64-linux"
 BOOTSTRAP = ROOT / "fmu_common" / "native" / "bootstrap.py"
@@ -144,9 +144,9 @@ def glibc_floor(binary: Path) -> tuple[int, int]:
 def compile_binary(dest_dir: Path = BUILD_DIR, fmi_version: int = 2) -> Path:
     """Compile the binary (cached by :func:`fingerprint`) and return its path.
 
-    ``fmi_version`` 3: the FMI 3.0 co-simulation binary, :data:`SOURCE`
-    and :data:`SOURCE3` linked with a version script that exports the fmi3
-    functions only (the same build hash: a serialized FMU state of one is
+    ``fmi_version`` 3: the FMI 3.0 co-simulation binary, :data:`SOURCE3`
+    (which includes :data:`SOURCE`) linked with a version script that
+    exports the fmi3 functions only (the same build hash: a serialized FMU state of one is
     accepted by the other).
 
     Raises
@@ -174,7 +174,7 @@ def compile_binary(dest_dir: Path = BUILD_DIR, fmi_version: int = 2) -> Path:
                                    "(fmpy 0.3.x ships them; upgrade fmpy)")
         script = dest_dir / "fmi3-exports.map"
         script.write_text("{ global: fmi3*; local: *; };\n")
-        sources.append(str(SOURCE3))
+        sources = [str(SOURCE3)]         # it includes SOURCE
         link.append(f"-Wl,--version-script={script}")
     # the build hash goes into every serialized FMU state (refused by another build)
     command = [cc, *CFLAGS, f'-DFMI2_PYTHON_BUILD="{build}"', f"-I{fmi}", f"-I{include}", *sources,

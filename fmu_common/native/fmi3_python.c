@@ -3,7 +3,7 @@
  *
  * One shared library, copied into every FMI 3.0 FMU as
  * binaries/x86_64-linux/<modelIdentifier>.so (tooling/native.py).  It is
- * this file compiled together with fmi2_python.c: the FMI 2.0 implementation
+ * this file, which includes fmi2_python.c: the FMI 2.0 implementation
  * (finding and starting a CPython 3.9+, the bootstrap, the calls into the
  * slave, its refusals, the FMU state and its serialized form) is the one
  * behind both versions, and each fmi3 function below is the FMI 3.0 face of
@@ -27,6 +27,11 @@
  *   - the value types: Float64 = fmi2Real, Int32 = fmi2Integer, fmi3Boolean
  *     is a C bool (converted), String = fmi2String; no variable is an array,
  *     so nValues must equal nValueReferences.
+ *   - the independent variable "time" (FMI 3.0 requires one), whose value
+ *     reference follows the slave's (tooling/model_description.py: the
+ *     number of its variables), is read-only and answered here: the start
+ *     time, then the last successful doStep's end; an FMU state keeps it
+ *     (in memory beside the state, serialized after the core's bytes).
  * Status codes are the same numbers in both versions (OK 0 ... Fatal 4).
  * Every other fmi3 function exists and returns fmi3Error with one logged line.
  */
@@ -35,8 +40,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "fmi2_python.c" /* the FMI 2.0 core: its entry points are internal in this binary */
 #include "fmi3Functions.h"
+
+#define MAX_TIMED_STATES 64 /* FMU states whose time an instance remembers */
 
 #define INSTANCE3_TAG 0x464d49336e737431UL /* "FMI3nst1" */
 
@@ -48,7 +55,44 @@ typedef struct {
     fmi3LogMessageCallback logger;
     const char *function;              /* the fmi3 function being called, for the log */
     const char *core;                  /* the fmi2 function doing its work */
+    fmi3Float64 time;                  /* the independent variable */
+    fmi3FMUState states[MAX_TIMED_STATES]; /* live FMU states of this instance ... */
+    fmi3Float64 state_times[MAX_TIMED_STATES]; /* ... and their times */
 } Instance3;
+
+/* The value reference of "time": the first after the slave's variables. */
+static size_t time_reference(const Instance3 *in) {
+    const Instance *core = find_instance(in->component);
+    return core ? core->n_vars : (size_t)-1;
+}
+
+/* Remember (time >= 0 or any value) or forget (forget != 0) the time of `state`. */
+static void keep_state_time(Instance3 *in, fmi3FMUState state, fmi3Float64 time, int forget) {
+    int i, free_slot = -1;
+    for (i = 0; i < MAX_TIMED_STATES; ++i) {
+        if (in->states[i] == state) {
+            if (forget) in->states[i] = NULL;
+            else in->state_times[i] = time;
+            return;
+        }
+        if (!in->states[i] && free_slot < 0) free_slot = i;
+    }
+    if (!forget && free_slot >= 0) {
+        in->states[free_slot] = state;
+        in->state_times[free_slot] = time;
+    }
+}
+
+/* The time kept with `state`; 0 if it has none (more than MAX_TIMED_STATES states). */
+static int state_time(const Instance3 *in, fmi3FMUState state, fmi3Float64 *time) {
+    int i;
+    for (i = 0; i < MAX_TIMED_STATES; ++i)
+        if (in->states[i] == state && state) {
+            *time = in->state_times[i];
+            return 1;
+        }
+    return 0;
+}
 
 /* The live instance `instance`, or NULL (an unknown pointer has no logger to say so). */
 static Instance3 *instance3(fmi3Instance instance) {
@@ -234,6 +278,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                  stopTimeDefined ? fmi2True : fmi2False, stopTime);
     if (status > fmi2Warning) return (fmi3Status)status;
     in->core = "fmi2EnterInitializationMode";
+    in->time = startTime;
     return (fmi3Status)fmi2EnterInitializationMode(in->component);
 }
 
@@ -249,6 +294,7 @@ fmi3Status fmi3Terminate(fmi3Instance instance) {
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     ENTER(instance, "fmi3Reset", "fmi2Reset");
+    in->time = 0.0;
     return (fmi3Status)fmi2Reset(in->component);
 }
 
@@ -267,6 +313,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
     if (lastSuccessfulTime) *lastSuccessfulTime = last;
+    if (status <= fmi2Discard) in->time = last;
     return (fmi3Status)status;
 }
 
@@ -283,14 +330,44 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
+    size_t i, n = 0, time_vr;
+    fmi2ValueReference *rest;
+    fmi2Real *got;
+    fmi2Status status;
     ENTER(instance, "fmi3GetFloat64", "fmi2GetReal");
     CHECK_COUNT("fmi3GetFloat64")
-    return (fmi3Status)fmi2GetReal(in->component, valueReferences, nValueReferences, values);
+    time_vr = time_reference(in);
+    for (i = 0; i < nValueReferences; ++i) n += valueReferences[i] == time_vr;
+    if (n == 0) return (fmi3Status)fmi2GetReal(in->component, valueReferences, nValueReferences, values);
+    /* the time among them: the others from the core */
+    rest = malloc((nValueReferences - n + 1) * sizeof *rest);
+    got = malloc((nValueReferences - n + 1) * sizeof *got);
+    if (!rest || !got) {
+        free(rest);
+        free(got);
+        return fmi3Error;
+    }
+    for (i = 0, n = 0; i < nValueReferences; ++i)
+        if (valueReferences[i] != time_vr) rest[n++] = valueReferences[i];
+    status = n ? fmi2GetReal(in->component, rest, n, got) : fmi2OK;
+    if (status <= fmi2Warning)
+        for (i = 0, n = 0; i < nValueReferences; ++i)
+            values[i] = valueReferences[i] == time_vr ? in->time : got[n++];
+    free(rest);
+    free(got);
+    return (fmi3Status)status;
 }
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
+    size_t i;
     ENTER(instance, "fmi3SetFloat64", "fmi2SetReal");
     CHECK_COUNT("fmi3SetFloat64")
+    for (i = 0; i < nValueReferences; ++i)
+        if (valueReferences[i] == time_reference(in)) {
+            log3(in, fmi3Error, "logStatusError", "fmi3SetFloat64: 'time' is the independent variable: "
+                 "the host's time, not set (it follows fmi3EnterInitializationMode and fmi3DoStep)");
+            return fmi3Error;
+        }
     return (fmi3Status)fmi2SetReal(in->component, valueReferences, nValueReferences, values);
 }
 
@@ -357,30 +434,66 @@ fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueRe
 /* An fmi3FMUState is the FMI 2.0 core's fmi2FMUstate (the same checks, the
  * same serialized form). */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    fmi2Status status;
     ENTER(instance, "fmi3GetFMUState", "fmi2GetFMUstate");
-    return (fmi3Status)fmi2GetFMUstate(in->component, FMUState);
+    status = fmi2GetFMUstate(in->component, FMUState);
+    if (status <= fmi2Warning) keep_state_time(in, *FMUState, in->time, 0);
+    return (fmi3Status)status;
 }
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
+    fmi2Status status;
+    fmi3Float64 time;
     ENTER(instance, "fmi3SetFMUState", "fmi2SetFMUstate");
-    return (fmi3Status)fmi2SetFMUstate(in->component, FMUState);
+    status = fmi2SetFMUstate(in->component, FMUState);
+    if (status <= fmi2Warning && state_time(in, FMUState, &time)) in->time = time;
+    return (fmi3Status)status;
 }
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    fmi3FMUState state = FMUState ? *FMUState : NULL;
+    fmi2Status status;
     ENTER(instance, "fmi3FreeFMUState", "fmi2FreeFMUstate");
-    return (fmi3Status)fmi2FreeFMUstate(in->component, FMUState);
+    status = fmi2FreeFMUstate(in->component, FMUState);
+    if (status <= fmi2Warning && state) keep_state_time(in, state, 0.0, 1);
+    return (fmi3Status)status;
 }
+/* The serialized form: the core's bytes, then the state's time (8 bytes, the host's byte order). */
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
+    fmi2Status status;
     ENTER(instance, "fmi3SerializedFMUStateSize", "fmi2SerializedFMUstateSize");
-    return (fmi3Status)fmi2SerializedFMUstateSize(in->component, FMUState, size);
+    status = fmi2SerializedFMUstateSize(in->component, FMUState, size);
+    if (status <= fmi2Warning && size) *size += sizeof(fmi3Float64);
+    return (fmi3Status)status;
 }
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
                                  size_t size) {
+    fmi2Status status;
+    fmi3Float64 time;
     ENTER(instance, "fmi3SerializeFMUState", "fmi2SerializeFMUstate");
-    return (fmi3Status)fmi2SerializeFMUstate(in->component, FMUState, (fmi2Byte *)serializedState, size);
+    if (!serializedState || size < sizeof time) {
+        log3(in, fmi3Error, "logStatusError", "fmi3SerializeFMUState: the buffer is smaller than "
+             "fmi3SerializedFMUStateSize");
+        return fmi3Error;
+    }
+    if (!state_time(in, FMUState, &time)) time = in->time;
+    status = fmi2SerializeFMUstate(in->component, FMUState, (fmi2Byte *)serializedState, size - sizeof time);
+    if (status <= fmi2Warning) memcpy(serializedState + size - sizeof time, &time, sizeof time);
+    return (fmi3Status)status;
 }
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
+    fmi2Status status;
+    fmi3Float64 time;
     ENTER(instance, "fmi3DeserializeFMUState", "fmi2DeSerializeFMUstate");
-    return (fmi3Status)fmi2DeSerializeFMUstate(in->component, (const fmi2Byte *)serializedState, size, FMUState);
+    if (!serializedState || size < sizeof time) {
+        log3(in, fmi3Error, "logStatusError", "fmi3DeserializeFMUState: too few bytes for an FMU state "
+             "of this FMU");
+        return fmi3Error;
+    }
+    memcpy(&time, serializedState + size - sizeof time, sizeof time);
+    status = fmi2DeSerializeFMUstate(in->component, (const fmi2Byte *)serializedState, size - sizeof time,
+                                     FMUState);
+    if (status <= fmi2Warning) keep_state_time(in, *FMUState, time, 0);
+    return (fmi3Status)status;
 }
 
 /* ------------------------------------------------------------------ the rest of FMI 3.0: refused */
