@@ -299,3 +299,25 @@ def test_ssp_of_the_fmi3_fmus_is_the_fmi2_system_with_the_fmi3_fmus_inside(built
     with zipfile.ZipFile(tmp_path / "3.ssp") as zf:
         inside = {n: zf.read(n) for n in zf.namelist() if n.endswith(".fmu")}
     assert inside == {f"resources/{m}.fmu": fmi3_fmus[m].read_bytes() for m in MODELS}
+
+
+def test_build_writes_each_fmi3_version_once_and_again_when_it_is_missing(fmi3_fmus):
+    from tooling.build import build_all
+
+    lines = []
+    build_all(log=lines.append)
+    assert [l for l in lines if "FMI 3.0" in l] == []
+    fmi3_fmus["OuterLoop"].unlink()
+    lines = []
+    build_all(log=lines.append)
+    assert [l for l in lines if "FMI 3.0" in l] == ["OuterLoop: FMI 3.0 version fmus/fmi3/OuterLoop.fmu"]
+    from fmpy.validation import validate_fmu
+    assert validate_fmu(str(fmi3_fmus["OuterLoop"])) == []
+
+
+def test_list_says_where_the_fmus_of_each_fmi_version_are(capsys):
+    from tooling.cli import main
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "fmus/fmi3/<Name>.fmu FMI 3.0 co-simulation" in out and "fmus/<Name>.fmu FMI 2.0" in out

@@ -344,16 +344,18 @@ def build_all(force: bool = False, log=print, binary: str = "native",
                 log(f"{source.name}: built {_shown(source.fmu_path)} ({runtime} runtime)")
             paths.append(source.fmu_path)
             if binary == "native":
-                _build_fmi3(source, hashes, digest, log)
+                _build_fmi3(source, hashes, digest, log, warn)
     finally:
         _forget_build_imports(modules_before, path_before)
     write_system_ssp(log=log)
     return paths
 
 
-def _build_fmi3(source: FmuSource, hashes: dict, digest: str, log) -> None:
+def _build_fmi3(source: FmuSource, hashes: dict, digest: str, log, warn=_warn) -> None:
     """Write ``fmus/fmi3/<name>.fmu`` from the FMI 2.0 FMU just built or up to
-    date, unless it is already made from that build (same hash, newer file)."""
+    date, unless it is already made from that build (same hash, newer file).
+    Where the FMI 3.0 binary cannot be compiled (an up-to-date FMI 2.0 FMU on
+    a machine without a compiler): one ``warn`` line, and the FMI 2.0 FMU stands."""
     from tooling import native
 
     key = f"fmi3/{source.name}"
@@ -364,7 +366,12 @@ def _build_fmi3(source: FmuSource, hashes: dict, digest: str, log) -> None:
     if (hashes.get(key) == digest and target.exists()
             and target.stat().st_mtime_ns >= source.fmu_path.stat().st_mtime_ns):
         return
-    native.derive_fmi3(source.fmu_path, native.compile_binary(fmi_version=3), target)
+    try:
+        binary3 = native.compile_binary(fmi_version=3)
+    except native.NativeBuildError as exc:
+        warn(f"warning: {source.name}: no FMI 3.0 version written: {exc}")
+        return
+    native.derive_fmi3(source.fmu_path, binary3, target)
     hashes[key] = digest
     HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
     log(f"{source.name}: FMI 3.0 version {_shown(target)}")

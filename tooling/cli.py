@@ -143,7 +143,8 @@ def add_run_parser(sub) -> None:
 
 def add_list_parser(sub) -> None:
     p = sub.add_parser("list", help="list the scenarios with their descriptions",
-                       description="List scenarios/*.toml: name, duration, steps, description.")
+                       description="List scenarios/*.toml: name, duration, steps, description; "
+                                   "then where the build writes the FMUs of each FMI version.")
     p.set_defaults(func=cmd_list)
 
 
@@ -164,7 +165,14 @@ def cmd_list(args) -> int:
         steps = ", ".join(f"{k} {v:g}" for k, v in s.steps.items())
         print(f"{s.name:<{width}}  {s.duration:g} s; steps [s]: {steps}")
         print(f"{'':<{width}}  {s.description}")
+    print(f"\nFMUs (python build.py build): {FMU_LOCATIONS}")
     return EXIT_OK
+
+
+# Where the build writes which FMUs (README.md, "Build").
+FMU_LOCATIONS = ("fmus/<Name>.fmu FMI 2.0 co-simulation (HypersonicVehicle also Model Exchange); "
+                 "fmus/fmi3/<Name>.fmu FMI 3.0 co-simulation, the same classes "
+                 "(run --fmi 3, ssp --fmi 3)")
 
 
 class _Interrupt:
