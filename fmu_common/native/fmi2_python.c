@@ -149,6 +149,8 @@ typedef struct {
     InputTuple tuples[MAX_INPUT_TUPLES];
     int n_tuples;
     int pending;                     /* index of the tuple whose values are buffered, or -1 */
+    void *face;                      /* fmi3_python.c's data of an FMI 3.0 instance (malloc'd, owns
+                                      * no other memory), freed with the instance; NULL in FMI 2.0 */
 } Instance;
 
 /* An fmi2FMUstate: the slave's state object, made by fmi2GetFMUstate or
@@ -1345,6 +1347,7 @@ static void free_instance_memory(Instance *in) {
     free(in->instance_name);
     free(in->guid);
     free(in->resources);
+    free(in->face);
     pool_give_back(&instance_pool, &in->slot);
 }
 

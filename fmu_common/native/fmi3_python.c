@@ -45,12 +45,11 @@
 
 #define MAX_TIMED_STATES 64 /* FMU states whose time an instance remembers */
 
-#define INSTANCE3_TAG 0x464d49336e737431UL /* "FMI3nst1" */
-
-/* An fmi3Instance: the FMI 2.0 instance doing the work and the host's FMI 3.0 logger. */
+/* An fmi3Instance is the FMI 2.0 core's instance (its known-pointer checks:
+ * a foreign, freed or twice-freed pointer is refused, never read); this, its
+ * FMI 3.0 data, is the core instance's `face`, freed with it. */
 typedef struct {
-    unsigned long tag;                 /* INSTANCE3_TAG while live, 0 once freed */
-    fmi2Component component;           /* NULL only while instantiating */
+    fmi2Component component;           /* the core instance; NULL only while instantiating */
     fmi3InstanceEnvironment environment;
     fmi3LogMessageCallback logger;
     const char *function;              /* the fmi3 function being called, for the log */
@@ -96,8 +95,8 @@ static int state_time(const Instance3 *in, fmi3FMUState state, fmi3Float64 *time
 
 /* The live instance `instance`, or NULL (an unknown pointer has no logger to say so). */
 static Instance3 *instance3(fmi3Instance instance) {
-    Instance3 *in = (Instance3 *)instance;
-    return in && in->tag == INSTANCE3_TAG && in->component ? in : NULL;
+    Instance *core = find_instance(instance);
+    return core ? (Instance3 *)core->face : NULL;
 }
 
 static void log3(Instance3 *in, fmi3Status status, const char *category, const char *text) {
@@ -223,8 +222,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
         free(in);
         return NULL;
     }
-    in->tag = INSTANCE3_TAG;
-    return in;
+    ((Instance *)in->component)->face = in; /* the host has not seen the pointer yet */
+    return in->component;
 }
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
@@ -253,15 +252,9 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
     return NULL;
 }
 
-void fmi3FreeInstance(fmi3Instance instance) {
-    Instance3 *in = instance3(instance);
-    if (!in) return;
-    in->tag = 0;
-    in->function = "fmi3FreeInstance";
-    in->core = "fmi2FreeInstance";
-    fmi2FreeInstance(in->component);
-    free(in);
-}
+/* The core frees the instance and its FMI 3.0 data once, whatever the threads;
+ * an unknown or freed pointer is ignored. */
+void fmi3FreeInstance(fmi3Instance instance) { fmi2FreeInstance(instance); }
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {

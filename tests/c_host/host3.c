@@ -11,7 +11,9 @@
  * STEPS fmi3DoStep reading VRS; then an FMU state: get, two more steps,
  * set it back and step again (the same values), serialize, deserialize, set
  * and step again (the same values); fmi3EnterEventMode must be refused with
- * fmi3Error and a logged message; free the states, terminate, free, dlclose.
+ * fmi3Error and a logged message; free the states, terminate, free; then
+ * calls on the freed instance and on a foreign pointer must be fmi3Error, a
+ * second fmi3FreeInstance must be ignored; dlclose.
  * Prints "result <vr>=<value> ..." and exits 0 only if all went well.
  */
 #define _GNU_SOURCE
@@ -112,6 +114,13 @@ int main(int argc, char **argv) {
         if (state || restored) FAIL("fmi3FreeFMUState left a pointer");
         if (terminate_fmu(in) != fmi3OK) FAIL("fmi3Terminate");
         free_instance(in);
+        if (do_step(in, t, h, fmi3False, &event, &terminate, &early, &last) != fmi3Error ||
+            get_float64(in, vrs, n, again, n) != fmi3Error ||
+            do_step((fmi3Instance)&errors_logged, t, h, fmi3False, &event, &terminate, &early, &last) != fmi3Error ||
+            get_state((fmi3Instance)vrs, &state) != fmi3Error)
+            FAIL("a freed or foreign instance was not refused");
+        free_instance(in);
+        free_instance((fmi3Instance)&errors_logged);
     }
     if (dlclose(lib) != 0) FAIL("dlclose: %s", dlerror());
     printf("result");
