@@ -321,3 +321,16 @@ def test_list_says_where_the_fmus_of_each_fmi_version_are(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "fmus/fmi3/<Name>.fmu FMI 3.0 co-simulation" in out and "fmus/<Name>.fmu FMI 2.0" in out
+
+
+def test_a_wrong_instantiation_token_is_refused_in_one_line_naming_fmi3(fmi3_fmus, tmp_path):
+    from fmpy import extract
+    from fmpy.fmi3 import FMU3Slave
+
+    slave = FMU3Slave(guid="not-the-token", unzipDirectory=extract(str(fmi3_fmus["InnerLoop"]), str(tmp_path / "i")),
+                      modelIdentifier="InnerLoop", instanceName="inner")
+    messages = []
+    with pytest.raises(Exception):
+        slave.instantiate(logMessage=lambda e, s, c, m: messages.append((s, m.decode())))
+    assert len(messages) == 1 and messages[0][0] == 3
+    assert messages[0][1].startswith("fmi3InstantiateCoSimulation: GUID not-the-token is not this FMU's")
