@@ -334,3 +334,29 @@ def test_a_wrong_instantiation_token_is_refused_in_one_line_naming_fmi3(fmi3_fmu
         slave.instantiate(logMessage=lambda e, s, c, m: messages.append((s, m.decode())))
     assert len(messages) == 1 and messages[0][0] == 3
     assert messages[0][1].startswith("fmi3InstantiateCoSimulation: GUID not-the-token is not this FMU's")
+
+
+def test_c_host_runs_the_fmi3_fmus_with_every_other_cpython_bit_identically(host3, fmi3_fmus, tmp_path):
+    """The FMI 3.0 binary starts any CPython 3.9+ as the FMI 2.0 one does
+    (HSV_FMU_PYTHON: each other CPython on this machine)."""
+    import portable_host as ph
+    from fmpy import read_model_description
+
+    others = sorted(ph.other_pythons().items())
+    if not others:
+        pytest.skip("no other CPython 3.9+ on this machine")
+    for model in MODELS:
+        folder = tmp_path / model
+        with zipfile.ZipFile(fmi3_fmus[model]) as zf:
+            zf.extractall(folder)
+        md = read_model_description(str(fmi3_fmus[model]))
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        step, outputs = HOST_RUNS[model]
+        args = [str(host3), str(folder), model, md.guid, "10", repr(step), ",".join(str(vr[o]) for o in outputs)]
+        runs = {"loader": subprocess.run(args, env={}, capture_output=True, text=True, timeout=120)}
+        for minor, exe in others:
+            runs[minor] = subprocess.run(args, env={"HSV_FMU_PYTHON": str(exe)}, capture_output=True,
+                                         text=True, timeout=120)
+        assert [r.returncode for r in runs.values()] == [0] * len(runs), {
+            k: r.stderr[-500:] for k, r in runs.items() if r.returncode}
+        assert len({r.stdout for r in runs.values()}) == 1, {k: r.stdout for k, r in runs.items()}
