@@ -360,3 +360,24 @@ def test_c_host_runs_the_fmi3_fmus_with_every_other_cpython_bit_identically(host
         assert [r.returncode for r in runs.values()] == [0] * len(runs), {
             k: r.stderr[-500:] for k, r in runs.items() if r.returncode}
         assert len({r.stdout for r in runs.values()}) == 1, {k: r.stdout for k, r in runs.items()}
+
+
+def test_no_path_or_user_of_the_build_machine_in_any_file_of_the_fmi3_fmus(fmi3_fmus):
+    import getpass
+    import os
+    import sys
+
+    import portable_host as ph
+
+    root = Path(__file__).resolve().parent.parent
+    needles = {str(root), sys.prefix, sys.base_prefix, str(Path(sys.base_prefix).resolve()),
+               str(ph.PYENV_VERSIONS), os.environ.get("VIRTUAL_ENV", ""), str(Path.home()) + "/",
+               f"/home/{getpass.getuser()}/"}
+    needles = sorted(n.encode() for n in needles if len(n) > 2 and n not in ("/", "/usr", "/usr/local"))
+    found = []
+    for path in fmi3_fmus.values():
+        with zipfile.ZipFile(path) as zf:
+            for name in zf.namelist():
+                data = zf.read(name)
+                found += [f"{path.name}!{name}: {n.decode()}" for n in needles if n in data]
+    assert not found, found[:10]
