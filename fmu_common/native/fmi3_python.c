@@ -65,7 +65,8 @@ static size_t time_reference(const Instance3 *in) {
     return core ? core->n_vars : (size_t)-1;
 }
 
-/* Remember (time >= 0 or any value) or forget (forget != 0) the time of `state`. */
+/* Remember `time` as the time of `state` (forget == 0), or forget the state (forget != 0);
+ * beyond MAX_TIMED_STATES live states a new one's time is not kept. */
 static void keep_state_time(Instance3 *in, fmi3FMUState state, fmi3Float64 time, int forget) {
     int i, free_slot = -1;
     for (i = 0; i < MAX_TIMED_STATES; ++i) {
@@ -82,7 +83,7 @@ static void keep_state_time(Instance3 *in, fmi3FMUState state, fmi3Float64 time,
     }
 }
 
-/* The time kept with `state`; 0 if it has none (more than MAX_TIMED_STATES states). */
+/* 1 and the time kept with `state` in *time; 0 if none is kept (fmi3SetFMUState then leaves the time). */
 static int state_time(const Instance3 *in, fmi3FMUState state, fmi3Float64 *time) {
     int i;
     for (i = 0; i < MAX_TIMED_STATES; ++i)
