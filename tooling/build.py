@@ -345,6 +345,11 @@ def build_all(force: bool = False, log=print, binary: str = "native",
             paths.append(source.fmu_path)
             if binary == "native":
                 _build_fmi3(source, hashes, digest, log, warn)
+            elif source.fmi3_path.exists():  # no FMI 3.0 binary for pythonfmu's: none of another build
+                source.fmi3_path.unlink()
+                hashes.pop(f"fmi3/{source.name}", None)
+                HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
+                log(f"{source.name}: FMI 3.0 version removed (pythonfmu's binary has none)")
     finally:
         _forget_build_imports(modules_before, path_before)
     write_system_ssp(log=log)
