@@ -130,6 +130,10 @@ def add_run_parser(sub) -> None:
                    help="write each scenario's results into DIR/<scenario>/ (created if "
                         "needed) instead of results/<scenario>/ in the project folder, which "
                         "is used whatever the current folder")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="run the FMI 2.0 FMUs (fmus/, the default) or their FMI 3.0 "
+                        "co-simulation versions (fmus/fmi3/, through fmpy's FMU3Slave); "
+                        "FMI 3 results go to <scenario>-fmi3/")
     p.add_argument("--no-build", action="store_true",
                    help="use the FMUs in fmus/ as they are")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -139,7 +143,8 @@ def add_run_parser(sub) -> None:
 
 def add_list_parser(sub) -> None:
     p = sub.add_parser("list", help="list the scenarios with their descriptions",
-                       description="List scenarios/*.toml: name, duration, steps, description.")
+                       description="List scenarios/*.toml: name, duration, steps, description; "
+                                   "then where the build writes the FMUs of each FMI version.")
     p.set_defaults(func=cmd_list)
 
 
@@ -160,7 +165,14 @@ def cmd_list(args) -> int:
         steps = ", ".join(f"{k} {v:g}" for k, v in s.steps.items())
         print(f"{s.name:<{width}}  {s.duration:g} s; steps [s]: {steps}")
         print(f"{'':<{width}}  {s.description}")
+    print(f"\nFMUs (python build.py build): {FMU_LOCATIONS}")
     return EXIT_OK
+
+
+# Where the build writes which FMUs (README.md, "Build").
+FMU_LOCATIONS = ("fmus/<Name>.fmu FMI 2.0 co-simulation (HypersonicVehicle also Model Exchange); "
+                 "fmus/fmi3/<Name>.fmu FMI 3.0 co-simulation, the same classes "
+                 "(run --fmi 3, ssp --fmi 3)")
 
 
 class _Interrupt:
@@ -214,10 +226,12 @@ def _results_root(args) -> Path:
 def cmd_run(args) -> int:
     from cosim import results as res
     from cosim.master import ConfigurationError
-    from cosim.runner import prepare, run
+    from cosim.runner import FMU_DIR, prepare, run
     from cosim.scenario import ScenarioError, load_scenario
+    from tooling.build import FMI3_DIR
 
     names = args.scenarios or [DEFAULT_SCENARIO]
+    fmu_dir = FMI3_DIR if args.fmi == 3 else FMU_DIR
     try:
         root = _results_root(args)
         scenarios = [load_scenario(n) for n in names]
@@ -228,9 +242,9 @@ def cmd_run(args) -> int:
         from tooling.build import build_all
         build_all(log=lambda m: print(m, file=sys.stderr) if not args.quiet else None)
     try:
-        setups = [prepare(s) for s in scenarios]
+        setups = [prepare(s, fmu_dir) for s in scenarios]
         for s in scenarios:   # every folder a result goes to, before anything runs
-            res.check_writable(res.results_folder(root, s, args.algorithm or s.algorithm))
+            res.check_writable(res.results_folder(root, s, args.algorithm or s.algorithm, args.fmi))
     except (ScenarioError, res.ResultsError) as exc:
         _err(str(exc))
         return EXIT_USAGE
@@ -269,14 +283,14 @@ def cmd_run(args) -> int:
                             f"{s.start_time + result.simulated_time:.6g} s")
         verdicts = res.evaluate(s, result)
         try:
-            folder = res.write(s, result, verdicts, res.results_folder(root, s, algorithm),
+            folder = res.write(s, result, verdicts, res.results_folder(root, s, algorithm, args.fmi),
                                figures=not args.no_figures)
         except res.ResultsError as exc:   # a disk that filled during the run, ...
             _err(f"{exc}: this run's results are not saved (the folder keeps the previous "
                  "run's files, unchanged)")
             return EXIT_FAILED
         except OSError as exc:             # ... or while drawing the figures
-            _err(f"{res.results_folder(root, s, algorithm)}: the figures could not be written "
+            _err(f"{res.results_folder(root, s, algorithm, args.fmi)}: the figures could not be written "
                  f"({exc.strerror or exc}); results.csv and metrics.json are")
             return EXIT_FAILED
         rtf = result.simulated_time / result.wall_time if result.wall_time else float("nan")
@@ -442,6 +456,9 @@ def add_ssp_parser(sub) -> None:
     p.add_argument("-o", "--output", type=Path, metavar="FILE",
                    help="the .ssp to write (default: fmus/<scenario>.ssp, "
                         "fmus/<scenario>.omsimulator.ssp with --for omsimulator)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="carry the FMI 2.0 FMUs (default) or their FMI 3.0 co-simulation "
+                        "versions (fmus/fmi3/; default output fmus/fmi3/<scenario>.ssp)")
     p.add_argument("--no-build", action="store_true", help="use the FMUs in fmus/ as they are")
     p.set_defaults(func=cmd_ssp)
 
@@ -450,6 +467,7 @@ def cmd_ssp(args) -> int:
     from cosim.runner import FMU_DIR
     from cosim.scenario import ScenarioError, load_scenario
     from interop.ssp import write_scenario_ssp
+    from tooling.build import FMI3_DIR
 
     try:
         scenario = load_scenario(args.scenario)
@@ -457,7 +475,8 @@ def cmd_ssp(args) -> int:
         _err(str(exc))
         return EXIT_USAGE
     suffix = ".omsimulator.ssp" if args.tool == "omsimulator" else ".ssp"
-    out = args.output or FMU_DIR / f"{scenario.name}{suffix}"
+    fmu_dir = FMI3_DIR if args.fmi == 3 else FMU_DIR
+    out = args.output or fmu_dir / f"{scenario.name}{suffix}"
     if out.is_dir():
         _err(f"-o {out}: is a folder; give the .ssp file to write")
         return EXIT_USAGE
@@ -466,7 +485,7 @@ def cmd_ssp(args) -> int:
         build_all(log=lambda m: print(m, file=sys.stderr))
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        write_scenario_ssp(out, FMU_DIR, scenario, tool=args.tool)
+        write_scenario_ssp(out, fmu_dir, scenario, tool=args.tool)
     except (ScenarioError, ValueError) as exc:
         _err(str(exc))
         return EXIT_USAGE
