@@ -368,7 +368,7 @@ def test_python_runtime_is_pure_and_switching_rebuilds(scratch_build):
     build.build_all(log=logged.append, runtime="python")
     build.build_all(log=logged.append, runtime="compiled")
     assert build.runtime_kind(scratch_build) == "compiled"
-    mine = [line for line in logged if line.startswith(build.FMU_SOURCES[1].name)]
+    mine = [line for line in logged if line.startswith(build.FMU_SOURCES[1].name) and "FMI 3.0" not in line]
     assert [line.split(":")[1].split()[0] for line in mine] == ["built", "up", "built"]
     assert mine[-1].endswith("(compiled runtime)")
 

@@ -57,8 +57,9 @@ class FmuSource:
 
     @property
     def fmi3_path(self) -> Path:
-        """The FMI 3.0 co-simulation version (the same Python class and runtime)."""
-        return FMI3_DIR / f"{self.name}.fmu"
+        """The FMI 3.0 co-simulation version (the same Python class and runtime),
+        in ``fmi3/`` of wherever the FMI 2.0 FMUs are built."""
+        return FMU_DIR / FMI3_DIR.name / f"{self.name}.fmu"
 
     def bundled_files(self) -> list[Path]:
         files = [self.script_path]
