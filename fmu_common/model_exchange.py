@@ -63,6 +63,10 @@ ME_ALLOWED_STATES: dict[str, frozenset[str]] = {
 }
 
 
+# No events: the validity refusals are errors, not state events.
+N_EVENT_INDICATORS = 0
+
+
 def _guarded(method):
     """An FMI entry point: an unexpected exception makes the instance fatal
     (as every FmuBase callback), a refusal (FmuError) leaves it in error."""
@@ -220,8 +224,13 @@ class ModelExchangeFmu(FmuBase):
     @_guarded
     def _me_get_event_indicators(self, n):
         self._me_begin("fmi2GetEventIndicators")
-        self._count("fmi2GetEventIndicators", "ni", n, 0)
+        self._count("fmi2GetEventIndicators", "ni", n, N_EVENT_INDICATORS)
         return ()
+
+    def _me_counts(self):
+        """(nx, ni): the numbers of continuous states and event indicators
+        (fmi3GetNumberOfContinuousStates, fmi3GetNumberOfEventIndicators; any state)."""
+        return (len(self.state_names), N_EVENT_INDICATORS)
 
     @_guarded
     def _me_enter_event_mode(self):

@@ -74,7 +74,9 @@ def test_fmi3_description_states_the_fmi2_variables(built_fmus, fmi3_fmus, model
     md2 = read_model_description(str(built_fmus[model]))
     md3 = read_model_description(str(fmi3_fmus[model]))
     assert md3.fmiVersion == "3.0" and md3.guid == md2.guid
-    assert md3.modelExchange is None and md3.coSimulation.modelIdentifier == model
+    # Model Exchange where FMI 2.0 has it (the vehicle: tests/test_fmi3_model_exchange.py)
+    assert (md3.modelExchange is None) == (md2.modelExchange is None)
+    assert md3.coSimulation.modelIdentifier == model
     assert md3.coSimulation.canGetAndSetFMUstate and md3.coSimulation.canSerializeFMUstate
     types = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": "String"}
 
@@ -92,7 +94,7 @@ def test_fmi3_description_states_the_fmi2_variables(built_fmus, fmi3_fmus, model
     assert deps(md3.outputs) == deps(md2.outputs)
     initial2 = {k: v for k, v in deps(md2.initialUnknowns).items()
                 if md2.modelVariables[[x.name for x in md2.modelVariables].index(k)].causality
-                in ("output", "calculatedParameter")}
+                in ("output", "calculatedParameter") or md2.modelExchange is not None}
     assert deps(md3.initialUnknowns) == initial2
     experiment = ("startTime", "stopTime", "tolerance", "stepSize")
     assert ([getattr(md3.defaultExperiment, k) for k in experiment]

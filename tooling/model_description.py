@@ -224,6 +224,14 @@ FMI3_COSIMULATION = {"needsExecutionTool": "false", "canBeInstantiatedOnlyOncePe
                      "providesIntermediateUpdate": "false", "mightReturnEarlyFromDoStep": "false",
                      "canReturnEarlyAfterIntermediateUpdate": "false", "hasEventMode": "false",
                      "providesEvaluateDiscreteStates": "false"}
+# The Model Exchange capabilities of the same binary, for an FMU whose FMI 2.0
+# description has a ModelExchange element (fmu_common.model_exchange: exact
+# directional derivatives, no event indicators, no discrete states).
+FMI3_MODEL_EXCHANGE = {"needsExecutionTool": "false", "canBeInstantiatedOnlyOncePerProcess": "false",
+                       "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
+                       "providesDirectionalDerivatives": "true", "providesAdjointDerivatives": "false",
+                       "providesPerElementDependencies": "false", "needsCompletedIntegratorStep": "false",
+                       "providesEvaluateDiscreteStates": "false"}
 
 
 def fmi3_description(fmi2_xml: bytes, generation_tool: str | None = None) -> bytes:
@@ -232,10 +240,13 @@ def fmi3_description(fmi2_xml: bytes, generation_tool: str | None = None) -> byt
     The GUID becomes the ``instantiationToken``; each ``ScalarVariable`` a
     typed element (``Float64``, ``Int32``, ``Boolean``, ``String``) with the
     same attributes; the ``ModelStructure`` the same dependencies, named by
-    value reference (FMI 3.0) instead of index.  Co-simulation only: a
-    Model Exchange element, its ``Derivatives`` and ``derivative`` attributes
-    and the initial unknowns that only Model Exchange has (state
-    derivatives) are not carried over.
+    value reference (FMI 3.0) instead of index.  A ``ModelExchange``
+    element (the FMU is Model Exchange too) becomes the FMI 3.0 one
+    (:data:`FMI3_MODEL_EXCHANGE`), its ``derivative`` attributes name the
+    state's value reference, its ``Derivatives`` become
+    ``ContinuousStateDerivative`` and the initial unknowns keep the states
+    and derivatives; without it those are not carried over (co-simulation
+    only).
 
     Raises
     ------
@@ -253,6 +264,10 @@ def fmi3_description(fmi2_xml: bytes, generation_tool: str | None = None) -> byt
     if generation_tool:
         root.set("generationTool", generation_tool)
     cosim = old.find("CoSimulation")
+    model_exchange = old.find("ModelExchange")
+    if model_exchange is not None:
+        ET.SubElement(root, "ModelExchange", {"modelIdentifier": model_exchange.get("modelIdentifier"),
+                                              **FMI3_MODEL_EXCHANGE})
     ET.SubElement(root, "CoSimulation", {"modelIdentifier": cosim.get("modelIdentifier"), **FMI3_COSIMULATION})
     units = old.find("UnitDefinitions")
     if units is not None:
@@ -286,7 +301,7 @@ def fmi3_description(fmi2_xml: bytes, generation_tool: str | None = None) -> byt
     ET.SubElement(variables, "Float64", {"name": "time", "valueReference": str(time_vr),
                                          "description": "simulation time", "causality": "independent",
                                          "variability": "continuous", "unit": "s"})
-    vr_of = {}                        # FMI 2.0 index -> value reference
+    vr_of = {i: sv.get("valueReference") for i, sv in enumerate(scalars, start=1)}  # FMI 2.0 index -> vr
     causality = {}
     for i, sv in enumerate(scalars, start=1):
         typed = sv[0]
@@ -294,7 +309,6 @@ def fmi3_description(fmi2_xml: bytes, generation_tool: str | None = None) -> byt
             raise ValueError(f"variable {sv.get('name')!r}: type {typed.tag} has no FMI 3.0 form here")
         attrib = {key: sv.get(key) for key in ("name", "valueReference", "description", "causality",
                                                "variability", "initial") if sv.get(key) is not None}
-        vr_of[i] = sv.get("valueReference")
         causality[i] = sv.get("causality", "local")
         for key in ("declaredType", "quantity", "unit", "displayUnit", "min", "max", "nominal"):
             if typed.get(key) is not None:
@@ -303,6 +317,8 @@ def fmi3_description(fmi2_xml: bytes, generation_tool: str | None = None) -> byt
             attrib["displayUnit"] = DISPLAY_UNITS[typed.get("unit")][0]
         if typed.tag != "String" and typed.get("start") is not None:
             attrib["start"] = typed.get("start")
+        if model_exchange is not None and typed.get("derivative") is not None:
+            attrib["derivative"] = vr_of[int(typed.get("derivative"))]
         element = ET.SubElement(variables, FMI3_TYPES[typed.tag], attrib)
         if typed.tag == "String" and typed.get("start") is not None:
             ET.SubElement(element, "Start", {"value": typed.get("start")})
@@ -321,8 +337,10 @@ def fmi3_description(fmi2_xml: bytes, generation_tool: str | None = None) -> byt
                 attrib["dependencies"] = " ".join(vr_of[int(d)] for d in unknown.get("dependencies").split())
             ET.SubElement(structure, tag, attrib)
     unknowns("Outputs", "Output", lambda i: True)
+    if model_exchange is not None:
+        unknowns("Derivatives", "ContinuousStateDerivative", lambda i: True)
     unknowns("InitialUnknowns", "InitialUnknown",
-             lambda i: causality[i] in ("output", "calculatedParameter"))
+             lambda i: model_exchange is not None or causality[i] in ("output", "calculatedParameter"))
     for element in root.iter():
         element.tail = None
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")

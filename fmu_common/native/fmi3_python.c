@@ -32,6 +32,12 @@
  *     number of its variables), is read-only and answered here: the start
  *     time, then the last successful doStep's end; an FMU state keeps it
  *     (in memory beside the state, serialized after the core's bytes).
+ *   - Model Exchange (a class with model_exchange, the HypersonicVehicle):
+ *     fmi3InstantiateModelExchange and the fmi3 Model Exchange functions are
+ *     the core's fmi2 ones (fmi3UpdateDiscreteStates = fmi2NewDiscreteStates,
+ *     fmi3GetContinuousStateDerivatives = fmi2GetDerivatives, SetTime also
+ *     sets "time"); the two counts are the slave's (_me_counts); on a
+ *     co-simulation instance they are refused as below.
  * Status codes are the same numbers in both versions (OK 0 ... Fatal 4).
  * Every other fmi3 function exists and returns fmi3Error with one logged line.
  */
@@ -227,15 +233,43 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     return in->component;
 }
 
+/* Model Exchange (the HypersonicVehicle: a ModelExchange element in its
+ * modelDescription): the core instance of fmuType fmi2ModelExchange; for a
+ * class that is not a Model Exchange FMU the core refuses it, in one line. */
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
                                           fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
-    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
-    if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateModelExchange: this FMI 3.0 FMU supports co-simulation only");
-    return NULL;
+    Instance3 *in;
+    fmi2CallbackFunctions callbacks;
+    char *uri = NULL;
+    in = calloc(1, sizeof *in);
+    if (!in) return NULL;
+    in->environment = instanceEnvironment;
+    in->logger = logMessage;
+    in->function = "fmi3InstantiateModelExchange";
+    in->core = "fmi2Instantiate";
+    if (resourcePath && *resourcePath) {
+        uri = path_to_uri(resourcePath);
+        if (!uri) {
+            free(in);
+            return NULL;
+        }
+    }
+    memset(&callbacks, 0, sizeof callbacks);
+    callbacks.logger = forward_log;
+    callbacks.allocateMemory = calloc;
+    callbacks.freeMemory = free;
+    callbacks.componentEnvironment = in;
+    in->component = fmi2Instantiate(instanceName, fmi2ModelExchange, instantiationToken, uri, &callbacks,
+                                    visible ? fmi2True : fmi2False, loggingOn ? fmi2True : fmi2False);
+    free(uri);
+    if (!in->component) {
+        free(in);
+        return NULL;
+    }
+    ((Instance *)in->component)->face = in; /* the host has not seen the pointer yet */
+    return in->component;
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
@@ -490,12 +524,155 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
     return (fmi3Status)status;
 }
 
+/* ------------------------------------------------------------------ Model Exchange */
+/* Each function is its fmi2 counterpart on an instance of fmuType
+ * fmi2ModelExchange (the state machine, the counts and the messages are the
+ * core's and Python's, fmu_common/model_exchange.py, with the fmi3 name);
+ * on a co-simulation instance it is refused as every unsupported function. */
+#define ENTER_ME(instance, name, fmi2name)                                   \
+    ENTER(instance, name, fmi2name);                                         \
+    if (!find_instance(in->component)->model_exchange) return unsupported(instance, name)
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    ENTER_ME(instance, "fmi3EnterEventMode", "fmi2EnterEventMode");
+    return (fmi3Status)fmi2EnterEventMode(in->component);
+}
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    ENTER_ME(instance, "fmi3EnterContinuousTimeMode", "fmi2EnterContinuousTimeMode");
+    return (fmi3Status)fmi2EnterContinuousTimeMode(in->component);
+}
+
+/* No discrete states, no time events: every flag false (the core's answer). */
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime) {
+    fmi2EventInfo info;
+    fmi2Status status;
+    ENTER_ME(instance, "fmi3UpdateDiscreteStates", "fmi2NewDiscreteStates");
+    if (!discreteStatesNeedUpdate || !terminateSimulation || !nominalsOfContinuousStatesChanged ||
+        !valuesOfContinuousStatesChanged || !nextEventTimeDefined || !nextEventTime) {
+        log3(in, fmi3Error, "logStatusError", "fmi3UpdateDiscreteStates: an output argument is NULL");
+        return fmi3Error;
+    }
+    memset(&info, 0, sizeof info);
+    status = fmi2NewDiscreteStates(in->component, &info);
+    if (status > fmi2Warning) return (fmi3Status)status;
+    *discreteStatesNeedUpdate = info.newDiscreteStatesNeeded != fmi2False;
+    *terminateSimulation = info.terminateSimulation != fmi2False;
+    *nominalsOfContinuousStatesChanged = info.nominalsOfContinuousStatesChanged != fmi2False;
+    *valuesOfContinuousStatesChanged = info.valuesOfContinuousStatesChanged != fmi2False;
+    *nextEventTimeDefined = info.nextEventTimeDefined != fmi2False;
+    *nextEventTime = info.nextEventTime;
+    return (fmi3Status)status;
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
+    fmi2Boolean event = fmi2False, terminate = fmi2False;
+    fmi2Status status;
+    ENTER_ME(instance, "fmi3CompletedIntegratorStep", "fmi2CompletedIntegratorStep");
+    status = fmi2CompletedIntegratorStep(in->component, noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False,
+                                         enterEventMode ? &event : NULL, terminateSimulation ? &terminate : NULL);
+    if (status > fmi2Warning) return (fmi3Status)status;
+    *enterEventMode = event != fmi2False;
+    *terminateSimulation = terminate != fmi2False;
+    return (fmi3Status)status;
+}
+
+/* The time is also the independent variable "time" (fmi3GetFloat64). */
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    fmi2Status status;
+    ENTER_ME(instance, "fmi3SetTime", "fmi2SetTime");
+    status = fmi2SetTime(in->component, time);
+    if (status <= fmi2Warning) in->time = time;
+    return (fmi3Status)status;
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    ENTER_ME(instance, "fmi3SetContinuousStates", "fmi2SetContinuousStates");
+    return (fmi3Status)fmi2SetContinuousStates(in->component, continuousStates, nContinuousStates);
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    ENTER_ME(instance, "fmi3GetContinuousStates", "fmi2GetContinuousStates");
+    return (fmi3Status)fmi2GetContinuousStates(in->component, continuousStates, nContinuousStates);
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates) {
+    ENTER_ME(instance, "fmi3GetContinuousStateDerivatives", "fmi2GetDerivatives");
+    return (fmi3Status)fmi2GetDerivatives(in->component, derivatives, nContinuousStates);
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates) {
+    ENTER_ME(instance, "fmi3GetNominalsOfContinuousStates", "fmi2GetNominalsOfContinuousStates");
+    return (fmi3Status)fmi2GetNominalsOfContinuousStates(in->component, nominals, nContinuousStates);
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
+    ENTER_ME(instance, "fmi3GetEventIndicators", "fmi2GetEventIndicators");
+    return (fmi3Status)fmi2GetEventIndicators(in->component, eventIndicators, nEventIndicators);
+}
+
+/* Item `which` (0: nx, 1: ni) of the slave's _me_counts() into *count. */
+static fmi3Status get_count(Instance3 *in, size_t which, size_t *count) {
+    Instance *core = find_instance(in->component);
+    PyGILState_STATE gil;
+    PyObject *fast;
+    fmi2Status status;
+    long value;
+    if (!count) {
+        char line[120];
+        snprintf(line, sizeof line, "%s: the output argument is NULL", in->function);
+        log3(in, fmi3Error, "logStatusError", line);
+        return fmi3Error;
+    }
+    gil = enter_python();
+    fast = call_for_sequence(core, "_me_counts", NULL, 0, 2, in->function, &status);
+    if (fast) {
+        value = p_PyLong_AsLong(PySequence_Fast_ITEMS(fast)[which]);
+        if (value < 0) status = python_failed(core, in->function);
+        else *count = (size_t)value;
+        p_Py_DecRef(fast);
+    }
+    leave_python(gil);
+    return (fmi3Status)status;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
+    ENTER_ME(instance, "fmi3GetNumberOfContinuousStates", "fmi3GetNumberOfContinuousStates");
+    return get_count(in, 0, nContinuousStates);
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
+    ENTER_ME(instance, "fmi3GetNumberOfEventIndicators", "fmi3GetNumberOfEventIndicators");
+    return get_count(in, 1, nEventIndicators);
+}
+
+/* The exact Jacobian's product with the seed (the core's fmi2GetDirectionalDerivative):
+ * no variable is an array, so nSeed equals nKnowns and nSensitivity nUnknowns. */
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                        size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
+    ENTER_ME(instance, "fmi3GetDirectionalDerivative", "fmi2GetDirectionalDerivative");
+    if (nSeed != nKnowns || nSensitivity != nUnknowns) {
+        char line[240];
+        snprintf(line, sizeof line, "fmi3GetDirectionalDerivative: nSeed %zu / nSensitivity %zu differ from "
+                 "nKnowns %zu / nUnknowns %zu (no variable of this FMU is an array)", nSeed, nSensitivity,
+                 nKnowns, nUnknowns);
+        log3(in, fmi3Error, "logStatusError", line);
+        return fmi3Error;
+    }
+    return (fmi3Status)fmi2GetDirectionalDerivative(in->component, unknowns, nUnknowns, knowns, nKnowns, seed,
+                                                    sensitivity);
+}
+
 /* ------------------------------------------------------------------ the rest of FMI 3.0: refused */
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-parameter"
-fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    return unsupported(instance, "fmi3EnterEventMode");
-}
 fmi3Status fmi3GetFloat32(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Float32 values[], size_t nValues) {
     return unsupported(instance, "fmi3GetFloat32");
 }
@@ -562,9 +739,6 @@ fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueR
 fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent, size_t elementIndicesOfDependent[], fmi3ValueReference independents[], size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[], size_t nDependencies) {
     return unsupported(instance, "fmi3GetVariableDependencies");
 }
-fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
-    return unsupported(instance, "fmi3GetDirectionalDerivative");
-}
 fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
     return unsupported(instance, "fmi3GetAdjointDerivative");
 }
@@ -600,39 +774,6 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
 }
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
     return unsupported(instance, "fmi3EvaluateDiscreteStates");
-}
-fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean* discreteStatesNeedUpdate, fmi3Boolean* terminateSimulation, fmi3Boolean* nominalsOfContinuousStatesChanged, fmi3Boolean* valuesOfContinuousStatesChanged, fmi3Boolean* nextEventTimeDefined, fmi3Float64* nextEventTime) {
-    return unsupported(instance, "fmi3UpdateDiscreteStates");
-}
-fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
-    return unsupported(instance, "fmi3EnterContinuousTimeMode");
-}
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean* enterEventMode, fmi3Boolean* terminateSimulation) {
-    return unsupported(instance, "fmi3CompletedIntegratorStep");
-}
-fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    return unsupported(instance, "fmi3SetTime");
-}
-fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[], size_t nContinuousStates) {
-    return unsupported(instance, "fmi3SetContinuousStates");
-}
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t nContinuousStates) {
-    return unsupported(instance, "fmi3GetContinuousStateDerivatives");
-}
-fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
-    return unsupported(instance, "fmi3GetEventIndicators");
-}
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates) {
-    return unsupported(instance, "fmi3GetContinuousStates");
-}
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates) {
-    return unsupported(instance, "fmi3GetNominalsOfContinuousStates");
-}
-fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t* nEventIndicators) {
-    return unsupported(instance, "fmi3GetNumberOfEventIndicators");
-}
-fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t* nContinuousStates) {
-    return unsupported(instance, "fmi3GetNumberOfContinuousStates");
 }
 fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
     return unsupported(instance, "fmi3EnterStepMode");
