@@ -202,3 +202,25 @@ def test_model_exchange_functions_on_an_fmi3_co_simulation_instance_are_refused(
         assert all("not supported" in e for e in inst.errors())
     finally:
         inst.fmu.freeInstance()
+
+
+@pytest.mark.parametrize("model_name", ("CommandGenerator", "OuterLoop", "InnerLoop"))
+def test_fmi3_model_exchange_of_a_controller_is_refused_in_one_line(fmi3_controllers, model_name):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Model
+
+    fmu = fmi3_controllers[model_name]
+    md = read_model_description(str(fmu))
+    assert md.modelExchange is None
+    model = FMU3Model(guid=md.guid, unzipDirectory=extract(str(fmu)), modelIdentifier=model_name,
+                      instanceName="me3")
+    messages = []
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        model.instantiate(logMessage=lambda env, status, category, text: messages.append((status, text.decode())))
+    assert messages == [(3, "fmi3InstantiateModelExchange: this FMU supports co-simulation only "
+                            "(fmuType fmi2ModelExchange refused)")]
+
+
+@pytest.fixture(scope="module")
+def fmi3_controllers(built_fmus):
+    return {m: FMI3_DIR / f"{m}.fmu" for m in ("CommandGenerator", "OuterLoop", "InnerLoop")}
