@@ -181,6 +181,36 @@ static char *path_to_uri(const char *path) {
 /* ------------------------------------------------------------------ the implemented functions */
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
+/* The core instance of `type` behind the FMI 3.0 instance `in` (consumed:
+ * freed when the core refuses), or NULL. */
+static fmi3Instance instantiate_core(Instance3 *in, fmi2Type type, fmi3String instanceName,
+                                     fmi3String instantiationToken, fmi3String resourcePath, fmi3Boolean visible,
+                                     fmi3Boolean loggingOn) {
+    fmi2CallbackFunctions callbacks;
+    char *uri = NULL;
+    if (resourcePath && *resourcePath) {
+        uri = path_to_uri(resourcePath);
+        if (!uri) {
+            free(in);
+            return NULL;
+        }
+    }
+    memset(&callbacks, 0, sizeof callbacks);
+    callbacks.logger = forward_log;
+    callbacks.allocateMemory = calloc;
+    callbacks.freeMemory = free;
+    callbacks.componentEnvironment = in;
+    in->component = fmi2Instantiate(instanceName, type, instantiationToken, uri, &callbacks,
+                                    visible ? fmi2True : fmi2False, loggingOn ? fmi2True : fmi2False);
+    free(uri);
+    if (!in->component) {
+        free(in);
+        return NULL;
+    }
+    ((Instance *)in->component)->face = in; /* the host has not seen the pointer yet */
+    return in->component;
+}
+
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                          fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
@@ -190,8 +220,6 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
     Instance3 *in;
-    fmi2CallbackFunctions callbacks;
-    char *uri = NULL;
     (void)requiredIntermediateVariables;
     (void)intermediateUpdate;
     in = calloc(1, sizeof *in);
@@ -210,27 +238,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
         free(in);
         return NULL;
     }
-    if (resourcePath && *resourcePath) {
-        uri = path_to_uri(resourcePath);
-        if (!uri) {
-            free(in);
-            return NULL;
-        }
-    }
-    memset(&callbacks, 0, sizeof callbacks);
-    callbacks.logger = forward_log;
-    callbacks.allocateMemory = calloc;
-    callbacks.freeMemory = free;
-    callbacks.componentEnvironment = in;
-    in->component = fmi2Instantiate(instanceName, fmi2CoSimulation, instantiationToken, uri, &callbacks,
-                                    visible ? fmi2True : fmi2False, loggingOn ? fmi2True : fmi2False);
-    free(uri);
-    if (!in->component) {
-        free(in);
-        return NULL;
-    }
-    ((Instance *)in->component)->face = in; /* the host has not seen the pointer yet */
-    return in->component;
+    return instantiate_core(in, fmi2CoSimulation, instanceName, instantiationToken, resourcePath, visible,
+                            loggingOn);
 }
 
 /* Model Exchange (the HypersonicVehicle: a ModelExchange element in its
@@ -241,35 +250,14 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
     Instance3 *in;
-    fmi2CallbackFunctions callbacks;
-    char *uri = NULL;
     in = calloc(1, sizeof *in);
     if (!in) return NULL;
     in->environment = instanceEnvironment;
     in->logger = logMessage;
     in->function = "fmi3InstantiateModelExchange";
     in->core = "fmi2Instantiate";
-    if (resourcePath && *resourcePath) {
-        uri = path_to_uri(resourcePath);
-        if (!uri) {
-            free(in);
-            return NULL;
-        }
-    }
-    memset(&callbacks, 0, sizeof callbacks);
-    callbacks.logger = forward_log;
-    callbacks.allocateMemory = calloc;
-    callbacks.freeMemory = free;
-    callbacks.componentEnvironment = in;
-    in->component = fmi2Instantiate(instanceName, fmi2ModelExchange, instantiationToken, uri, &callbacks,
-                                    visible ? fmi2True : fmi2False, loggingOn ? fmi2True : fmi2False);
-    free(uri);
-    if (!in->component) {
-        free(in);
-        return NULL;
-    }
-    ((Instance *)in->component)->face = in; /* the host has not seen the pointer yet */
-    return in->component;
+    return instantiate_core(in, fmi2ModelExchange, instanceName, instantiationToken, resourcePath, visible,
+                            loggingOn);
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
