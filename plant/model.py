@@ -454,6 +454,20 @@ def derivatives(x, u, p: VehicleParameters) -> np.ndarray:
 Rows = tuple[tuple[float, ...], ...]
 
 
+def _moment_partials(v: float, alpha: float, q: float, delta_e: float,
+                     p: VehicleParameters) -> tuple[float, float, float, float]:
+    """C_M of eq. (5) and its partial derivatives by V [s/ft], alpha [1/rad]
+    and q [s/rad] (the moment rows of :func:`linearization` and
+    :func:`forces_linearization`)."""
+    cm = moment_coefficient(v, alpha, q, delta_e, p)
+    damp = pitch_damping_polynomial(alpha)
+    cm_v = -p.cbar / (2.0 * v * v) * q * damp
+    cm_a = (2.0 * p.cm_alpha2 * alpha + CM_ALPHA - p.ce
+            + p.cbar / (2.0 * v) * q * (2.0 * CMQ_ALPHA2 * alpha + CMQ_ALPHA))
+    cm_q = p.cbar / (2.0 * v) * damp
+    return cm, cm_v, cm_a, cm_q
+
+
 def linearization(x: State, delta_e: float, p: VehicleParameters) -> tuple[Rows, Rows]:
     """Analytic linearization of :func:`rates`: A = df/dx, B = df/du, as rows of floats.
 
@@ -525,12 +539,7 @@ def linearization(x: State, delta_e: float, p: VehicleParameters) -> tuple[Rows,
     A[ALPHA][Q] += 1.0
 
     # (5) q_dot = qs cbar cm / Iyy
-    cm = moment_coefficient(v, alpha, q, delta_e, p)
-    damp = pitch_damping_polynomial(alpha)
-    cm_v = -p.cbar / (2.0 * v * v) * q * damp
-    cm_a = (2.0 * p.cm_alpha2 * alpha + CM_ALPHA - p.ce
-            + p.cbar / (2.0 * v) * q * (2.0 * CMQ_ALPHA2 * alpha + CMQ_ALPHA))
-    cm_q = p.cbar / (2.0 * v) * damp
+    cm, cm_v, cm_a, cm_q = _moment_partials(v, alpha, q, delta_e, p)
     k = p.cbar / p.Iyy
     A[Q][V] = k * (qs_v * cm + qs * cm_v)
     A[Q][H] = k * qs_h * cm
@@ -600,12 +609,7 @@ def forces_linearization(x: State, delta_e: float, p: VehicleParameters) -> Rows
     cd, cd_a = drag_coefficient(alpha), 2.0 * CD_ALPHA2 * alpha + CD_ALPHA
     ct = thrust_coefficient(beta)
     ct_b = CT_LOW_SLOPE if beta <= 1.0 else CT_HIGH_SLOPE
-    cm = moment_coefficient(v, alpha, q, delta_e, p)
-    damp = pitch_damping_polynomial(alpha)
-    cm_v = -p.cbar / (2.0 * v * v) * q * damp
-    cm_a = (2.0 * p.cm_alpha2 * alpha + CM_ALPHA - p.ce
-            + p.cbar / (2.0 * v) * q * (2.0 * CMQ_ALPHA2 * alpha + CMQ_ALPHA))
-    cm_q = p.cbar / (2.0 * v) * damp
+    cm, cm_v, cm_a, cm_q = _moment_partials(v, alpha, q, delta_e, p)
     c = p.cbar
     return (
         (qbar_v, qbar_h, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
