@@ -419,3 +419,22 @@ def test_campaign_help_says_where_results_go(capsys):
     assert "results/<campaign>/ in the project folder, which is used whatever the current " \
            "folder" in text
     assert "previous-<UTC time>/" in text and "campaign.lock" in text
+
+
+def test_the_tornado_record_of_distributeds_cancel_race_is_dropped_and_no_other():
+    """A Ctrl-C during a client call can make distributed's sync() cancel callback
+    raise NameError on the event loop thread, logged by tornado with a traceback
+    (seen once in a CI run of the test above); the filter start_cluster installs
+    drops exactly that record."""
+    import logging
+
+    from tooling import campaign as tc
+
+    race = logging.LogRecord("tornado.application", logging.ERROR, __file__, 1,
+                             "Exception in callback functools.partial(<function sync.<locals>.cancel "
+                             "at 0x7f>)", None, None)
+    other = logging.LogRecord("tornado.application", logging.ERROR, __file__, 1,
+                              "Exception in callback functools.partial(<function other at 0x7f>)",
+                              None, None)
+    kept = tc._CancelRaceFilter()
+    assert not kept.filter(race) and kept.filter(other)

@@ -332,20 +332,38 @@ class _IgnoreSigint:
             pass
 
 
+class _CancelRaceFilter:
+    """Drops the one tornado log record that a Ctrl-C during a client call can
+    produce: distributed's ``sync`` schedules its ``cancel`` callback, which
+    (distributed 2026.11) reads a variable not yet bound when the interrupt
+    came first and raises NameError, logged with a traceback by
+    ``tornado.application`` on the client's event loop thread, concurrently
+    with the interrupt's own handling (so silencing loggers there is too late).
+    Every other record passes."""
+
+    def filter(self, record) -> bool:
+        return "sync.<locals>.cancel" not in record.getMessage()
+
+
 def start_cluster(workers: int | None = None, scheduler: str | None = None):
     """A Dask client: on the cluster at ``scheduler`` or on a new local cluster.
 
     Returns (client, cluster or None); close both when done.
     """
+    import logging
+
     import dask
     from distributed import Client, LocalCluster
+
+    tornado_log = logging.getLogger("tornado.application")
+    if not any(isinstance(f, _CancelRaceFilter) for f in tornado_log.filters):
+        tornado_log.addFilter(_CancelRaceFilter())
 
     dask.config.set({"distributed.worker.profile.enabled": False,
                      "distributed.admin.tick.limit": "60s"})
     if scheduler:
         return Client(scheduler, timeout="30s"), None
     n = workers or os.cpu_count() or 1
-    import logging
     from distributed.diagnostics.plugin import WorkerPlugin
 
     # The worker processes inherit an ignored SIGINT (a caught one is reset to
