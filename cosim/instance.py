@@ -470,6 +470,16 @@ def _unconverted(function):
     return ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(function, ctypes.c_void_p).value)
 
 
+def _bind_buffers(path, instance, inputs: Sequence[str], outputs: Sequence[str]):
+    """Set a fast path's instance, names and value buffers (:class:`FastPath`,
+    :class:`FastPath3`); return the input and output value-reference arrays."""
+    path.instance = instance
+    path.input_names, path.output_names = list(inputs), list(outputs)
+    in_vrs, path.inputs = instance.real_buffers(path.input_names)
+    out_vrs, path.outputs = instance.real_buffers(path.output_names)
+    return in_vrs, out_vrs
+
+
 class FastPath:
     """``fmi2SetReal`` / ``fmi2DoStep`` / ``fmi2GetReal`` of one instance with pre-built buffers.
 
@@ -503,11 +513,8 @@ class FastPath:
                  "set_inputs", "do_step", "get_outputs", "calls")
 
     def __init__(self, instance: FmuInstance, inputs: Sequence[str], outputs: Sequence[str]):
-        self.instance = instance
-        self.input_names, self.output_names = list(inputs), list(outputs)
-        in_vrs, in_buf = instance.real_buffers(self.input_names)
-        out_vrs, out_buf = instance.real_buffers(self.output_names)
-        self.inputs, self.outputs = in_buf, out_buf
+        in_vrs, out_vrs = _bind_buffers(self, instance, inputs, outputs)
+        in_buf, out_buf = self.inputs, self.outputs
         fail = instance.fail
         # The same three functions of the FMU's library, called without
         # ctypes argument conversion (issue 11): no ``argtypes``, every
@@ -703,11 +710,8 @@ class FastPath3:
     def __init__(self, instance: Fmu3Instance, inputs: Sequence[str], outputs: Sequence[str]):
         from fmpy.fmi3 import fmi3Boolean, fmi3Float64
 
-        self.instance = instance
-        self.input_names, self.output_names = list(inputs), list(outputs)
-        in_vrs, in_buf = instance.real_buffers(self.input_names)
-        out_vrs, out_buf = instance.real_buffers(self.output_names)
-        self.inputs, self.outputs = in_buf, out_buf
+        in_vrs, out_vrs = _bind_buffers(self, instance, inputs, outputs)
+        in_buf, out_buf = self.inputs, self.outputs
         self.calls = None
         fail = instance.fail
         set_real, do_step_f, get_real = instance._set_real, instance._do_step, instance._get_real

@@ -375,11 +375,12 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
 }
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
-    size_t i;
+    size_t i, time_vr;
     ENTER(instance, "fmi3SetFloat64", "fmi2SetReal");
     CHECK_COUNT("fmi3SetFloat64")
+    time_vr = time_reference(in);
     for (i = 0; i < nValueReferences; ++i)
-        if (valueReferences[i] == time_reference(in)) {
+        if (valueReferences[i] == time_vr) {
             log3(in, fmi3Error, "logStatusError", "fmi3SetFloat64: 'time' is the independent variable: "
                  "the host's time, not set (it follows fmi3EnterInitializationMode and fmi3DoStep)");
             return fmi3Error;
