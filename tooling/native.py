@@ -67,8 +67,7 @@ def compiler() -> str:
     found = shutil.which(name)
     if not found:
         raise NativeBuildError(
-            f"no C compiler: '{name}' is not on the PATH (install gcc, or set CC); "
-            "or build with pythonfmu's binary: python build.py build --binary pythonfmu")
+            f"no C compiler: '{name}' is not on the PATH (install gcc, or set CC)")
     return found
 
 
@@ -78,7 +77,7 @@ def python_include() -> Path:
     if not (include / "Python.h").is_file():
         raise NativeBuildError(
             f"no Python headers: {include / 'Python.h'} is missing (install the python3-dev "
-            "package of this interpreter); or build with: python build.py build --binary pythonfmu")
+            "package of this interpreter)")
     return include
 
 
