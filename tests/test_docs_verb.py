@@ -13,7 +13,7 @@ from tooling import cli, doc_tables, docs
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_FIGURES = sorted((ROOT / "docs" / "figures").glob("paper_square_wave_*.png"))
-WRITTEN = [docs.README, doc_tables.DOC, *PAPER_FIGURES]
+WRITTEN = [docs.README, docs.FMUS, doc_tables.DOC, *PAPER_FIGURES]
 
 
 @pytest.mark.fmu
@@ -47,8 +47,8 @@ def test_docs_in_a_fresh_clone_runs_and_touches_only_its_own_files(tmp_path):
 @pytest.mark.fmu   # the run is stubbed, the FMUs it prepares are the built ones
 def test_a_paper_run_that_stops_writes_nothing_and_is_one_line(monkeypatch, capsys):
     """An FMU error mid-run (as item 7 of issue 23 caused): exit 1, one line naming the
-    run and the first line of its error; README.md, docs/plant.md and the figures
-    keep their bytes (they were overwritten with INCOMPLETE figures, then a traceback)."""
+    run and the first line of its error; README.md, docs/fmus.md, docs/plant.md and the
+    figures keep their bytes (they were overwritten with INCOMPLETE figures, then a traceback)."""
     import cosim.runner
     import tooling.build
 

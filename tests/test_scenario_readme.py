@@ -1,11 +1,18 @@
-"""The README's FMU interface tables match the built FMUs (`python build.py docs` rewrites them)."""
+"""The docs a reader copies from: docs/fmus.md's FMU interface tables match the built FMUs
+(`python build.py docs` rewrites them), the README keeps its two commands and its generated
+results block, and every TOML example of docs/scenarios.md and docs/campaigns.md is a file
+the checker accepts."""
 
-from tooling.docs import interfaces_markdown, markers, update_readme
+from pathlib import Path
+
+from tooling.docs import FMUS, README, interfaces_markdown, markers, update_fmu_tables
+
+DOCS = Path(__file__).resolve().parent.parent / "docs"
 
 
-def test_readme_fmu_tables_are_up_to_date(built_fmus):
-    assert not update_readme(write=False), \
-        "README.md's FMU tables differ from the built FMUs: run `python build.py docs`"
+def test_fmu_tables_are_up_to_date(built_fmus):
+    assert not update_fmu_tables(write=False), \
+        "docs/fmus.md's FMU tables differ from the built FMUs: run `python build.py docs`"
 
 
 def test_tables_name_every_variable_with_unit_and_description(built_fmus):
@@ -22,14 +29,14 @@ def test_tables_name_every_variable_with_unit_and_description(built_fmus):
                     assert f"| {v.unit} |" in row
 
 
-def test_readme_keeps_the_two_commands():
-    from pathlib import Path
-    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+def test_readme_keeps_the_two_commands_and_the_generated_blocks_their_files():
+    text = README.read_text()
     assert "python -m pip install -r requirements.txt && python build.py run\n" in text
     assert "python -m pip install -r requirements.txt && python -m pytest -q\n" in text
-    for block in ("fmu-interfaces", "paper-results"):
+    for path, block in ((README, "paper-results"), (FMUS, "fmu-interfaces")):
         begin, end = markers(block)
-        assert begin in text and end in text
+        body = path.read_text()
+        assert begin in body and end in body, (path, block)
 
 
 def _toml_blocks(text: str) -> list[str]:
@@ -37,33 +44,29 @@ def _toml_blocks(text: str) -> list[str]:
     return re.findall(r"^```toml\n(.*?)^```", text, re.S | re.M)
 
 
-def test_every_toml_block_of_the_readme_is_a_file_the_checker_accepts(built_fmus, tmp_path):
-    """A reader copies the README's examples: both checking stages must accept each as
-    written, a scenario (scenarios/) or a campaign (scenarios/campaigns/: it names its
-    base ``scenario``)."""
+def test_every_toml_block_of_the_docs_is_a_file_the_checker_accepts(built_fmus, tmp_path):
+    """A reader copies the examples of docs/scenarios.md (scenario files) and
+    docs/campaigns.md (campaign files: they name their base ``scenario``): both
+    checking stages must accept each as written."""
     import tomllib
-    from pathlib import Path
 
     from cosim.campaign import load_campaign, plan
     from cosim.runner import prepare
     from cosim.scenario import load_scenario
 
-    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    blocks = _toml_blocks(text)
-    assert blocks, "the README shows no scenario TOML"
-    kinds = []
-    for block in blocks:
-        table = tomllib.loads(block)
-        path = tmp_path / f"{table['name']}.toml"
-        path.write_text(block)
-        if "scenario" in table:
-            campaign = load_campaign(path)
-            plan(campaign, prepare(campaign.scenario).infos)   # raises ScenarioError naming the key
-            kinds.append("campaign")
-        else:
-            prepare(load_scenario(path))   # raises ScenarioError naming the key
-            kinds.append("scenario")
-    assert "scenario" in kinds
+    for doc, kind in (("scenarios.md", "scenario"), ("campaigns.md", "campaign")):
+        blocks = _toml_blocks((DOCS / doc).read_text())
+        assert blocks, f"docs/{doc} shows no TOML"
+        for block in blocks:
+            table = tomllib.loads(block)
+            assert ("scenario" in table) == (kind == "campaign"), (doc, table["name"])
+            path = tmp_path / f"{table['name']}.toml"
+            path.write_text(block)
+            if kind == "campaign":
+                campaign = load_campaign(path)
+                plan(campaign, prepare(campaign.scenario).infos)   # raises ScenarioError naming the key
+            else:
+                prepare(load_scenario(path))   # raises ScenarioError naming the key
 
 
 def test_the_toml_block_finder_finds_a_refused_block(tmp_path):

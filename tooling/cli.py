@@ -330,9 +330,9 @@ def _progress_bar(scenario):
 
 def add_docs_parser(sub) -> None:
     p = sub.add_parser("docs", help="write the FMU tables and the paper scenario's results "
-                                    "into README.md and docs/plant.md",
+                                    "into docs/fmus.md, docs/plant.md and README.md",
                        description="Build the FMUs if needed, rewrite the FMU interface "
-                                   "tables in README.md from the built modelDescriptions and "
+                                   "tables of docs/fmus.md from the built modelDescriptions and "
                                    "the generated tables of docs/plant.md, run "
                                    "the paper scenario and write its criteria into README.md "
                                    "and its figures into docs/figures/.  Everything is computed "
@@ -347,15 +347,16 @@ def add_docs_parser(sub) -> None:
 def cmd_docs(args) -> int:
     from tooling import doc_tables
     from tooling.build import build_all
-    from tooling.docs import (FIGURE_DIR, README, DocsError, paper_figures, readme_text,
-                              replace_files, update_readme)
+    from tooling.docs import (FIGURE_DIR, FMUS, README, DocsError, fmus_text, paper_figures,
+                              readme_text, replace_files)
 
     build_all(log=lambda m: print(m, file=sys.stderr))
     plant_doc = doc_tables.DOC.read_text(encoding="utf-8")
     plant_new = doc_tables.render(plant_doc)
+    fmus_old, fmus_new = fmus_text()
     if args.check:
-        changed = update_readme(write=False)
-        print("README.md FMU tables are " + ("out of date" if changed else "up to date"))
+        changed = fmus_new != fmus_old
+        print(f"{FMUS.name} FMU tables are " + ("out of date" if changed else "up to date"))
         print(f"{doc_tables.DOC.name} tables are "
               + ("out of date" if plant_new != plant_doc else "up to date"))
         return EXIT_FAILED if changed or plant_new != plant_doc else EXIT_OK
@@ -365,9 +366,11 @@ def cmd_docs(args) -> int:
     except DocsError as exc:
         _err(f"docs: {exc}; nothing written")
         return EXIT_FAILED
-    readme_old, readme_new = readme_text(paper_metrics=metrics)
+    readme_old, readme_new = readme_text(metrics)
     contents = {path: data for path, data in figures.items()
                 if not path.exists() or path.read_bytes() != data}
+    if fmus_new != fmus_old:
+        contents[FMUS] = fmus_new.encode("utf-8")
     if plant_new != plant_doc:
         contents[doc_tables.DOC] = plant_new.encode("utf-8")
     if readme_new != readme_old:
@@ -375,6 +378,7 @@ def cmd_docs(args) -> int:
     replace_files(contents)
     print(f"paper scenario figures: {len([p for p in contents if p in figures])} of "
           f"{len(figures)} rewritten in {_shown(FIGURE_DIR)}/")
+    print(f"{FMUS.name} " + ("rewritten" if FMUS in contents else "already up to date"))
     print(f"{doc_tables.DOC.name} " + ("rewritten" if doc_tables.DOC in contents
                                         else "already up to date"))
     print("README.md " + ("rewritten" if README in contents else "already up to date"))
