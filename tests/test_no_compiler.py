@@ -1,4 +1,4 @@
-"""A machine without a C compiler (README.md, "Build"): the FMUs' FMI binary is C, so
+"""A machine without a C compiler (README.md, "Two commands"): the FMUs' FMI binary is C, so
 a build that has an FMU to make stops with one line (exit 2) before it announces or
 builds anything; FMUs that are up to date run without a compiler.
 
