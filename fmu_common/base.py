@@ -374,19 +374,16 @@ class FmuBase(Fmi2Slave):
         The message gets the model, the instance and (from the end of
         fmi2SetupExperiment on) the time.  The instance enters the ``error``
         state (FMI 2.0: after fmi2Error only a restored FMU state, terminate,
-        reset or free), so no host steps on silently.  The message is logged
-        at error level too while :attr:`log_failures` is set (the one place).
-        In a provisional initialization nothing is logged and the state kept.
+        reset or free), so no host steps on silently.  Nothing is logged
+        here: the binary logs the raised message once (fmi2Error).  In a
+        provisional initialization the state is kept.
         """
         where = f"{self.modelName} '{self.instance_name}'"
         if self.phase != PHASE_INSTANTIATED:
             where += f" at t = {self.time:.6g} s"
         full = f"{where}: {message}"
-        if not self._provisional:
-            if self.phase != PHASE_FATAL:
-                self.phase = PHASE_ERROR
-            if self.log_failures:
-                self.log(full, status=Fmi2Status.error)
+        if not self._provisional and self.phase != PHASE_FATAL:
+            self.phase = PHASE_ERROR
         raise FmuError(full)
 
     def _begin(self, function: str) -> None:

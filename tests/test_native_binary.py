@@ -138,17 +138,43 @@ def test_every_fmu_carries_the_binary_and_the_record(built_fmus):
         assert 'providesDirectionalDerivative="false"' in md and 'canRunAsynchronuously="false"' in md
 
 
-def test_build_hash_covers_the_c_source_and_the_binary_choice(tmp_path, monkeypatch):
+def test_build_hash_covers_every_c_file_and_the_binary_choice(tmp_path, monkeypatch):
     from tooling import build
 
     source = build.FMU_SOURCES[0]
     hashes = {b: build.build_hash(source, b) for b in native.BINARY_CHOICES}
     assert len(set(hashes.values())) == 2
-    changed = tmp_path / "fmi2_python.c"
-    changed.write_text(native.SOURCE.read_text() + "\n/* changed */\n")
-    monkeypatch.setattr(native, "SOURCE", changed)
-    assert build.build_hash(source, "native") != hashes["native"]
-    assert build.build_hash(source, "pythonfmu") == hashes["pythonfmu"]
+    for group in ("SOURCES", "SOURCES3", "HEADERS"):
+        files = getattr(native, group)
+        for i, path in enumerate(files):
+            changed = tmp_path / path.name
+            changed.write_text(path.read_text() + "\n/* changed */\n")
+            with monkeypatch.context() as patch:
+                patch.setattr(native, group, files[:i] + (changed,) + files[i + 1:])
+                assert build.build_hash(source, "native") != hashes["native"], path.name
+                assert build.build_hash(source, "pythonfmu") == hashes["pythonfmu"]
+
+
+def test_the_build_compiles_every_c_file_of_the_binary():
+    """A file added to fmu_common/native is compiled and hashed, or the build names it."""
+    listed = {p.name for p in (*native.SOURCES, *native.SOURCES3, *native.HEADERS)}
+    present = {p.name for p in native.NATIVE.iterdir() if p.suffix in (".c", ".h")}
+    assert listed == present
+    assert all(p.name.startswith("fmi3_") for p in (*native.SOURCES3, native.HEADERS[1]))
+    assert not any(p.name.startswith("fmi3_") for p in native.SOURCES)
+
+
+def test_a_refusal_is_raised_not_logged_by_python():
+    """One logger: the slave raises FmuError and the binary logs its message
+    once; the Python side queues nothing for it (a queued copy would reach the
+    host a second time)."""
+    from fmu_common.base import FmuError
+    from plant.hsv_plant_fmu import HypersonicVehicle
+
+    fmu = HypersonicVehicle(instance_name="one")
+    with pytest.raises(FmuError, match="^HypersonicVehicle 'one': fmi2EnterInitializationMode"):
+        fmu.enter_initialization_mode()
+    assert fmu.phase == "error" and fmu.log_queue == []
 
 
 @pytest.mark.fmu

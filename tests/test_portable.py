@@ -133,7 +133,7 @@ def test_binary_needs_glibc_2_17_at_most_and_takes_dlopen_at_its_first_version()
 def test_pyconfig_layout_table_matches_the_headers_of_every_python_here(tmp_path):
     """The binary sets four PyConfig fields by offset (they move between minor
     versions); each Python with headers on this machine is measured."""
-    source = (ROOT / "fmu_common" / "native" / "fmi2_python.c").read_text()
+    source = (ROOT / "fmu_common" / "native" / "python_host.c").read_text()
     table = {int(m[0]): tuple(int(x) for x in m[1:]) for m in
              re.findall(r"\{(\d+), (\d+), (\d+), (\d+), (\d+), (\d+)\}", source)}
     probe = tmp_path / "probe.c"

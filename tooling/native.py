@@ -1,6 +1,6 @@
 """Compile the project's FMI 2.0 binary and put it into the FMUs.
 
-The binary (``fmu_common/native/fmi2_python.c``, ``docs/fmi-notes.md``) is
+The binary (``fmu_common/native/*.c``: :data:`SOURCES`; ``docs/fmi-notes.md``) is
 compiled with the machine's C compiler against the running interpreter's
 headers (``sysconfig``) and fmpy's shipped FMI 2.0 headers
 (``fmpy/c-code``), warning-free with ``-Wall -Wextra -Werror``.  It links no
@@ -36,10 +36,16 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 ROOT = Path(__file__).resolve().parent.parent
-SOURCE = ROOT / "fmu_common" / "native" / "fmi2_python.c"
-# The FMI 3.0 binary: fmu_common/native/fmi3_python.c, the FMI 3.0 face of
-# the FMI 2.0 implementation it includes, exporting only the fmi3 functions.
-SOURCE3 = ROOT / "fmu_common" / "native" / "fmi3_python.c"
+NATIVE = ROOT / "fmu_common" / "native"
+# The FMI 2.0 binary's files, one job each (fmu_common/native/fmi2_python.h
+# says which), compiled together into one library.
+SOURCES = tuple(NATIVE / name for name in (
+    "python_host.c", "instance.c", "fmi2_functions.c", "fast_path.c", "fmu_state.c", "model_exchange.c",
+    "unsupported.c"))
+# The FMI 3.0 binary: these, the FMI 3.0 face of the FMI 2.0 implementation,
+# compiled with SOURCES and exporting only the fmi3 functions.
+SOURCES3 = tuple(NATIVE / name for name in ("fmi3_python.c", "fmi3_model_exchange.c", "fmi3_unsupported.c"))
+HEADERS = (NATIVE / "fmi2_python.h", NATIVE / "fmi3_python.h")
 PLATFORM3 = "x86_64-linux"
 BOOTSTRAP = ROOT / "fmu_common" / "native" / "bootstrap.py"
 BUILD_DIR = ROOT / "fmus" / ".native"
@@ -95,8 +101,9 @@ def fmi2_include() -> Path:
 def fingerprint() -> str:
     """What the compiled binary depends on: source, flags, interpreter (for the build hash)."""
     digest = hashlib.sha256()
-    digest.update(SOURCE.read_bytes())
-    digest.update(SOURCE3.read_bytes())
+    for path in (*SOURCES, *SOURCES3, *HEADERS):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
     digest.update(BOOTSTRAP.read_bytes())
     digest.update(" ".join(CFLAGS + LIBS + DL_FUNCTIONS).encode())
     digest.update(sys.version.encode())
@@ -143,8 +150,8 @@ def glibc_floor(binary: Path) -> tuple[int, int]:
 def compile_binary(dest_dir: Path = BUILD_DIR, fmi_version: int = 2) -> Path:
     """Compile the binary (cached by :func:`fingerprint`) and return its path.
 
-    ``fmi_version`` 3: the FMI 3.0 co-simulation binary, :data:`SOURCE3`
-    (which includes :data:`SOURCE`) linked with a version script that
+    ``fmi_version`` 3: the FMI 3.0 co-simulation binary, :data:`SOURCES3`
+    compiled with :data:`SOURCES` and linked with a version script that
     exports the fmi3 functions only (the same build hash: a serialized FMU state of one is
     accepted by the other).
 
@@ -166,14 +173,14 @@ def compile_binary(dest_dir: Path = BUILD_DIR, fmi_version: int = 2) -> Path:
     dest_dir.mkdir(parents=True, exist_ok=True)
     stub = dl_stub(dest_dir)
     tmp = dest_dir / f".{target.name}.{os.getpid()}"
-    sources, link = [str(SOURCE)], []
+    sources, link = [str(path) for path in SOURCES], []
     if fmi_version == 3:
         if not (fmi / "fmi3Functions.h").is_file():
             raise NativeBuildError(f"no FMI 3.0 headers: {fmi / 'fmi3Functions.h'} is missing "
                                    "(fmpy 0.3.x ships them; upgrade fmpy)")
         script = dest_dir / "fmi3-exports.map"
         script.write_text("{ global: fmi3*; local: *; };\n")
-        sources = [str(SOURCE3)]         # it includes SOURCE
+        sources += [str(path) for path in SOURCES3]
         link.append(f"-Wl,--version-script={script}")
     # the build hash goes into every serialized FMU state (refused by another build)
     command = [cc, *CFLAGS, f'-DFMI2_PYTHON_BUILD="{build}"', f"-I{fmi}", f"-I{include}", *sources,
@@ -182,8 +189,8 @@ def compile_binary(dest_dir: Path = BUILD_DIR, fmi_version: int = 2) -> Path:
     if done.returncode != 0:
         tmp.unlink(missing_ok=True)
         first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
-        raise NativeBuildError(f"compiling {' '.join(Path(f).relative_to(ROOT).as_posix() for f in sources)} "
-                               f"failed: {first}")
+        raise NativeBuildError(f"compiling {NATIVE.relative_to(ROOT).as_posix()}/"
+                               f"{{{','.join(Path(f).name for f in sources)}}} failed: {first}")
     if shutil.which("objdump"):
         floor = glibc_floor(tmp)
         if floor > GLIBC_FLOOR:
