@@ -21,8 +21,6 @@
  */
 #include "fmi2_python.h"
 
-#include <math.h>
-
 /* ------------------------------------------------------------------ learning the slave's outputs and inputs */
 /* One learnt input tuple's arrays, freed and cleared. */
 static void free_input_tuple(InputTuple *t) {
@@ -130,13 +128,6 @@ done:
     return ok;
 }
 
-static int find_tuple(const Instance *in, const fmi2ValueReference vr[], size_t nvr) {
-    int i;
-    for (i = 0; i < in->n_tuples; ++i)
-        if (in->tuples[i].n == nvr && memcmp(in->tuples[i].vrs, vr, nvr * sizeof *vr) == 0) return i;
-    return -1;
-}
-
 /* After set_real accepted the tuple `refs` (= vr) while stepping: ask the
  * slave once whether later calls may be buffered (_fmi2_inputs: names and
  * bounds, or None).  When MAX_INPUT_TUPLES are known, the one remembered
@@ -232,35 +223,8 @@ int flush_inputs(Instance *in) {
     return 1;
 }
 
-/* ------------------------------------------------------------------ while stepping */
-int fast_get(Instance *in, const fmi2ValueReference vr[], size_t nvr, void *values, VarType type) {
-    size_t i;
-    if (in->stepping != STEPPING || (type != TYPE_REAL && type != TYPE_BOOLEAN)) return 0;
-    /* held outputs only are the values the last doStep returned */
-    for (i = 0; i < nvr && in->held[vr[i]]; ++i) {
-    }
-    if (i < nvr) return 0;
-    if (type == TYPE_REAL)
-        for (i = 0; i < nvr; ++i) ((fmi2Real *)values)[i] = in->cache[vr[i]];
-    else
-        for (i = 0; i < nvr; ++i) ((fmi2Boolean *)values)[i] = in->cache[vr[i]] != 0.0 ? fmi2True : fmi2False;
-    return 1;
-}
-
-int fast_set(Instance *in, const fmi2ValueReference vr[], size_t nvr, const fmi2Real values[]) {
-    /* an accepted tuple's values, all finite and in range, are buffered */
-    int k = in->stepping == STEPPING ? find_tuple(in, vr, nvr) : -1;
-    const InputTuple *t;
-    size_t i;
-    if (k < 0 || !in->tuples[k].names || (in->pending >= 0 && in->pending != k)) return 0;
-    t = &in->tuples[k];
-    for (i = 0; i < nvr; ++i)
-        if (!(isfinite(values[i]) && t->low[i] <= values[i] && values[i] <= t->high[i])) return 0;
-    memcpy(t->values, values, nvr * sizeof *values);
-    in->pending = k;
-    return 1;
-}
-
+/* ------------------------------------------------------------------ stepping
+ * (reads and writes while stepping: fast_get, fast_set in fmi2_python.h) */
 /* doStep through the fast path: one Python call, _fmi2_step(t, h, names,
  * values), with the buffered inputs (or None, None); it returns the held
  * outputs (then the time), kept in cache[], or None: declined (fmi2Discard). */

@@ -35,6 +35,7 @@
 #include <Python.h>
 
 #include <pthread.h>
+#include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -355,10 +356,46 @@ void free_fast_path_memory(Instance *in);
 static inline void stop_stepping(Instance *in) { in->stepping = NOT_STEPPING; }
 /* Hand the buffered inputs to set_real: GIL held; 0 on a Python error. */
 int flush_inputs(Instance *in);
+/* The learnt tuple of exactly these references, or -1. */
+static inline int find_tuple(const Instance *in, const fmi2ValueReference vr[], size_t nvr) {
+    int i;
+    for (i = 0; i < in->n_tuples; ++i)
+        if (in->tuples[i].n == nvr && memcmp(in->tuples[i].vrs, vr, nvr * sizeof *vr) == 0) return i;
+    return -1;
+}
+
 /* While stepping: answer a get of held outputs from the cache, or buffer an
- * accepted set; 1 if done so (no Python call), 0 if it must go to Python. */
-int fast_get(Instance *in, const fmi2ValueReference vr[], size_t nvr, void *values, VarType type);
-int fast_set(Instance *in, const fmi2ValueReference vr[], size_t nvr, const fmi2Real values[]);
+ * accepted set; 1 if done so (no Python call), 0 if it must go to Python.
+ * Inline: they are the whole of such an fmi2GetReal or fmi2SetReal
+ * (benchmarks/binary_call_instructions.py counts the instructions). */
+static inline int fast_get(Instance *in, const fmi2ValueReference vr[], size_t nvr, void *values, VarType type) {
+    size_t i;
+    if (in->stepping != STEPPING || (type != TYPE_REAL && type != TYPE_BOOLEAN)) return 0;
+    /* held outputs only are the values the last doStep returned */
+    for (i = 0; i < nvr && in->held[vr[i]]; ++i) {
+    }
+    if (i < nvr) return 0;
+    if (type == TYPE_REAL)
+        for (i = 0; i < nvr; ++i) ((fmi2Real *)values)[i] = in->cache[vr[i]];
+    else
+        for (i = 0; i < nvr; ++i) ((fmi2Boolean *)values)[i] = in->cache[vr[i]] != 0.0 ? fmi2True : fmi2False;
+    return 1;
+}
+
+static inline int fast_set(Instance *in, const fmi2ValueReference vr[], size_t nvr, const fmi2Real values[]) {
+    /* an accepted tuple's values, all finite and in range, are buffered */
+    int k = in->stepping == STEPPING ? find_tuple(in, vr, nvr) : -1;
+    const InputTuple *t;
+    size_t i;
+    if (k < 0 || !in->tuples[k].names || (in->pending >= 0 && in->pending != k)) return 0;
+    t = &in->tuples[k];
+    for (i = 0; i < nvr; ++i)
+        if (!(isfinite(values[i]) && t->low[i] <= values[i] && values[i] <= t->high[i])) return 0;
+    memcpy(t->values, values, nvr * sizeof *values);
+    in->pending = k;
+    return 1;
+}
+
 /* After set_real accepted the tuple `refs` (= vr) while stepping: learn it.  GIL held; 0 on a Python error. */
 int remember_tuple(Instance *in, const fmi2ValueReference vr[], size_t nvr, PyObject *refs);
 /* doStep through _fmi2_step (k begun with CALL_PLAIN); STEPPING after an accepted step. */
