@@ -6,7 +6,7 @@ below what this shared machine can time reliably; ``valgrind
 --tool=callgrind`` counts the instructions it executes whatever else runs.
 The C host (``tests/c_host/host.c``) runs the built ``HypersonicVehicle``
 FMU (``--inputs --bench N``: after a doStep, the stepping fast path) once
-with the binary compiled from this tree's ``fmu_common/native/fmi2_python.c``
+with the FMI 2.0 binary compiled from this tree's ``fmu_common/native/``
 and once with the one compiled from ``--against`` (a git revision), each
 with ``--bench`` N and 2N; the difference of the two runs' inclusive
 instruction counts of ``fmi2DoStep``, ``fmi2SetReal`` and ``fmi2GetReal``,
@@ -43,15 +43,33 @@ FUNCTIONS = {"doStep": "fmi2DoStep", "setReal": "fmi2SetReal", "getReal": "fmi2G
 CALLS_PER_BENCH = {"doStep": 1, "setReal": 1, "getReal": 2}   # --bench N: N calls each (getReal: 1 and 12)
 
 
-def compile_source(source: Path, dest: Path) -> Path:
-    """``source`` compiled as tooling/native.py compiles the binary (same flags)."""
+def compile_source(sources: list[Path], dest: Path) -> Path:
+    """The FMI 2.0 binary's ``sources`` compiled as tooling/native.py compiles them (same flags)."""
     from tooling import native
 
     out = dest / "fmi2_python.so"
     subprocess.run([native.compiler(), *native.CFLAGS, f"-I{native.fmi2_include()}",
-                    f"-I{native.python_include()}", str(source), "-o", str(out), *native.LIBS],
+                    f"-I{native.python_include()}", *map(str, sources), "-o", str(out), *native.LIBS],
                    check=True, capture_output=True, text=True)
     return out
+
+
+def revision_sources(revision: str, dest: Path) -> list[Path]:
+    """The FMI 2.0 binary's C files at ``revision`` (``fmu_common/native/*.c`` but the
+    FMI 3.0 ones, headers beside them), written into ``dest``."""
+    dest.mkdir()
+    names = subprocess.run(["git", "ls-tree", "--name-only", revision, "fmu_common/native/"], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.split()
+    sources = []
+    for name in names:
+        path = dest / Path(name).name
+        if path.suffix not in (".c", ".h"):
+            continue
+        path.write_text(subprocess.run(["git", "show", f"{revision}:{name}"], cwd=ROOT, capture_output=True,
+                                       text=True, check=True).stdout)
+        if path.suffix == ".c" and not path.name.startswith("fmi3_"):
+            sources.append(path)
+    return sources
 
 
 def inclusive_counts(out_file: Path) -> dict[str, int]:
@@ -110,14 +128,12 @@ def main(argv=None) -> int:
         subprocess.run([native.compiler(), "-std=c99", "-O2", f"-I{native.fmi2_include()}",
                         str(ROOT / "tests" / "c_host" / "host.c"), "-o", str(host), "-ldl", "-lpthread"],
                        check=True)
-        old_source = work / "old.c"
-        old_source.write_text(subprocess.run(["git", "show", f"{args.against}:fmu_common/native/fmi2_python.c"],
-                                             cwd=ROOT, capture_output=True, text=True, check=True).stdout)
-        for label, source in ((args.against, old_source), ("this tree", native.SOURCE)):
+        old_sources = revision_sources(args.against, work / "old")
+        for label, sources in ((args.against, old_sources), ("this tree", list(native.SOURCES))):
             folder = work / label.replace("/", "_").replace(" ", "_")
             with zipfile.ZipFile(fmu) as zf:
                 zf.extractall(folder)
-            binary = compile_source(source, work)
+            binary = compile_source(sources, work)
             shutil.copyfile(binary, folder / "binaries" / "linux64" / "HypersonicVehicle.so")
             results[label] = measure(folder, host, md.guid, vr, inputs, args.calls, work)
     print(f"instructions per call (callgrind, --bench {args.calls} and {2 * args.calls}), "
