@@ -3,7 +3,7 @@
 ``python build.py build`` writes ``fmus/fmi3/<Name>.fmu`` beside each FMI 2.0
 FMU: the same Python class and runtime, an FMI 3.0 modelDescription written
 from the FMI 2.0 one (``tooling.model_description.fmi3_description``), the
-binary ``fmu_common/native/fmi3_python.c`` over the FMI 2.0 core.  Checked
+binary ``fmu_common/native/fmi3_*.c`` over the FMI 2.0 core.  Checked
 here: fmpy's validation, each FMU alone in ``fmpy.simulate_fmu`` against its
 FMI 2.0 version, the master's runs against the FMI 2.0 runs (bytewise), the
 C host ``tests/c_host/host3.c`` with an empty environment, the refusals.

@@ -4,7 +4,7 @@ The FMI 3.0 HypersonicVehicle FMU (``fmus/fmi3/``) offers Model Exchange
 beside co-simulation in the same archive and binary, as its FMI 2.0 version
 does: its description is derived from the FMI 2.0 one
 (``tooling.model_description.fmi3_description``), each fmi3 Model Exchange
-function of ``fmu_common/native/fmi3_python.c`` is the FMI 2.0 core's.
+function of ``fmu_common/native/fmi3_model_exchange.c`` is the FMI 2.0 core's.
 Checked here: fmpy's validation, CVODE runs identical to the FMI 2.0 Model
 Exchange runs, the directional derivatives are ``plant.model.jacobian``, the
 refusals name the fmi3 function.

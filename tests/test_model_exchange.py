@@ -1,7 +1,7 @@
 """The vehicle as FMI 2.0 Model Exchange (issue 19, item 3).
 
 The plant FMU offers Model Exchange beside co-simulation in the same archive
-and binary (fmu_common/model_exchange.py, fmu_common/native/fmi2_python.c):
+and binary (fmu_common/model_exchange.py, fmu_common/native/model_exchange.c):
 fmpy validates it, integrates it with CVODE to the co-simulation's results,
 its directional derivatives are plant.model's exact Jacobian, and the C host
 integrates it with no Python in the process.
