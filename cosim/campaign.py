@@ -64,9 +64,12 @@ import numpy as np
 from cosim import events as _events
 from cosim import system
 from cosim.master import ConfigurationError, base_step, to_fraction
-from cosim.scenario import (SCENARIO_DIR, Criterion, Scenario, ScenarioError, _criterion, _Reader,
-                            _read_steps, list_scenarios, load_scenario, read_name_and_description,
-                            read_toml_file, resolve_vehicle, scenario_path)
+from cosim.criteria import criterion as _criterion
+from cosim.reader import Reader as _Reader
+from cosim.scenario import (SCENARIO_DIR, Criterion, Scenario, ScenarioError, list_scenarios,
+                            load_scenario, read_name_and_description, read_toml_file,
+                            resolve_vehicle, scenario_path)
+from cosim.scenario_steps import read_steps as _read_steps
 
 CAMPAIGN_DIR = SCENARIO_DIR / "campaigns"
 
@@ -494,7 +497,7 @@ def _unique_targets(path, keyed) -> None:
 def _scenario_limits(path, key: str, scenario: Scenario, steps: Mapping[str, float],
                      stop: float, told: str) -> None:
     """A run of ``scenario`` with ``steps`` up to ``stop`` passes the scenario file's
-    checks of its steps and of the work it asks for (:func:`cosim.scenario._read_steps`:
+    checks of its steps and of the work it asks for (:func:`cosim.scenario_steps.read_steps`:
     :data:`cosim.scenario.MAX_BASE_STEPS`, :data:`cosim.scenario.MAX_RECORDED_ROWS`).
 
     Raises

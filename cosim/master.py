@@ -57,6 +57,7 @@ import numpy as np
 from cosim.instance import (FMI2_WARNING, OUTPUT_READS, FastPath, FmuCallError, FmuInstance, ModelInfo,
                             model_info, open_instance)
 from cosim.system import Connection
+from cosim.timing import to_fraction
 
 GAUSS_SEIDEL = "gauss-seidel"
 JACOBI = "jacobi"
@@ -155,11 +156,6 @@ class SimulationResult:
 
 # ---------------------------------------------------------------------------
 # Step sizes
-
-
-def to_fraction(value: float) -> Fraction:
-    """The decimal a user wrote, as an exact fraction (0.01 -> 1/100)."""
-    return Fraction(repr(float(value))).limit_denominator(10**12)
 
 
 def base_step(steps: Mapping[str, float]) -> tuple[Fraction, dict[str, int]]:

@@ -55,7 +55,8 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from cosim.scenario import ScenarioError, _Reader
+from cosim.reader import Reader as _Reader
+from cosim.scenario import ScenarioError
 
 METHODS = ("sobol", "morris")
 CONFIDENCE = 0.95
