@@ -49,101 +49,44 @@ overlaps on a parameter), :func:`check_against_models`
 against the modelDescriptions (the parameter exists and is tunable, the
 resulting value inside its declared range).  Each problem is one
 :class:`EventError` naming the key, which :mod:`cosim.scenario` reports as a
-``ScenarioError`` (exit code 2).
+``ScenarioError`` (exit code 2).  The format and its refusals are documented
+in ``docs/scenarios.md``.
+
+This module reads the file (:func:`parse`, and :func:`changed` for a
+campaign's changed event); the event kinds are in :mod:`cosim.event_types`,
+the checks against the modelDescriptions in :mod:`cosim.event_checks`, what
+the master applies in :mod:`cosim.event_actions`, the marks on figures in
+:mod:`cosim.event_marks`.  Their names are importable from here too.
 """
 
 from __future__ import annotations
 
 import math
-import zlib
-from collections import deque
-from dataclasses import dataclass, field, replace
-from fractions import Fraction
-from typing import Callable, Mapping, Optional, Sequence
-
-import numpy as np
+from dataclasses import replace
+from typing import Mapping, Sequence
 
 from cosim import system
+from cosim.event_actions import EventPlan, plan_events
+from cosim.event_checks import check_against_models, not_tunable, start_value
+from cosim.event_marks import (MARK_LABEL_CHARS, MARK_LINES_UP_TO, event_kind, mark_events,
+                               mark_label)
+from cosim.event_types import (CONNECTION_ACTIONS, ConnectionEvent, Event, EventError,
+                               ParameterEvent, check_overlaps, connection_text, target_value)
 from cosim.system import Connection
+from cosim.timing import to_fraction
 
-CONNECTION_ACTIONS = ("gain", "bias", "stuck", "delay", "noise", "override")
+__all__ = [   # this module's names and those of the event modules, as the callers know them
+    "CONNECTION_ACTIONS", "FIELDS", "MARK_LABEL_CHARS", "MARK_LINES_UP_TO", "ConnectionEvent",
+    "Event", "EventError", "EventPlan", "ParameterEvent", "as_table", "changed",
+    "check_against_models", "check_overlaps", "connection_text", "criteria_windows",
+    "event_kind", "field_key", "fields", "mark_events", "mark_label", "not_tunable", "parse",
+    "parse_seed", "plan_events", "start_value", "target_value",
+]
+
 _COMMON_KEYS = ("name", "time", "until")
 _CONNECTION_KEYS = _COMMON_KEYS + ("connection",) + CONNECTION_ACTIONS
 _PARAMETER_KEYS = _COMMON_KEYS + ("set", "value", "relative")
 _CRITERION_KEYS = ("after_event", "offset")
-
-
-class EventError(ValueError):
-    """One mistake in an event: the scenario key and the reason."""
-
-    def __init__(self, key: str, reason: str):
-        self.key, self.reason = key, reason
-        super().__init__(f"{key}: {reason}")
-
-
-@dataclass(frozen=True)
-class ConnectionEvent:
-    """An action on the value a connection hands over (see the module docstring)."""
-
-    key: str                        # "events[i]", for messages
-    name: str
-    time: float                     # [s]
-    until: Optional[float]          # [s]
-    connection: Connection
-    action: str                     # one of CONNECTION_ACTIONS
-    value: float                    # gain, bias [unit], delay [s], noise std [unit], override
-    seed: int = 0                   # noise: the scenario's seed
-    delay_steps: int = 0            # delay: in steps of the receiving FMU
-
-    def describe(self) -> str:
-        c = self.connection
-        what = {"gain": f"gain {self.value:g}", "bias": f"bias {self.value:+g}",
-                "stuck": "stuck", "delay": f"delay {self.value:g} s",
-                "noise": f"noise sigma {self.value:g}",
-                "override": f"override {self.value:g}"}[self.action]
-        return f"{what} on {c.source}.{c.source_variable} -> {c.target}.{c.target_variable}"
-
-    def mark(self) -> dict:
-        return {"name": self.name, "time": self.time, "until": self.until,
-                "what": self.describe()}
-
-
-@dataclass(frozen=True)
-class ParameterEvent:
-    """A tunable parameter set between steps (see the module docstring)."""
-
-    key: str
-    name: str
-    time: float
-    until: Optional[float]
-    component: str
-    parameter: str
-    value: float
-    relative: bool = False
-
-    def describe(self) -> str:
-        how = f"x {self.value:g}" if self.relative else f"= {self.value:g}"
-        return f"{self.component}.{self.parameter} {how}"
-
-    def mark(self) -> dict:
-        return {"name": self.name, "time": self.time, "until": self.until,
-                "what": self.describe()}
-
-
-Event = ConnectionEvent | ParameterEvent
-
-
-# ---------------------------------------------------------------------------
-# Parsing and checking on the file alone
-
-
-def connection_text(c: Connection) -> str:
-    return f"{c.source}.{c.source_variable} -> {c.target}.{c.target_variable}"
-
-
-def _fraction(value: float) -> Fraction:
-    # as cosim.master.to_fraction (not imported: the master imports this module)
-    return Fraction(repr(float(value))).limit_denominator(10**12)
 
 
 def _number(table: dict, key: str, name: str, unit: str = "") -> float:
@@ -277,44 +220,6 @@ class _Grid:
                          + ": the event would change nothing")
 
 
-def check_overlaps(events: Sequence[Event]) -> None:
-    """Refuse two parameter events on one parameter whose windows overlap.
-
-    A parameter event sets its value at ``time`` and sets the run's starting
-    value back at ``until``; two of them on one parameter are allowed one
-    after the other (the second's ``time`` at or after the first's
-    ``until``), never at once: which value would hold, and what the end of
-    the first would restore, is not defined.  (Events on a connection
-    overlap freely: they act in file order.)
-
-    Raises
-    ------
-    EventError
-        Naming the later event's ``time`` key and both events.
-    """
-    by_target: dict[tuple[str, str], list[ParameterEvent]] = {}
-    for e in events:
-        if isinstance(e, ParameterEvent):
-            by_target.setdefault((e.component, e.parameter), []).append(e)
-    for (comp, pname), group in by_target.items():
-        holder: Optional[ParameterEvent] = None    # the one ending last so far
-        for e in sorted(group, key=lambda e: e.time):     # stable: file order at equal times
-            if holder is not None and e.time < _end(holder):
-                ends = (f"until {holder.until:g} s" if holder.until is not None
-                        else "the end of the run (it has no until)")
-                raise EventError(f"{e.key}.time",
-                                 f"event {e.name!r} sets {comp}.{pname} at {e.time:g} s while "
-                                 f"event {holder.name!r} ({holder.key}) sets it from "
-                                 f"{holder.time:g} s to {ends}: events on one parameter must "
-                                 "not overlap (end the first at or before the second's time)")
-            if holder is None or _end(e) > _end(holder):
-                holder = e
-
-
-def _end(e: Event) -> float:
-    return math.inf if e.until is None else e.until
-
-
 def _connection_event(table, key, name, time, until, by_text, steps, seed,
                       stop_time) -> ConnectionEvent:
     text = _string(table, key, "connection")
@@ -358,7 +263,7 @@ def _connection_event(table, key, name, time, until, by_text, steps, seed,
             raise EventError(f"{key}.delay", f"{value:g} s is not a positive whole number of "
                                              f"{receiver}'s steps ({step:g} s): shorter than "
                                              "one step, it would change nothing")
-        n = _fraction(value) / _fraction(step)
+        n = to_fraction(value) / to_fraction(step)
         if n.denominator != 1:
             raise EventError(f"{key}.delay", f"{value:g} s is not a positive whole number of "
                                              f"{receiver}'s steps ({step:g} s)")
@@ -502,276 +407,3 @@ def criteria_windows(tables: Sequence[dict], events: Sequence[Event]) -> list[di
         resolved["after"] = by_name[name].time + offset
         out.append(resolved)
     return out
-
-
-# ---------------------------------------------------------------------------
-# Checks against the modelDescriptions
-
-
-def start_value(component: str, parameter: str, parameters: Mapping[str, Mapping], infos):
-    """The value a parameter has when the run starts: the scenario's, else the start value."""
-    if parameter in parameters.get(component, {}):
-        return float(parameters[component][parameter])
-    start = infos[component].variables[parameter].start
-    return float(start)
-
-
-def check_against_models(events: Sequence[Event], parameters: Mapping[str, Mapping],
-                         infos: Mapping) -> None:
-    """Check parameter events against the modelDescriptions (``cosim.instance.ModelInfo``).
-
-    The parameter must exist, be Real, ``causality="parameter"`` and
-    ``variability="tunable"``; the value it is set to (absolute, or the
-    relative factor times the starting value) must be inside its declared
-    ``[min, max]``.
-
-    Raises
-    ------
-    EventError
-    """
-    for e in events:
-        if not isinstance(e, ParameterEvent):
-            continue
-        info = infos[e.component]
-        v = info.variables.get(e.parameter)
-        if v is None or v.causality != "parameter":
-            params = ", ".join(sorted(info.names("parameter")))
-            raise EventError(f"{e.key}.set", f"{info.model_name} has no parameter "
-                                             f"{e.parameter!r} (its parameters: {params})")
-        if v.variability != "tunable":
-            tunable = sorted(n for n, x in info.variables.items()
-                             if x.causality == "parameter" and x.variability == "tunable")
-            raise EventError(f"{e.key}.set", f"{e.component}.{e.parameter} is "
-                                             f"{v.variability or 'fixed'} in "
-                                             f"{info.model_name}'s modelDescription, not "
-                                             "tunable: it cannot change during the run "
-                                             f"(tunable: {', '.join(tunable) or 'none'})")
-        if v.type != "Real":
-            raise EventError(f"{e.key}.set", f"{e.component}.{e.parameter} is {v.type}; "
-                                             "events set Real parameters")
-        value = target_value(e, start_value(e.component, e.parameter, parameters, infos))
-        unit = f" {v.unit}" if v.unit else ""
-        if v.minimum is not None and value < v.minimum:
-            raise EventError(f"{e.key}.value", f"{value:g}{unit} is below the minimum "
-                                               f"{v.minimum:g} of {info.model_name}.{e.parameter}")
-        if v.maximum is not None and value > v.maximum:
-            raise EventError(f"{e.key}.value", f"{value:g}{unit} is above the maximum "
-                                               f"{v.maximum:g} of {info.model_name}.{e.parameter}")
-
-
-def target_value(e: ParameterEvent, start: float) -> float:
-    """What a parameter event sets: ``value``, or ``value`` times the starting value ``start``."""
-    return e.value * start if e.relative else e.value
-
-
-def not_tunable(events: Sequence[Event], infos: Mapping) -> Optional[str]:
-    """Why the built FMUs cannot run these events (a parameter not tunable), or None.
-
-    For tests that must skip until the plant's physical parameters become
-    tunable: ``"plant.ce is not tunable in this build"``.
-    """
-    for e in events:
-        if isinstance(e, ParameterEvent):
-            v = infos[e.component].variables.get(e.parameter)
-            if v is not None and v.variability != "tunable":
-                return f"{e.component}.{e.parameter} is not tunable in this build"
-    return None
-
-
-# ---------------------------------------------------------------------------
-# What the master applies
-
-
-@dataclass
-class EventPlan:
-    """The events in the master's terms (:func:`plan_events`).
-
-    Attributes
-    ----------
-    hand_over : dict
-        ``(receiving FMU, input) -> action(k, value) -> value``, called at
-        every hand-over to that input at base tick ``k``.
-    changes : dict
-        Base tick -> list of ``(FMU, parameter, value)`` set before the FMUs
-        due at that tick step.
-    """
-
-    hand_over: dict[tuple[str, str], Callable[[int, float], float]] = field(default_factory=dict)
-    changes: dict[int, list[tuple[str, str, float]]] = field(default_factory=dict)
-
-
-def plan_events(events: Sequence[Event], links: Sequence[Connection], tick: Callable[[float], int],
-                start: Callable[[str, str], float]) -> EventPlan:
-    """Turn checked events into the master's hand-over actions and parameter changes.
-
-    ``tick(time)`` is the first base tick at or after ``time``;
-    ``start(component, parameter)`` the value a parameter starts the run
-    with.  Each call builds fresh actions (a delay's history, a noise
-    generator at its seed), so two runs of one plan's events repeat exactly.
-    """
-    check_overlaps(events)
-    plan = EventPlan()
-    chains: dict[tuple[str, str], list] = {}
-    sets: dict[int, list[tuple[str, str, float]]] = {}
-    restores: dict[int, list[tuple[str, str, float]]] = {}
-    for e in events:
-        first = tick(e.time)
-        end = tick(e.until) if e.until is not None else math.inf
-        if isinstance(e, ConnectionEvent):
-            c = e.connection
-            if c not in links:
-                raise EventError(f"{e.key}.connection", f"{connection_text(c)} is not a "
-                                                        "connection of this run")
-            chains.setdefault((c.target, c.target_variable), []).append(
-                _ACTIONS[e.action](e, first, end))
-        else:
-            back = start(e.component, e.parameter)
-            sets.setdefault(first, []).append((e.component, e.parameter,
-                                               target_value(e, back)))
-            if e.until is not None:
-                restores.setdefault(end, []).append((e.component, e.parameter, back))
-    # at one tick an event's end comes before the next one's start on the same
-    # parameter (check_overlaps: they never hold one parameter at once)
-    for k in sorted(set(sets) | set(restores)):
-        plan.changes[k] = restores.get(k, []) + sets.get(k, [])
-    for target, chain in chains.items():
-        plan.hand_over[target] = chain[0] if len(chain) == 1 else _chained(chain)
-    return plan
-
-
-def _chained(chain):
-    def action(k: int, x: float) -> float:
-        for a in chain:
-            x = a(k, x)
-        return x
-    return action
-
-
-def _gain(e, start, end):
-    g = e.value
-
-    def action(k, x):
-        return x * g if start <= k < end else x
-    return action
-
-
-def _bias(e, start, end):
-    b = e.value
-
-    def action(k, x):
-        return x + b if start <= k < end else x
-    return action
-
-
-def _override(e, start, end):
-    v = e.value
-
-    def action(k, x):
-        return v if start <= k < end else x
-    return action
-
-
-def _stuck(e, start, end):
-    held = []
-
-    def action(k, x):
-        if start <= k < end:
-            if not held:
-                held.append(x)
-            return held[0]
-        return x
-    return action
-
-
-def _delay(e, start, end):
-    # one entry per hand-over, i.e. per step of the receiving FMU: the
-    # oldest of n + 1 entries is the value handed over n steps ago
-    history: deque = deque(maxlen=e.delay_steps + 1)
-
-    def action(k, x):
-        history.append(x)
-        return history[0] if start <= k < end else x
-    return action
-
-
-def _noise(e, start, end):
-    # seeded by the scenario's seed and the event's name: independent of
-    # the other events and of their order
-    rng = np.random.default_rng([e.seed, zlib.crc32(e.name.encode("utf-8"))])
-    sigma = e.value
-    normal = rng.standard_normal
-
-    def action(k, x):
-        return x + sigma * float(normal()) if start <= k < end else x
-    return action
-
-
-_ACTIONS = {"gain": _gain, "bias": _bias, "override": _override, "stuck": _stuck,
-            "delay": _delay, "noise": _noise}
-
-
-# ---------------------------------------------------------------------------
-# Marking results
-
-
-MARK_LABEL_CHARS = 40
-"""The longest legend entry of an event (a longer one is shortened with "...")."""
-MARK_LINES_UP_TO = 10
-"""A kind with at most this many events also gets a line across each axis."""
-
-
-def event_kind(mark: dict) -> str:
-    """The kind of a marked event: its connection action (``gain``...) or ``parameter``."""
-    word = mark.get("what", "").split(" ", 1)[0]
-    return word if word in CONNECTION_ACTIONS else "parameter"
-
-
-def _short(text: str, chars: int) -> str:
-    return text if len(text) <= chars else text[:chars - 3] + "..."
-
-
-def mark_label(group: Sequence[dict]) -> str:
-    """The legend entry of one kind's events: ``event NAME: what`` for one event
-    (at most :data:`MARK_LABEL_CHARS` characters), ``N bias events`` for more."""
-    if len(group) == 1:
-        return _short(f"event {group[0]['name']}: {group[0]['what']}", MARK_LABEL_CHARS)
-    return f"{len(group)} {event_kind(group[0])} events"
-
-
-def mark_events(axes, marks: Sequence[dict]) -> None:
-    """Mark the events on every axis of a figure: a tick at the top of the axis at
-    each one's time, its span shaded, behind the curves.
-
-    ``marks`` are :attr:`cosim.master.SimulationResult.events` entries.  One
-    colour and one legend entry (on the first axis, :func:`mark_label`) per
-    kind of event (:func:`event_kind`); a kind with at most
-    :data:`MARK_LINES_UP_TO` events also gets a dash-dotted line across each
-    axis at each time.  Each kind is one collection of ticks, of lines and of
-    spans per axis, so drawing does not slow down with the number of events
-    (1000 events: measured in docs/cosimulation.md).
-    """
-    from matplotlib.collections import LineCollection, PolyCollection
-
-    kinds: dict[str, list[dict]] = {}
-    for m in marks:
-        kinds.setdefault(event_kind(m), []).append(m)
-    for n, group in enumerate(kinds.values()):
-        color = f"C{(n + 3) % 10}"
-        label = mark_label(group)
-        times = [m["time"] for m in group]
-        spans = [[(m["time"], 0.0), (m["time"], 1.0), (m["until"], 1.0), (m["until"], 0.0)]
-                 for m in group if m.get("until") is not None]
-        for i, ax in enumerate(axes):
-            # x in data, y in the axis' height; autolim off: the curves set the limits
-            across = ax.get_xaxis_transform()
-            ax.add_collection(LineCollection([[(t, 0.93), (t, 1.0)] for t in times],
-                                             transform=across, colors=color, lw=1.2,
-                                             zorder=1.6, label=label if i == 0 else None),
-                              autolim=False)
-            if len(group) <= MARK_LINES_UP_TO:
-                ax.add_collection(LineCollection([[(t, 0.0), (t, 0.93)] for t in times],
-                                                 transform=across, colors=color, lw=0.9,
-                                                 linestyles="-.", zorder=1.5), autolim=False)
-            if spans:
-                ax.add_collection(PolyCollection(spans, transform=across, facecolors=color,
-                                                 alpha=0.08, lw=0, zorder=0.5), autolim=False)
