@@ -13,6 +13,9 @@ from fractions import Fraction
 
 import numpy as np
 
+from cosim.signals import PLANT_STATE, UNITS
+from cosim.timing import to_fraction
+
 DESCRIPTION = """\
 Run SCENARIO once per factor, with the communication steps of the chosen
 components (--only; default all four) multiplied by that factor, e.g.
@@ -34,8 +37,9 @@ so at factor 1 they equal the run's.
 """
 
 DEG = 180.0 / math.pi
-SIGNALS = (("plant.h", "ft", 1.0), ("plant.V", "ft/s", 1.0), ("plant.gamma", "deg", DEG),
-           ("plant.alpha", "deg", DEG), ("plant.q", "deg/s", DEG))
+_SHOWN = {"rad": ("deg", DEG), "rad/s": ("deg/s", DEG)}   # the unit printed, the scale to it
+# The signals compared between the runs: (column, unit printed, scale from the FMU's unit).
+SIGNALS = tuple((c, *_SHOWN.get(UNITS[c], (UNITS[c], 1.0))) for c in PLANT_STATE)
 # The run's own metrics (cosim.results.summary keys), with their unit and scale.
 OWN = (("max_abs_alpha_rad", "peak alpha [deg]", DEG),
        ("max_abs_altitude_error_ft", "max|h-h_d| [ft]", 1.0),
@@ -44,8 +48,6 @@ OWN = (("max_abs_alpha_rad", "peak alpha [deg]", DEG),
 
 def scaled_steps(scenario, factor: float, only: list[str] | None) -> dict[str, float]:
     """The scenario's steps [s], those of ``only`` (default: all) times ``factor``."""
-    from cosim.master import to_fraction
-
     steps = dict(scenario.steps)
     for name in steps:
         if only is None or name in only:
@@ -56,7 +58,7 @@ def scaled_steps(scenario, factor: float, only: list[str] | None) -> dict[str, f
 def common_grid(scenario, factors: list[float], only: list[str] | None) -> Fraction:
     """The output interval [s] all runs share: the scenario's, or its least common
     multiple with every run's base step."""
-    from cosim.master import base_step, to_fraction
+    from cosim.master import base_step
 
     grid = to_fraction(scenario.output_interval)
     for f in factors:

@@ -11,3 +11,20 @@ def test_default_steps_are_the_fmus_default_experiments(built_fmus):
     for c in system.COMPONENTS:
         md = read_model_description(str(built_fmus[c.model]))
         assert float(md.defaultExperiment.stepSize) == c.step_size, c.model
+
+
+def test_the_signals_exist_in_the_built_fmus_with_their_units(built_fmus):
+    """Every column of cosim/signals.py names a variable of its component's FMU,
+    and the units written there are the FMUs' own."""
+    from fmpy import read_model_description
+
+    from cosim import signals, system
+
+    variables = {}
+    for c in system.COMPONENTS:
+        md = read_model_description(str(built_fmus[c.model]))
+        variables.update({f"{c.name}.{v.name}": v for v in md.modelVariables})
+    columns = (set(signals.PLANT_STATE) | set(signals.FIGURE_SIGNALS) | set(signals.DIRECT_SIGNALS)
+               | {s for pair in signals.TRAJECTORY_SIGNALS.values() for s in pair if s})
+    assert sorted(columns - set(variables)) == []
+    assert {c: variables[c].unit for c in signals.UNITS} == signals.UNITS
