@@ -79,8 +79,8 @@ def test_libcosim_applies_the_scenario_file_as_our_master_does(built_fmus, tmp_p
     ours = check.master_run(HORIZON, steps, fmu_dir=fmu_dir, parameters=carried, events=mapped)
     plain = check.master_run(HORIZON, steps, fmu_dir=fmu_dir, parameters=carried)
     lc_values = {n: lc[n] for n in check.COMPARED}
-    diffs = check._max_differences(lc.time, lc_values, ours)
-    moved = check._max_differences(lc.time, lc_values, plain)
+    diffs = check.max_differences(lc.time, lc_values, ours)
+    moved = check.max_differences(lc.time, lc_values, plain)
     for name, bound in check.EQUAL_STEP_TOLERANCE.items():
         assert diffs[name] <= bound, (name, diffs[name])
     # the events matter: without them the difference is far above round-off

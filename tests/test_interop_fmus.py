@@ -61,7 +61,7 @@ def test_loads_in_fmpy_libcosim_and_ecos(fmus, model):
 def test_module_names_are_unique_and_shared_packages_identical(fmus):
     paths = list(fmus.values())
     assert check.bundle_problems(paths) == {m: [] for m in MODELS}
-    modules = {check._module_name(p) for p in paths}
+    modules = {check.module_name(p) for p in paths}
     assert modules == {Path(s.script).stem for s in FMU_SOURCES}
 
 

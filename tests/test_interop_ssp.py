@@ -173,11 +173,11 @@ def test_libcosim_at_own_steps_equals_master_jacobi_given_libcosims_hand_over(sy
     lc = libcosim.run_ssp(system_ssp, HORIZON, [tuple(n.split(".")) for n in check.COMPARED], base)
     values = {n: lc[n] for n in check.COMPARED}
     parameters = ssp.read_parameters(system_ssp)
-    matched = check._max_differences(lc.time, values, check.master_run(
+    matched = check.max_differences(lc.time, values, check.master_run(
         HORIZON, steps, parameters=parameters, events=check.libcosim_hand_over(steps, HORIZON)))
     for name, bound in check.EQUAL_STEP_TOLERANCE.items():
         assert matched[name] <= bound, (name, matched[name])
-    plain = check._max_differences(lc.time, values,
+    plain = check.max_differences(lc.time, values,
                                    check.master_run(HORIZON, steps, parameters=parameters))
     assert plain["plant.h"] > 1.0, plain     # measured 4.7 ft: the convention, not round-off
 
@@ -196,7 +196,7 @@ def test_the_comparison_detects_a_miswired_ssp(system_ssp, tmp_path):
     lc = libcosim.run_ssp(path, HORIZON, [("plant", "V")], base)
     reference = check.master_run(HORIZON, steps, parameters=parameters,
                                  events=check.libcosim_hand_over(steps, HORIZON))
-    diffs = check._max_differences(lc.time, {"plant.V": lc["plant.V"]}, reference)
+    diffs = check.max_differences(lc.time, {"plant.V": lc["plant.V"]}, reference)
     assert diffs["plant.V"] > 1e6 * check.EQUAL_STEP_TOLERANCE["plant.V"]
 
 
