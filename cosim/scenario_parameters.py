@@ -6,20 +6,18 @@ SMC bounds ``smc_rho0``.. beside the air density ``rho0``).  ``[vehicle]``
 sets a value on every FMU that declares the name (:func:`resolve_vehicle`).
 :func:`check_parameter_values` checks names, types and ranges against the
 built FMUs' modelDescriptions; :func:`model_mismatches` reports a
-controller's model that differs from the plant.
+controller's model that differs from the plant.  ``scenario`` is a
+:class:`cosim.scenario.Scenario` (not imported: the scenario imports this module).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Mapping, Optional
+from typing import Mapping, Optional
 
 from cosim import system
 from cosim.commands import command_key
 from cosim.reader import Reader, ScenarioError, type_name
-
-if TYPE_CHECKING:
-    from cosim.scenario import Scenario
 
 # Scenario spellings of FMU parameters whose FMU names are easy to confuse:
 # the SMC's perturbation bounds rho_0, rho_1, rho_2 of eq. (16) (InnerLoop)
@@ -95,7 +93,7 @@ def read_vehicle(r: Reader) -> dict[str, object]:
     return vehicle
 
 
-def check_parameter_values(scenario: Scenario, infos: Mapping) -> None:
+def check_parameter_values(scenario, infos: Mapping) -> None:
     """Every parameter the scenario sets (``[vehicle]`` applied) exists in its FMU's
     modelDescription, is a parameter, has the declared type and lies in ``[min, max]``.
 
@@ -147,7 +145,7 @@ def check_parameter_values(scenario: Scenario, infos: Mapping) -> None:
                                                    f"{v.maximum:g} of {info.model_name}.{pname}")
 
 
-def resolve_vehicle(scenario: Scenario, infos: Mapping) -> dict[str, dict[str, object]]:
+def resolve_vehicle(scenario, infos: Mapping) -> dict[str, dict[str, object]]:
     """Per-component parameters with ``[vehicle]`` applied to every FMU that declares the name.
 
     Raises
@@ -201,7 +199,7 @@ def _as_float(value):
     return float(value)
 
 
-def parameter_key(scenario: Scenario, comp: str, pname: str) -> str:
+def parameter_key(scenario, comp: str, pname: str) -> str:
     """The scenario key that set FMU parameter ``pname`` of ``comp``."""
     if comp == "command":
         key = command_key(scenario.commands, pname)

@@ -42,3 +42,59 @@ def test_the_checker_sees_deferred_imports(tmp_path):
     sample = tmp_path / "sample.py"
     sample.write_text("def f():\n    from interop import ssp\n    import tooling.build\n")
     assert imported_packages(sample) == {"interop", "tooling"}
+
+
+# Inside a package, the modules split by subject import only modules of a lower
+# rank: the scenario file's sections import the reader, never the scenario; the
+# event kinds import none of what reads, checks, applies or draws them; the host
+# checks gather up to check.py.  Modules not listed here are not ranked.
+MODULE_LAYERS = {
+    "cosim": (("timing", "system", "signals", "reader"),
+              ("event_types", "commands"),
+              ("event_actions", "event_checks", "event_marks"),
+              ("events",),
+              ("criteria", "scenario_steps", "scenario_parameters"),
+              ("scenario",)),
+    "interop": (("fmu_archive",),
+                ("fmu_runs", "closed_loop"),
+                ("omsimulator",),
+                ("check",)),
+}
+
+
+def imported_modules(path: Path, package: str) -> set[str]:
+    """The modules of ``package`` that ``path`` imports (``from cosim import events``
+    and ``from cosim.events import parse`` both name ``events``), deferred ones too."""
+    tree = ast.parse(path.read_text(), str(path))
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {alias.name.split(".")[1] for alias in node.names
+                      if alias.name.startswith(f"{package}.")}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            if node.module == package:
+                found |= {alias.name for alias in node.names}
+            elif node.module.startswith(f"{package}."):
+                found.add(node.module.split(".")[1])
+    return {m for m in found if (ROOT / package / f"{m}.py").exists()}
+
+
+@pytest.mark.parametrize("package", sorted(MODULE_LAYERS))
+def test_no_import_from_a_higher_module(package):
+    rank = {m: i for i, layer in enumerate(MODULE_LAYERS[package]) for m in layer}
+    missing = [m for m in rank if not (ROOT / package / f"{m}.py").exists()]
+    assert not missing, f"MODULE_LAYERS names modules that do not exist: {missing}"
+    wrong = []
+    for module, i in rank.items():
+        for other in imported_modules(ROOT / package / f"{module}.py", package):
+            if rank.get(other, -1) >= i and other != module:
+                wrong.append(f"{package}/{module}.py imports {other}")
+    assert not wrong, wrong
+
+
+def test_the_module_checker_sees_every_form_of_import(tmp_path):
+    sample = tmp_path / "sample.py"
+    sample.write_text("from cosim import events, system as s\nimport cosim.reader\n"
+                      "def f():\n    from cosim.scenario import load_scenario\n"
+                      "    from cosim import not_a_module\n")
+    assert imported_modules(sample, "cosim") == {"events", "system", "reader", "scenario"}
