@@ -252,6 +252,24 @@ def test_a_late_start_the_doubles_resolve_is_accepted(tmp_path):
     assert s.start_time == 6.7e7
 
 
+@pytest.mark.parametrize("change, key, limit", [
+    (("stop_time = 2.0", "stop_time = 1e9"), "stop_time", "MAX_BASE_STEPS"),
+    (("stop_time = 2.0\noutput_interval = 0.1", "stop_time = 2e4\noutput_interval = 0.01"),
+     "output_interval", "MAX_RECORDED_ROWS"),
+    (("stop_time = 2.0", "start_time = 1e15\nstop_time = 1.000000000000002e15"), "start_time",
+     "TIME_RESOLUTION"),
+])
+def test_a_limit_refusal_points_to_the_doc_that_documents_the_limit(tmp_path, change, key, limit):
+    import re
+
+    err = refused(tmp_path, GOOD.replace(*change), key, "")
+    docs = re.findall(r"docs/[\w-]+\.md", err.reason)
+    assert docs, err.reason
+    for doc in docs:
+        path = Path(__file__).resolve().parent.parent / doc
+        assert path.exists() and limit in path.read_text(), (doc, limit)
+
+
 def test_the_limits_let_the_shipped_scenarios_through():
     from cosim.scenario import MAX_BASE_STEPS, MAX_RECORDED_ROWS
     for path in list_scenarios():
