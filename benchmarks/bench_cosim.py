@@ -33,7 +33,7 @@ child process and prints its peak resident memory (``ru_maxrss``; issue 11:
 no more than before the speed work).
 
     python benchmarks/bench_cosim.py [SCENARIO ...] [--repeat 3] [--call-cost] [--memory]
-    [--algorithm jacobi] [--runtime python]
+    [--algorithm jacobi] [--runtime python] [--loop python]
 
 The FMUs are built first in a child process (``build.py build --runtime
 ...``), so that this process imports no runtime package from the source
@@ -244,6 +244,9 @@ def main(argv=None) -> int:
                         help="also the peak memory of a 2000 s paper run (child process)")
     parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
                         help="instead of each scenario's own")
+    parser.add_argument("--loop", choices=("auto", "c", "python"), default="auto",
+                        help="the master's hot loop (cosim.master.simulate): the C loop where "
+                             "it builds, or the Python loop")
     parser.add_argument("--runtime", choices=("compiled", "python"), default="compiled",
                         help="the FMUs' runtime to build and measure (build.py build --runtime)")
     args = parser.parse_args(argv)
@@ -257,6 +260,10 @@ def main(argv=None) -> int:
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start; "
           f"best of {args.repeat} runs each")
     print(runtime_line)
+    from cosim.native import stepper_module
+    module, why_not = stepper_module() if args.loop != "python" else (None, "--loop python")
+    print("master: " + ("the C loop (cosim/native/ticks.c) for FMI 2.0 FMUs" if module is not None
+                        else f"the Python loop ({why_not})"))
     pure = PureDirect()
     print(f"{'scenario':<20} {'sim [s]':>7} {'FMI [s]':>8} {'RTF':>6} {'direct [s]':>10} "
           f"{'RTF':>6} {'FMI/direct':>10} {'max |dh| [ft]':>13} {'pure direct [s]':>15} "
@@ -274,7 +281,7 @@ def main(argv=None) -> int:
         unmapped = ""
         for _ in range(args.repeat):       # alternately, so all see the same machine
             c0 = time.process_time()
-            fmis.append(run(setup, algorithm=args.algorithm))
+            fmis.append(run(setup, algorithm=args.algorithm, loop=args.loop))
             cpu_fmi.append(time.process_time() - c0)
             c0 = time.process_time()
             try:

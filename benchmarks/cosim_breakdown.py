@@ -18,14 +18,18 @@ around the mathematics:
   answered in C, ``docs/fmi-notes.md``);
 * **crossing**: the master's ``FastPath`` calls (``fmi2SetReal``,
   ``fmi2DoStep``, ``fmi2GetReal`` through ctypes and the binary) minus the
-  Python work inside them (the master's step then calls the three timed
-  closures instead of making the calls itself, ``FastPath.calls``);
+  Python work inside them (the functions of ``FastPath.set_call``,
+  ``step_call`` and ``get_call`` wrapped by timers);
 * **recording**: ``Recorder.sample`` (its copies and its FMI reads);
 * **master loop**: the timed run's wall time (without the timers' cost)
   minus all of the above.
 
 The parts add up to the timed runs' wall times, which on a quiet machine
-are within a few per cent of the untimed runs' (both are printed).
+are within a few per cent of the untimed runs' (both are printed).  The
+timed FMI run uses the master's Python loop (``loop="python"``: timers are
+Python calls, the C loop, ``cosim/native/ticks.c``, would not call them);
+:func:`layer_alone` times the loop a run uses by default (the C loop where
+it builds) and, with ``--loop python``, the Python loop.
 
 Each timer costs about 0.1-0.2 us; that cost is measured on a no-op
 (:func:`_calibrate`) and subtracted per call, from the layer it is counted
@@ -36,6 +40,7 @@ run and the direct loop with the mathematics replayed from recorded answers,
 i.e. what everything but the mathematics costs, untimed::
 
     python benchmarks/cosim_breakdown.py [SCENARIO] [--repeat 3] [--algorithm jacobi]
+        [--loop python]
 """
 
 from __future__ import annotations
@@ -127,17 +132,20 @@ def breakdown(setup, scenario, params) -> dict:
             _patch(base.FmuBase, name, timers.wrap(layer, base.FmuBase.__dict__[name]), undo)
         _patch(master.Recorder, "sample",
                timers.wrap("recording", master.Recorder.__dict__["sample"]), undo)
-        init = instance.FastPath.__init__
+        init, step_call = instance.FastPath.__init__, instance.FastPath.__dict__["step_call"]
 
         def fast_init(self, *args, **kwargs):
             init(self, *args, **kwargs)
-            self.set_inputs = timers.wrap("fmi_call", self.set_inputs)
-            self.do_step = timers.wrap("fmi_call", self.do_step)
-            self.get_outputs = timers.wrap("fmi_call", self.get_outputs)
-            self.calls = None       # the master's step calls the three timed closures
+            self.set_call = (timers.wrap("fmi_call", self.set_call[0]), self.set_call[1])
+            self.get_call = (timers.wrap("fmi_call", self.get_call[0]), self.get_call[1])
+
+        def timed_step_call(self, h):
+            function, args, t = step_call(self, h)
+            return timers.wrap("fmi_call", function), args, t
         _patch(instance.FastPath, "__init__", fast_init, undo)
+        _patch(instance.FastPath, "step_call", timed_step_call, undo)
         t0 = time.perf_counter()
-        result = run(setup)
+        result = run(setup, loop="python")     # the timers are Python: the master's Python loop
         fmi_wall_timed = time.perf_counter() - t0
         if not result.complete:
             raise RuntimeError(result.error)
@@ -166,7 +174,7 @@ def breakdown(setup, scenario, params) -> dict:
 
 
 # ---------------------------------------------------------------------- the layer alone
-def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None) -> dict:
+def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None, loop="auto") -> dict:
     """Wall seconds of the FMI run and of the direct loop with the mathematics
     replaced by its recorded answers (issue 11: what the FMI layer costs alone).
 
@@ -183,7 +191,7 @@ def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None) -> dic
     from cosim.runner import run
 
     def run_fmi():
-        result = run(setup, algorithm=algorithm)
+        result = run(setup, algorithm=algorithm, loop=loop)
         if not result.complete:
             raise RuntimeError(result.error)
 
@@ -267,6 +275,8 @@ def main(argv=None) -> int:
     parser.add_argument("scenario", nargs="?", default="paper_square_wave")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"))
+    parser.add_argument("--loop", choices=("auto", "c", "python"), default="auto",
+                        help="the master's hot loop of the untimed runs (cosim.master.simulate)")
     args = parser.parse_args(argv)
     build_all(log=lambda *_: None)
     scenario = load_scenario(args.scenario)
@@ -280,7 +290,7 @@ def main(argv=None) -> int:
             f"{k} {v:.3f}" for k, v in b["fmi"].items()))
         print(f"  timed direct  {b['direct_wall']:.3f} s: " + ", ".join(
             f"{k} {v:.3f}" for k, v in b["direct"].items()))
-    alone = layer_alone(setup, scenario, params, args.repeat, args.algorithm)
+    alone = layer_alone(setup, scenario, params, args.repeat, args.algorithm, args.loop)
     print(f"  mathematics replayed ({alone['fmi_calls']} calls, {alone['replay_us']:.3f} us each "
           f"subtracted), best of {args.repeat}: FMI layer {alone['fmi']:.3f} s, "
           f"direct loop {alone['direct']:.3f} s (CPU time: {alone['fmi_cpu']:.3f} s, "

@@ -177,6 +177,30 @@ def _extracted(path: Path) -> str:
     return _EXTRACT_CACHE[key]
 
 
+class LibraryFunctions:
+    """The FMI functions of an fmpy slave's loaded library by name: ``functions["fmi2DoStep"]``.
+
+    ``slave.dll`` is fmpy's public handle of the loaded shared library; an
+    attribute of it is the ctypes function fmpy typed when it loaded the
+    library (``argtypes``, ``restype``; ctypes keeps one object per name),
+    called without fmpy's logging wrapper.  The one way this package
+    reaches an FMU's functions (fmpy's ``FMU2Slave.fmi2DoStep`` and peers
+    raise their own exception and log every call).
+    """
+
+    __slots__ = ("_dll",)
+
+    def __init__(self, slave):
+        self._dll = slave.dll
+
+    def __getitem__(self, name: str):
+        return getattr(self._dll, name)
+
+
+# The getters of the read kinds of cosim/native/ticks.c (READ_REAL, READ_INTEGER, READ_BOOLEAN).
+READ_GETTERS = ("fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean")
+_READ_KINDS = {getter: kind for kind, getter in enumerate(READ_GETTERS)}
+
 _CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean,
           "Enumeration": fmi2Integer}
 
@@ -208,12 +232,11 @@ class FmuInstance:
         self._slave = FMU2Slave(guid=self.info.guid, unzipDirectory=_extracted(self.path),
                                 modelIdentifier=self.info.model_identifier,
                                 instanceName=name)
-        f = self._slave._functions
+        f = self._functions = LibraryFunctions(self._slave)
         self._set_real, self._get_real = f["fmi2SetReal"], f["fmi2GetReal"]
         self._get_integer, self._get_boolean = f["fmi2GetInteger"], f["fmi2GetBoolean"]
         self._set_integer, self._set_boolean = f["fmi2SetInteger"], f["fmi2SetBoolean"]
         self._do_step = f["fmi2DoStep"]
-        self._functions = f
         # The callbacks must outlive the instance: keep references on self.
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
@@ -350,9 +373,12 @@ class FmuInstance:
         """
         import numpy as np
 
-        groups = []
+        groups, native = [], []
         for getter, ctype, vrs, idx in self._typed_groups(names):
             buffer = (ctype * len(idx))()
+            native.append((_READ_KINDS[getter], ctypes.cast(self._functions[getter], ctypes.c_void_p).value,
+                           self.component, ctypes.addressof(vrs), ctypes.addressof(buffer),
+                           tuple(positions[i] for i in idx)))
             # Reals: one NumPy assignment from a view of the buffer; the
             # few integers and flags: element by element (a NumPy
             # assignment that converts int to float costs 4x more)
@@ -375,6 +401,9 @@ class FmuInstance:
                     row[where] = values
                 for i, j in pairs:
                     row[i] = buffer[j]
+        # the same reads for the master's C loop (ticks.c: kind, getter,
+        # component, references, buffer, positions), valid while read_into lives
+        read_into.native = tuple(native)
         return read_into
 
     def real_buffers(self, names: Sequence[str]):
@@ -491,68 +520,91 @@ class FastPath:
     outputs : ctypes array of fmi2Real
         Values :meth:`get_outputs` fills, one per name of ``output_names``.
     set_inputs(t), do_step(t, h), get_outputs(t) : callables
-        One FMI call each on the shared library's function pointer; a status
-        above ``fmi2Warning`` raises :class:`FmuCallError` at time ``t`` [s]
-        through :meth:`FmuInstance.fail`.  With no inputs (outputs)
-        ``set_inputs`` (``get_outputs``) does nothing.
+        One FMI call each; a status above ``fmi2Warning`` raises
+        :class:`FmuCallError` at time ``t`` [s] through
+        :meth:`FmuInstance.fail`.  With no inputs (outputs) ``set_inputs``
+        (``get_outputs``) does nothing.
+    set_call, get_call : ``(function, arguments)``
+        The same calls as ``function(*arguments)`` (the inputs and outputs
+        buffers among the arguments), for a caller that makes them in its
+        own closure (the master's step: one Python frame per step); a
+        timing tool may replace ``function`` by a wrapper.
+    names : ``(set, step, get)``
+        The FMI functions' names, for :meth:`FmuInstance.fail`.
+    native : tuple or None
+        ``(component, fmi2SetReal, fmi2DoStep, fmi2GetReal, input
+        references, inputs, input count, output references, outputs,
+        output count)`` as addresses and counts: what the master's C loop
+        (``cosim/native/ticks.c``) calls; valid while this object and its
+        instance live.  None for FMI 3.0.
 
-    calls : tuple or None
-        ``(fmi2SetReal, fmi2DoStep, fmi2GetReal, component, input
-        references, input count, output references, output count)``: the
-        pieces of those calls, for a caller that makes them in its own
-        closure (the master's step, one Python frame instead of four,
-        issue 11); None makes it call the three closures instead (the timed
-        breakdown, ``benchmarks/cosim_breakdown.py``, wraps them).
-
-    They are plain closures over local ctypes objects rather than methods:
-    the master calls them some 10^5 times per run, and a closure's cell
-    lookups are the cheapest Python offers (``docs/cosimulation.md``).
+    The functions are the library's function pointers called without
+    ctypes argument conversion: no ``argtypes``, every argument an object
+    of the C type already (the instance, the counts as size_t, the times as
+    doubles updated in place).  Still CFUNCTYPE, as fmpy's: the GIL is
+    released around the call (the binary takes it back), so other Python
+    threads run as before.
     """
 
     __slots__ = ("instance", "input_names", "output_names", "inputs", "outputs",
-                 "set_inputs", "do_step", "get_outputs", "calls")
+                 "set_inputs", "do_step", "get_outputs", "set_call", "get_call", "names",
+                 "native", "_do_step", "_component")
 
     def __init__(self, instance: FmuInstance, inputs: Sequence[str], outputs: Sequence[str]):
         in_vrs, out_vrs = _bind_buffers(self, instance, inputs, outputs)
-        in_buf, out_buf = self.inputs, self.outputs
-        fail = instance.fail
-        # The same three functions of the FMU's library, called without
-        # ctypes argument conversion (issue 11): no ``argtypes``, every
-        # argument an object of the C type already (the instance, the
-        # counts as size_t, the times as doubles updated in place), which
-        # took about 0.3-0.5 us off each call (benchmarks/bench_cosim.py
-        # --call-cost).  Still CFUNCTYPE, as fmpy's: the GIL is released
-        # around the call (the binary takes it back), so other Python
-        # threads run as before.
-        set_real, do_step_f, get_real = (_unconverted(f) for f in (
-            instance._set_real, instance._do_step, instance._get_real))
-        component = ctypes.c_void_p(instance.component)
-        n_in, n_out = len(in_buf), len(out_buf)
+        functions = (instance._set_real, instance._do_step, instance._get_real)
+        set_real, do_step_f, get_real = (_unconverted(f) for f in functions)
+        component = self._component = ctypes.c_void_p(instance.component)
+        n_in, n_out = len(self.inputs), len(self.outputs)
         n_in_c, n_out_c = ctypes.c_size_t(n_in), ctypes.c_size_t(n_out)
-        t_c, h_c, no_set_state_prior = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(1)
-        warning = FMI2_WARNING
+        self.set_call = (set_real, (component, in_vrs, n_in_c, self.inputs))
+        self.get_call = (get_real, (component, out_vrs, n_out_c, self.outputs))
+        self._do_step = do_step_f
+        self.names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+        self.native = (instance.component,
+                       *(ctypes.cast(f, ctypes.c_void_p).value for f in functions),
+                       ctypes.addressof(in_vrs), ctypes.addressof(self.inputs), n_in,
+                       ctypes.addressof(out_vrs), ctypes.addressof(self.outputs), n_out)
+        _closures(self, n_in, n_out, instance.fail)
 
-        def set_inputs(t: float) -> None:
-            if n_in:
-                s = set_real(component, in_vrs, n_in_c, in_buf)
-                if s > warning:
-                    fail("fmi2SetReal", s, t)
+    def step_call(self, h: float) -> tuple:
+        """``(function, arguments, t)``: ``fmi2DoStep`` of step ``h`` [s] as
+        ``function(*arguments)`` after ``t.value`` is set to the step's start."""
+        t_c = ctypes.c_double()
+        return self._do_step, (self._component, t_c, ctypes.c_double(h), ctypes.c_int(1)), t_c
 
-        def do_step(t: float, h: float) -> None:
-            t_c.value = t
-            h_c.value = h
-            s = do_step_f(component, t_c, h_c, no_set_state_prior)
+
+def _closures(path, n_in: int, n_out: int, fail) -> None:
+    """``set_inputs``, ``do_step`` and ``get_outputs`` of a fast path, from its
+    ``set_call``, ``step_call`` and ``get_call`` (:class:`FastPath`)."""
+    set_real, set_args = path.set_call
+    get_real, get_args = path.get_call
+    set_name, step_name, get_name = path.names
+    warning = FMI2_WARNING
+    steps: dict[float, tuple] = {}
+
+    def set_inputs(t: float) -> None:
+        if n_in:
+            s = set_real(*set_args)
             if s > warning:
-                fail("fmi2DoStep", s, t)
+                fail(set_name, s, t)
 
-        def get_outputs(t: float) -> None:
-            if n_out:
-                s = get_real(component, out_vrs, n_out_c, out_buf)
-                if s > warning:
-                    fail("fmi2GetReal", s, t)
+    def do_step(t: float, h: float) -> None:
+        if h not in steps:
+            steps[h] = path.step_call(h)
+        do_step_f, args, t_c = steps[h]
+        t_c.value = t
+        s = do_step_f(*args)
+        if s > warning:
+            fail(step_name, s, t)
 
-        self.set_inputs, self.do_step, self.get_outputs = set_inputs, do_step, get_outputs
-        self.calls = (set_real, do_step_f, get_real, component, in_vrs, n_in_c, out_vrs, n_out_c)
+    def get_outputs(t: float) -> None:
+        if n_out:
+            s = get_real(*get_args)
+            if s > warning:
+                fail(get_name, s, t)
+
+    path.set_inputs, path.do_step, path.get_outputs = set_inputs, do_step, get_outputs
 
 
 def open_instance(name: str, path: str | Path, log: Callable | None = None) -> FmuInstance:
@@ -591,8 +643,7 @@ class Fmu3Instance(FmuInstance):
                         "Boolean": fmi3Boolean}
         self._slave = FMU3Slave(guid=self.info.guid, unzipDirectory=_extracted(self.path),
                                 modelIdentifier=self.info.model_identifier, instanceName=name)
-        f = self._slave._functions
-        self._functions = f
+        f = self._functions = LibraryFunctions(self._slave)
         self._set_real, self._get_real, self._do_step = f["fmi3SetFloat64"], f["fmi3GetFloat64"], f["fmi3DoStep"]
         # The callbacks must outlive the instance: kept on self.
         self._logger = fmi3LogMessageCallback(self._on_log3)
@@ -673,6 +724,7 @@ class Fmu3Instance(FmuInstance):
         def read_into(row) -> None:
             for i, value in zip(positions, read()):
                 row[i] = value
+        read_into.native = None      # FMI 3.0: the master's Python loop reads it
         return read_into
 
     def fast_path(self, inputs: Sequence[str], outputs: Sequence[str]) -> "FastPath3":
@@ -702,40 +754,28 @@ class Fmu3Instance(FmuInstance):
 
 class FastPath3:
     """:class:`FastPath` for a :class:`Fmu3Instance`: ``fmi3SetFloat64`` /
-    ``fmi3DoStep`` / ``fmi3GetFloat64`` closures over pre-built buffers
-    (``calls`` None: the master calls the closures)."""
+    ``fmi3DoStep`` / ``fmi3GetFloat64`` over pre-built buffers (``native``
+    None: the master's Python loop steps FMI 3.0 FMUs)."""
 
-    __slots__ = FastPath.__slots__
+    __slots__ = FastPath.__slots__ + ("_flags",)
 
     def __init__(self, instance: Fmu3Instance, inputs: Sequence[str], outputs: Sequence[str]):
         from fmpy.fmi3 import fmi3Boolean, fmi3Float64
 
         in_vrs, out_vrs = _bind_buffers(self, instance, inputs, outputs)
-        in_buf, out_buf = self.inputs, self.outputs
-        self.calls = None
-        fail = instance.fail
-        set_real, do_step_f, get_real = instance._set_real, instance._do_step, instance._get_real
-        component = instance.component
-        n_in, n_out = len(in_buf), len(out_buf)
+        n_in, n_out = len(self.inputs), len(self.outputs)
+        component = self._component = instance.component
+        self.set_call = (instance._set_real, (component, in_vrs, n_in, self.inputs, n_in))
+        self.get_call = (instance._get_real, (component, out_vrs, n_out, self.outputs, n_out))
+        self._do_step = instance._do_step
         event, terminate, early, last = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
-        flags = (ctypes.byref(event), ctypes.byref(terminate), ctypes.byref(early), ctypes.byref(last))
-        warning = FMI2_WARNING
+        self._flags = (ctypes.byref(event), ctypes.byref(terminate), ctypes.byref(early),
+                       ctypes.byref(last))
+        self.names = ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
+        self.native = None
+        _closures(self, n_in, n_out, instance.fail)
 
-        def set_inputs(t: float) -> None:
-            if n_in:
-                s = set_real(component, in_vrs, n_in, in_buf, n_in)
-                if s > warning:
-                    fail("fmi3SetFloat64", s, t)
-
-        def do_step(t: float, h: float) -> None:
-            s = do_step_f(component, t, h, True, *flags)
-            if s > warning:
-                fail("fmi3DoStep", s, t)
-
-        def get_outputs(t: float) -> None:
-            if n_out:
-                s = get_real(component, out_vrs, n_out, out_buf, n_out)
-                if s > warning:
-                    fail("fmi3GetFloat64", s, t)
-
-        self.set_inputs, self.do_step, self.get_outputs = set_inputs, do_step, get_outputs
+    def step_call(self, h: float) -> tuple:
+        """As :meth:`FastPath.step_call`: ``fmi3DoStep(instance, t, h, True, flags...)``."""
+        t_c = ctypes.c_double()
+        return self._do_step, (self._component, t_c, ctypes.c_double(h), True, *self._flags), t_c

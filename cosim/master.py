@@ -44,7 +44,6 @@ The hot loop calls the shared libraries' ``fmi2SetReal`` / ``fmi2DoStep`` /
 
 from __future__ import annotations
 
-import ctypes
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -54,7 +53,7 @@ from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from cosim.instance import (FMI2_WARNING, OUTPUT_READS, FastPath, FmuCallError, FmuInstance, ModelInfo,
+from cosim.instance import (FMI2_WARNING, OUTPUT_READS, READ_GETTERS, FastPath, FmuCallError, FmuInstance, ModelInfo,
                             model_info, open_instance)
 from cosim.system import Connection
 
@@ -412,92 +411,45 @@ class _Simulator:
         return tuple(tuple(r) for r in runs)
 
     def stepper(self, exchange_outputs: bool) -> Callable[[int, float], None]:
-        """One communication step at base tick ``k``, time ``t``: hand-over, doStep, outputs.
+        """One communication step at base tick ``k``, time ``t``: hand-over, set, doStep, outputs.
 
-        ``exchange_outputs`` False (Jacobi): the outputs are read after every
-        FMU due has stepped (:func:`_schedule`).
+        The one step of the Python loop: a closure over the FMI calls of
+        :class:`cosim.instance.FastPath` (``set_call``, ``step_call``,
+        ``get_call``), one Python frame per step.  ``exchange_outputs``
+        False (Jacobi): the outputs are read after every FMU due has
+        stepped (:func:`_schedule`).
         """
-        fast, gather, hand_over, h = self.fast, self.gather, self.hand_over, self.step
+        fast, hand_over = self.fast, self.hand_over
         inputs = fast.inputs
-        if fast.calls is None:
-            return self._stepper_of_closures(exchange_outputs)
-        # The FMI calls in this closure (FastPath.calls): one Python frame
-        # per step; variants without the work they do not need, no test in
-        # the hot loop but the statuses'.
-        set_real, do_step_f, get_real, component, in_vrs, n_in, out_vrs, n_out = fast.calls
-        outputs = fast.outputs
+        set_real, set_args = fast.set_call
+        get_real, get_args = fast.get_call
+        do_step, step_args, t_c = fast.step_call(self.step)
+        set_name, step_name, get_name = fast.names
         fail, warning = self.instance.fail, FMI2_WARNING
-        t_c, h_c, no_set_state_prior = ctypes.c_double(), ctypes.c_double(h), ctypes.c_int(1)
         runs = tuple(r for r in self.copies() if r[2] - r[1] > 1)
         singles = tuple((r[0], r[1], r[3]) for r in self.copies() if r[2] - r[1] == 1)
-        reads = exchange_outputs and len(outputs) > 0
-        if not gather:
-            def step(k: int, t: float) -> None:
-                t_c.value = t
-                s = do_step_f(component, t_c, h_c, no_set_state_prior)
-                if s > warning:
-                    fail("fmi2DoStep", s, t)
-                if reads:
-                    s = get_real(component, out_vrs, n_out, outputs)
-                    if s > warning:
-                        fail("fmi2GetReal", s, t)
-        else:
-            def step(k: int, t: float) -> None:
-                for src, i0, i1, j0, j1 in runs:
-                    inputs[j0:j1] = src[i0:i1]
-                for src, i, j in singles:
-                    inputs[j] = src[i]
-                for j, action in hand_over:          # events on connections (empty: none)
-                    inputs[j] = action(k, inputs[j])
-                s = set_real(component, in_vrs, n_in, inputs)
-                if s > warning:
-                    fail("fmi2SetReal", s, t)
-                t_c.value = t
-                s = do_step_f(component, t_c, h_c, no_set_state_prior)
-                if s > warning:
-                    fail("fmi2DoStep", s, t)
-                if reads:
-                    s = get_real(component, out_vrs, n_out, outputs)
-                    if s > warning:
-                        fail("fmi2GetReal", s, t)
-        return step
+        sets = len(self.gather) > 0
+        reads = exchange_outputs and len(fast.outputs) > 0
 
-    def _stepper_of_closures(self, exchange_outputs: bool) -> Callable[[int, float], None]:
-        """:meth:`stepper` through FastPath's three closures (the timed breakdown)."""
-        fast, gather, hand_over, h = self.fast, self.gather, self.hand_over, self.step
-        inputs, set_inputs, do_step, get_outputs = (fast.inputs, fast.set_inputs, fast.do_step,
-                                                    fast.get_outputs)
-        if not gather:
-            if exchange_outputs:
-                def step(k: int, t: float) -> None:
-                    do_step(t, h)
-                    get_outputs(t)
-            else:
-                def step(k: int, t: float) -> None:
-                    do_step(t, h)
-        elif hand_over:
-            def step(k: int, t: float) -> None:
-                for src, i, j in gather:
-                    inputs[j] = src[i]
-                for j, action in hand_over:
-                    inputs[j] = action(k, inputs[j])
-                set_inputs(t)
-                do_step(t, h)
-                if exchange_outputs:
-                    get_outputs(t)
-        elif exchange_outputs:
-            def step(k: int, t: float) -> None:
-                for src, i, j in gather:
-                    inputs[j] = src[i]
-                set_inputs(t)
-                do_step(t, h)
-                get_outputs(t)
-        else:
-            def step(k: int, t: float) -> None:
-                for src, i, j in gather:
-                    inputs[j] = src[i]
-                set_inputs(t)
-                do_step(t, h)
+        def step(k: int, t: float) -> None:
+            for src, i0, i1, j0, j1 in runs:
+                inputs[j0:j1] = src[i0:i1]
+            for src, i, j in singles:
+                inputs[j] = src[i]
+            for j, action in hand_over:          # events on connections (empty: none)
+                inputs[j] = action(k, inputs[j])
+            if sets:
+                s = set_real(*set_args)
+                if s > warning:
+                    fail(set_name, s, t)
+            t_c.value = t
+            s = do_step(*step_args)
+            if s > warning:
+                fail(step_name, s, t)
+            if reads:
+                s = get_real(*get_args)
+                if s > warning:
+                    fail(get_name, s, t)
         return step
 
 
@@ -582,10 +534,13 @@ class Recorder:
         """The per-row work: copies from the held buffers, FMI reads for the rest."""
         self._copies = []           # (row indices, buffer view, indices in the buffer)
         self._held_readers = []
+        self._held_copies = []      # (column, component, index in its outputs), for the C loop
         for name in self._instances:
             names = self._names(name)
             fast = self._held.get(name) if name not in self._through_fmi else None
             held = [n for n in names if fast is not None and n in fast.output_names]
+            self._held_copies += [(self.columns.index(f"{name}.{n}") + 1, name,
+                                   fast.output_names.index(n)) for n in held]
             if held:
                 # one NumPy assignment per FMU: row[rows] = outputs[indices]
                 self._copies.append((
@@ -595,8 +550,35 @@ class Recorder:
             rest = [n for n in names if n not in held]
             if rest:
                 self._held_readers.append(self._reader(name, rest))
+                self._held_readers[-1].component = name
         self._copies = tuple(self._copies)
         self._held_readers = tuple(self._held_readers)
+
+    def native(self) -> Optional[tuple]:
+        """What :meth:`sample` does (without ``through_fmi``) for the C loop:
+        ``(copies, reads, origins)`` with ``copies`` as ``(column, component,
+        output index)``, ``reads`` as ``cosim/native/ticks.c`` takes them and
+        ``origins`` ``(component, getter)`` per read; None when a read has no
+        C form (FMI 3.0).  Valid until :meth:`read_through_fmi`."""
+        reads, origins = [], []
+        for reader in self._held_readers:
+            if getattr(reader, "native", None) is None:      # a reader without a C form
+                return None
+            reads += reader.native
+            origins += [(reader.component, READ_GETTERS[r[0]]) for r in reader.native]
+        return tuple(self._held_copies), tuple(reads), tuple(origins)
+
+    def instance(self, name: str) -> FmuInstance:
+        return self._instances[name]
+
+    def buffer(self) -> tuple[np.ndarray, int]:
+        """``(chunk, row)``: the chunk :meth:`sample` fills and its next row
+        (a full or empty chunk when :meth:`sample` would start a new one)."""
+        return self._chunk, self._row
+
+    def filled(self, row: int) -> None:
+        """Rows of the current chunk up to ``row`` were written (by the C loop)."""
+        self._row = row
 
     def read_through_fmi(self, name: str) -> None:
         """From now on read ``name``'s columns through FMI (its held outputs may be stale)."""
@@ -742,7 +724,7 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
              progress: Optional[Callable[[float, float, float], None]] = None,
              progress_every: float = 1.0,
              log: Optional[Callable[[str, int, str], None]] = None,
-             events: Sequence = (), chunk_rows: int = 4096) -> SimulationResult:
+             events: Sequence = (), chunk_rows: int = 4096, loop: str = "auto") -> SimulationResult:
     """Co-simulate ``components`` from ``start_time`` to ``stop_time``.
 
     Parameters
@@ -770,6 +752,13 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
         parameters (``fmi2SetReal``) between steps.
     chunk_rows : int
         Rows the result table grows by (:class:`Recorder`).
+    loop : {"auto", "c", "python"}
+        The hot loop: ``"auto"`` the C loop (``cosim/native/ticks.c``)
+        where it builds and every FMU is FMI 2.0, else the Python loop (a
+        note says why); ``"c"`` refuses to run without the C loop;
+        ``"python"`` the Python loop.  The results are the same, bit for
+        bit.  ``COSIM_LOOP=python`` in the environment makes ``"auto"``
+        the Python loop.
 
     Returns
     -------
@@ -803,11 +792,11 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
         units[column] = v.unit or "1"
         descriptions[column] = v.description
     instances: dict[str, FmuInstance] = {}
-    recorder: Optional[Recorder] = None
-    simulators: list[_Simulator] = []
+    run: Optional[_Run] = None
     error: Optional[str] = None
     init_order, notes = initialization_order(
         order, links, infos, [c.name for c in components if c.initial_outputs_from_state])
+    native, why_not = _tick_loop(loop)
     wall0 = _time.perf_counter()
     clock = _Clock(start_f)
     failed: Optional[FmuCallError] = None
@@ -822,14 +811,15 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
         recorder = Recorder(instances, columns, chunk_rows,
                             held={s.name: s.fast for s in simulators})
         recorder.sample(start_f, through_fmi=True)
-        schedule, period = _schedule(simulators, algorithm == JACOBI, n_ticks)
+        run = _Run(simulators, algorithm == JACOBI, n_ticks, start_f, base_f, record_every,
+                   recorder, _Progress(progress, progress_every, stop_f, wall0), native)
+        clock = run.clock
         changes = plan.changes if plan is not None else {}
         k = 0
         # parameter events split the run into segments; the loop itself is
         # the same with or without events
         for k_change in sorted(kc for kc in changes if kc < n_ticks) + [n_ticks]:
-            _advance(schedule, period, k, k_change, start_f, base_f, record_every, recorder,
-                     clock, progress, progress_every, stop_f, wall0)
+            run.advance(k, k_change)
             k = k_change
             for comp, pname, value in (changes[k_change] if k_change < n_ticks else ()):
                 instances[comp].time = clock.t = start_f + k_change * base_f
@@ -846,8 +836,11 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
             except Exception:  # noqa: BLE001 - the run's own error matters more
                 pass
     wall = _time.perf_counter() - wall0
-    data = (recorder.result(release=True) if recorder is not None
+    data = (run.recorder.result(release=True) if run is not None
             else Recorder({}, columns).result())
+    if run is not None and why_not is not None and not run.native_ran:
+        notes.append(f"the master's C loop is not available ({why_not}): its Python loop ran "
+                     "(the same results, slower)")
     return SimulationResult(data=data, complete=error is None, error=error, units=units,
                             descriptions=descriptions,
                             steps=_step_counts(order, ratios, clock, failed,
@@ -856,6 +849,23 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
                             init_order=init_order, wall_time=wall, start_time=start_f,
                             stop_time=stop_f, notes=notes,
                             events=[e.mark() for e in events])
+
+
+LOOPS = ("auto", "c", "python")
+
+
+def _tick_loop(loop: str):
+    """``(the C loop's module or None, why not or None)`` for ``loop`` (:data:`LOOPS`)."""
+    if loop not in LOOPS:
+        raise ConfigurationError(f"loop {loop!r}: expected one of {LOOPS}")
+    if loop == "python":
+        return None, None
+    from cosim.native import stepper_module
+
+    module, why_not = stepper_module()
+    if module is None and loop == "c":
+        raise ConfigurationError(f"loop 'c': the master's C loop is not available ({why_not})")
+    return module, why_not
 
 
 class _Clock:
@@ -891,37 +901,147 @@ def _step_counts(order: Sequence[str], ratios: Mapping[str, int], clock: _Clock,
     return steps
 
 
-def _advance(schedule, period: int, k_from: int, k_to: int, start_f: float, base_f: float,
-             record_every: int, recorder: Recorder, clock: _Clock, progress, progress_every,
-             stop_f: float, wall0: float) -> None:
-    """Base ticks ``k_from`` .. ``k_to - 1``: the FMUs due step, rows recorded.
+class _Progress:
+    """The progress report: ``report(t, stop_time, wall seconds)`` about every ``every`` wall seconds."""
 
-    The hot loop: per tick one schedule lookup, the due FMUs' steps (each a
-    closure over ctypes objects, :meth:`_Simulator.stepper`) and, for Jacobi,
-    their output reads.
+    def __init__(self, report, every: float, stop: float, wall0: float):
+        self.report, self.every, self.stop, self.wall0 = report, every, stop, wall0
+        self.next = _time.perf_counter() + every
+
+    def __call__(self, t: float) -> None:
+        """At a sample at time ``t`` [s]."""
+        if self.report is not None and _time.perf_counter() >= self.next:
+            self.report(t, self.stop, _time.perf_counter() - self.wall0)
+            self.next = _time.perf_counter() + self.every
+
+
+# Rows the C loop records per call: it returns to Python about every
+# ROWS_PER_CALL output intervals, for the progress report (every interval
+# when a report is asked for at every sample, progress_every <= 0).
+ROWS_PER_CALL = 256
+
+
+class _Run:
+    """One run being stepped (libcosim's execution): the simulators, the
+    schedule, the clock, the recorder and the progress report.
+
+    :meth:`advance` steps base ticks through the C loop
+    (``cosim/native/ticks.c``) when ``native`` is its module and every FMU
+    is FMI 2.0, else through the Python loop (:meth:`_python_ticks`, the
+    oracle the C loop is tested against).  The C loop hands the ticks at
+    which an FMU with event actions on its inputs is due back to the Python
+    loop, lets Python sample one row every :data:`ROWS_PER_CALL` (a new
+    chunk, the progress report), and reports a refused call for Python to
+    raise through :meth:`FmuInstance.fail` as the Python loop does.
     """
-    next_progress = _time.perf_counter() + progress_every
-    sample = recorder.sample
-    k, t = k_from, start_f + k_from * base_f
-    try:
-        for k in range(k_from, k_to):
-            t = start_f + k * base_f
-            steps, reads = schedule[k % period]
-            for step in steps:
-                step(k, t)
-            for read in reads:
-                read(t)
-            if (k + 1) % record_every == 0:
-                t = start_f + (k + 1) * base_f
-                sample(t)
-                if progress is not None and _time.perf_counter() >= next_progress:
-                    progress(t, stop_f, _time.perf_counter() - wall0)
-                    next_progress = _time.perf_counter() + progress_every
-    except BaseException:
-        # where it stopped, without bookkeeping in the loop: ``t`` is the
-        # tick's time, or its end once the tick's row is being recorded
+
+    def __init__(self, simulators: Sequence[_Simulator], jacobi: bool, n_ticks: int,
+                 start: float, base: float, record_every: int, recorder: "Recorder",
+                 progress: _Progress, native=None):
+        self.simulators, self.jacobi = list(simulators), jacobi
+        self.start, self.base, self.record_every = start, base, record_every
+        self.recorder, self.progress, self.native = recorder, progress, native
+        self.clock = _Clock(start)
+        self.schedule, self.period = _schedule(simulators, jacobi, n_ticks)
+        self.native_ran = False
+
+    def advance(self, k_from: int, k_to: int) -> None:
+        """Base ticks ``k_from`` .. ``k_to - 1``: the FMUs due step, rows recorded."""
+        stepper = self._stepper()
+        if stepper is None:
+            self._python_ticks(k_from, k_to)
+        else:
+            self._native_ticks(stepper, k_from, k_to)
+
+    def _python_ticks(self, k_from: int, k_to: int) -> None:
+        """The Python loop: per tick one schedule lookup, the due FMUs' steps (each a
+        closure over ctypes objects, :meth:`_Simulator.stepper`) and, for Jacobi,
+        their output reads."""
+        schedule, period, start, base = self.schedule, self.period, self.start, self.base
+        record_every, sample = self.record_every, self.recorder.sample
+        progress = self.progress if self.progress.report is not None else None
+        k, t = k_from, start + k_from * base
+        try:
+            for k in range(k_from, k_to):
+                t = start + k * base
+                steps, reads = schedule[k % period]
+                for step in steps:
+                    step(k, t)
+                for read in reads:
+                    read(t)
+                if (k + 1) % record_every == 0:
+                    t = start + (k + 1) * base
+                    sample(t)
+                    if progress is not None:
+                        progress(t)
+        except BaseException:
+            self._stopped(k, t)
+            raise
+        self.clock.t, self.clock.ticks_done = start + k_to * base, k_to
+
+    def _stopped(self, k: int, t: float) -> None:
+        """Where the run stopped, at tick ``k``: ``t`` is the tick's time, or its
+        end once the tick's row is being recorded."""
+        clock = self.clock
         clock.t = t
-        clock.mid_tick = t == start_f + k * base_f
+        clock.mid_tick = t == self.start + k * self.base
         clock.ticks_done = k + (not clock.mid_tick)
-        raise
-    clock.t, clock.ticks_done = start_f + k_to * base_f, k_to
+
+    def _stepper(self):
+        """The C loop's ``Stepper`` for the recorder as it is now, or None (Python loop)."""
+        if self.native is None or any(s.fast.native is None for s in self.simulators):
+            return None
+        spec = self.recorder.native()
+        if spec is None:
+            return None
+        row_copies, reads, self._read_origins = spec
+        index = {s.name: i for i, s in enumerate(self.simulators)}
+        fmus = tuple((*s.fast.native, s.step, s.ratio, bool(s.hand_over),
+                      tuple((index[c.source], i, j) for (_, i, j), c in zip(s.gather, s.inputs_from)))
+                     for s in self.simulators)
+        return self.native.Stepper(
+            fmus, tuple((col, index[name], i) for col, name, i in row_copies), reads,
+            self.jacobi, self.start, self.base, self.record_every,
+            len(self.recorder.columns) + 1, (self.simulators, self.recorder))
+
+    def _native_ticks(self, stepper, k_from: int, k_to: int) -> None:
+        """The C loop over ``k_from`` .. ``k_to - 1`` (:class:`_Run`)."""
+        native, recorder, start, base = self.native, self.recorder, self.start, self.base
+        # a report asked for at every sample: every row in Python
+        per_call = 0 if self.progress.report is not None and self.progress.every <= 0 else ROWS_PER_CALL
+        self.native_ran = True
+        k = k_from
+        while k < k_to:
+            chunk, row = recorder.buffer()
+            try:
+                reason, k, row, which, call, status = stepper.run(
+                    k, k_to, chunk, row, min(len(chunk), row + per_call))
+            except BaseException:         # a signal (KeyboardInterrupt) at a tick's start
+                recorder.filled(stepper.row)
+                self._stopped(stepper.k, start + stepper.k * base)
+                raise
+            recorder.filled(row)
+            if reason == native.DONE:
+                break
+            if reason == native.PYTHON_TICK:
+                self._python_ticks(k, k + 1)
+            elif reason == native.SAMPLE:
+                t = start + (k + 1) * base
+                try:
+                    recorder.sample(t)
+                    self.progress(t)
+                except BaseException:
+                    self._stopped(k, t)
+                    raise
+            elif reason == native.STEP_FAILED:
+                s, t = self.simulators[which], start + k * base
+                self._stopped(k, t)
+                s.instance.fail(s.fast.names[call], status, t)
+            else:                             # READ_FAILED in the sample after tick k
+                name, getter = self._read_origins[which]
+                self._stopped(k, start + (k + 1) * base)
+                recorder.instance(name).check(getter, status)
+            k += 1
+        self.clock.t, self.clock.ticks_done = start + k_to * base, k_to
+
+

@@ -92,12 +92,13 @@ def prepare(scenario: Scenario, fmu_dir: Path = FMU_DIR) -> RunSetup:
 def run(setup: RunSetup, algorithm: Optional[str] = None,
         progress: Optional[Callable[[float, float, float], None]] = None,
         log: Optional[Callable[[str, int, str], None]] = None,
-        progress_every: float = 2.0) -> SimulationResult:
-    """Co-simulate a prepared scenario (``progress`` about every ``progress_every`` wall s)."""
+        progress_every: float = 2.0, loop: str = "auto") -> SimulationResult:
+    """Co-simulate a prepared scenario (``progress`` about every ``progress_every`` wall s;
+    ``loop``: the master's hot loop, :func:`cosim.master.simulate`)."""
     s = setup.scenario
     result = simulate(setup.components, setup.links, setup.order, s.start_time, s.stop_time,
                       s.output_interval, setup.record, algorithm=algorithm or s.algorithm,
                       progress=progress, progress_every=progress_every, log=log,
-                      events=s.events)
+                      events=s.events, loop=loop)
     result.notes[:0] = setup.notes
     return result

@@ -207,9 +207,9 @@ def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
     assert calls == ["set_real", "_fmi2_step", "set_real"] + ["_fmi2_step"] * 9
 
 
-def test_the_masters_step_through_the_three_closures_equals_its_own_calls(built_fmus, monkeypatch):
-    """The master's step makes the FMI calls itself (FastPath.calls); the timed
-    breakdown switches it to FastPath's closures: the same table, bit for bit."""
+def test_the_masters_step_with_wrapped_fmi_functions_equals_its_own_calls(built_fmus, monkeypatch):
+    """The master's Python step calls FastPath's ``set_call``/``step_call``/``get_call``
+    functions; the timed breakdown wraps them: the same table, bit for bit."""
     import dataclasses
 
     import numpy as np
@@ -219,16 +219,29 @@ def test_the_masters_step_through_the_three_closures_equals_its_own_calls(built_
     from cosim.scenario import load_scenario
 
     setup = prepare(dataclasses.replace(load_scenario("stuck_elevator"), stop_time=20.0))
-    own = run(setup)
-    init = instance.FastPath.__init__
+    own = run(setup, loop="python")
+    init, step_call = instance.FastPath.__init__, instance.FastPath.step_call
+    wrapped = []
 
-    def closures_only(self, *args, **kwargs):
+    def wrap(function):
+        def call(*args):
+            wrapped.append(function)
+            return function(*args)
+        return call
+
+    def wrapping_init(self, *args, **kwargs):
         init(self, *args, **kwargs)
-        self.calls = None
-    monkeypatch.setattr(instance.FastPath, "__init__", closures_only)
-    through_closures = run(setup)
-    assert own.complete and through_closures.complete
-    np.testing.assert_array_equal(own.data, through_closures.data)
+        self.set_call = (wrap(self.set_call[0]), self.set_call[1])
+        self.get_call = (wrap(self.get_call[0]), self.get_call[1])
+
+    def wrapping_step_call(self, h):
+        function, args, t = step_call(self, h)
+        return wrap(function), args, t
+    monkeypatch.setattr(instance.FastPath, "__init__", wrapping_init)
+    monkeypatch.setattr(instance.FastPath, "step_call", wrapping_step_call)
+    through_wrappers = run(setup, loop="python")
+    assert own.complete and through_wrappers.complete and wrapped
+    np.testing.assert_array_equal(own.data, through_wrappers.data)
 
 
 def test_a_class_that_changes_how_values_are_read_gets_no_fast_path():

@@ -301,3 +301,129 @@ def test_steps_counted_up_to_the_failure(ticker, algorithm):
     # fails at initialization: nothing stepped
     r = run_pair(ticker, algorithm, b_params={"fail_at": 5e9})
     assert not r.complete and r.steps == {"A": 0, "B": 0}
+
+
+# ---------------------------------------------------------------------------
+# The C loop (cosim/native/ticks.c) against the Python loop, its oracle
+
+
+def _c_loop():
+    from cosim.native import stepper_module
+
+    module, why_not = stepper_module()
+    if module is None:
+        pytest.skip(f"the master's C loop is not available here: {why_not}")
+    return module
+
+
+def _both_loops(run_one):
+    """``run_one(loop)`` with the Python and the C loop: the two results."""
+    _c_loop()
+    return run_one("python"), run_one("c")
+
+
+def _same(python, c):
+    assert python.data.dtype == c.data.dtype
+    assert python.data.tobytes() == c.data.tobytes()        # bit for bit, NaN included
+    assert (python.complete, python.error, python.steps) == (c.complete, c.error, c.steps)
+
+
+@pytest.mark.parametrize("name, algorithm, stop", [
+    ("paper_square_wave", "gauss-seidel", None),        # the paper's run, all 200 s
+    ("paper_square_wave", "jacobi", 60.0),
+    ("density_step", None, 60.0),                       # a parameter event between steps
+    ("stuck_elevator", None, 60.0),                     # an action on a connection
+    ("alpha_sensor_noise", None, 40.0),                 # noise on a connection, every step
+])
+def test_the_c_loop_gives_the_python_loops_table_bit_for_bit(built_fmus, name, algorithm, stop):
+    import dataclasses
+
+    from cosim.runner import prepare, run
+    from cosim.scenario import load_scenario
+
+    scenario = load_scenario(name)
+    if stop is not None:
+        scenario = dataclasses.replace(scenario, stop_time=min(scenario.stop_time, stop))
+    setup = prepare(scenario)
+    python, c = _both_loops(lambda loop: run(setup, algorithm=algorithm, loop=loop))
+    assert c.complete, c.error
+    _same(python, c)
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_the_c_loop_fails_as_the_python_loop(ticker, algorithm):
+    """A refusal mid-run (B's fmi2DoStep at 2.5 s): the same message, the same rows, the same
+    step counts."""
+    components = [ComponentSetup("A", ticker, 0.01, {}, True),
+                  ComponentSetup("B", ticker, 0.1, {"fail_at": 2.5})]
+    python, c = _both_loops(lambda loop: simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01,
+                                                  RECORD, algorithm=algorithm, loop=loop))
+    assert not c.complete and "requested failure" in c.error and len(c.data) == 51
+    _same(python, c)
+
+
+@pytest.mark.parametrize("chunk_rows", [1, 7, 4096])
+def test_the_c_loop_fills_chunks_as_the_recorder(ticker, chunk_rows):
+    components = [ComponentSetup("A", ticker, 0.01, {}, True), ComponentSetup("B", ticker, 0.1)]
+    python, c = _both_loops(lambda loop: simulate(components, LINKS, ["A", "B"], 2.0, 5.0, 0.02,
+                                                  RECORD, chunk_rows=chunk_rows, loop=loop))
+    _same(python, c)
+
+
+def test_without_the_c_loop_the_python_loop_runs_and_the_run_says_so(ticker, monkeypatch):
+    from cosim import native
+
+    components = [ComponentSetup("A", ticker, 0.01, {}, True), ComponentSetup("B", ticker, 0.1)]
+    reference = simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD, loop="python")
+    assert reference.notes == []
+    monkeypatch.setattr(native, "stepper_module",
+                        lambda: (None, "no C compiler: 'cc' is not on the PATH"))
+    r = simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD)
+    assert r.notes == ["the master's C loop is not available (no C compiler: 'cc' is not on "
+                       "the PATH): its Python loop ran (the same results, slower)"]
+    _same(reference, r)
+    with pytest.raises(ConfigurationError, match="loop 'c': the master's C loop is not available"):
+        simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD, loop="c")
+    with pytest.raises(ConfigurationError, match="loop 'fast': expected one of"):
+        simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD, loop="fast")
+
+
+def test_cosim_loop_python_in_the_environment_selects_the_python_loop(monkeypatch):
+    from cosim import native
+
+    monkeypatch.setenv("COSIM_LOOP", "python")
+    assert native.stepper_module() == (None, "COSIM_LOOP=python")
+
+
+def test_the_stepper_refuses_bad_records_without_crashing():
+    module = _c_loop()
+    good_fmu = (1, 2, 3, 4, 5, 6, 1, 7, 8, 1, 0.1, 1, False, ((0, 0, 0),))
+
+    def make(fmus=(good_fmu,), row_copies=(), reads=(), width=2):
+        return module.Stepper(fmus, row_copies, reads, False, 0.0, 0.1, 1, width, None)
+
+    make()                                                         # well formed (never run)
+    for fmus, row_copies, reads, message in [
+            ((), (), (), "fmus not empty"),
+            (((1, 2),), (), (), "a tuple of 14 items"),
+            (((0, *good_fmu[1:]),), (), (), "component is a null address"),
+            (((*good_fmu[:13], ((1, 0, 0),)),), (), (), r"copy source = 1 is outside \[0, 1\)"),
+            (((*good_fmu[:13], ((0, 1, 0),)),), (), (), "copy output = 1"),
+            (((*good_fmu[:6], 0, *good_fmu[7:]),), (), (), "copies into an FMU without inputs"),
+            ((good_fmu,), ((2, 0, 0),), (), r"row copy column = 2 is outside \[1, 2\)"),
+            ((good_fmu,), (), ((3, 1, 1, 1, 1, (1,)),), "read kind = 3"),
+            ((good_fmu,), (), ((0, 1, 1, 1, 1, ()),), "non-empty tuple"),
+            ((good_fmu,), (), ((0, 1, 1, 1, 1, (5,)),), "read position = 5")]:
+        with pytest.raises((TypeError, ValueError), match=message):
+            make(fmus, row_copies, reads)
+    stepper = make()
+    for args, message in [((0, 1, np.zeros((4, 3)), 0, 1), "2-D float64 array of 2 columns"),
+                          ((0, 1, np.zeros((4, 2), dtype=np.float32), 0, 1), "float64"),
+                          ((0, 1, np.zeros(4), 0, 1), "2-D"),
+                          ((2, 1, np.zeros((4, 2)), 0, 1), "k_from <= k_to"),
+                          ((0, 1, np.zeros((4, 2)), 0, 5), "row_limit <= rows of chunk"),
+                          ((0, 1, np.zeros((4, 2))[:, :1], 0, 1), "contiguous")]:
+        with pytest.raises((TypeError, ValueError, BufferError), match=message):
+            stepper.run(*args)
+    with pytest.raises(RuntimeError, match="not initialized"):
+        module.Stepper.__new__(module.Stepper).run(0, 1, np.zeros((1, 2)), 0, 0)

@@ -16,7 +16,7 @@ def _run_reading_everything_through_fmi(setup, monkeypatch, algorithm=None):
     monkeypatch.setattr(master.Recorder, "sample",
                         lambda self, t, through_fmi=False: sample(self, t, True))
     try:
-        return run(setup, algorithm=algorithm)
+        return run(setup, algorithm=algorithm, loop="python")   # the Python recorder
     finally:
         monkeypatch.setattr(master.Recorder, "sample", sample)
 

@@ -57,39 +57,8 @@ GLIBC_FLOOR = (2, 17)
 ERROR_CLASS = "fmu_common.base:FmuError"
 
 
-class NativeBuildError(RuntimeError):
-    """The binary cannot be built here; the message names what is missing (one line)."""
-
-
-def compiler() -> str:
-    """The C compiler: ``$CC`` or ``cc`` on the PATH."""
-    name = os.environ.get("CC", "cc").split()[0]
-    found = shutil.which(name)
-    if not found:
-        raise NativeBuildError(
-            f"no C compiler: '{name}' is not on the PATH (install gcc, or set CC)")
-    return found
-
-
-def python_include() -> Path:
-    """The folder holding this interpreter's ``Python.h``."""
-    include = Path(sysconfig.get_paths()["include"])
-    if not (include / "Python.h").is_file():
-        raise NativeBuildError(
-            f"no Python headers: {include / 'Python.h'} is missing (install the python3-dev "
-            "package of this interpreter)")
-    return include
-
-
-def fmi2_include() -> Path:
-    """fmpy's copy of the standard FMI 2.0 headers (``fmi2Functions.h`` ...)."""
-    import fmpy
-
-    folder = Path(fmpy.__file__).parent / "c-code"
-    if not (folder / "fmi2Functions.h").is_file():
-        raise NativeBuildError(f"no FMI 2.0 headers: {folder / 'fmi2Functions.h'} is missing "
-                               "(reinstall fmpy)")
-    return folder
+# The one compiler and header look-up of the project (the master's C loop builds with it too).
+from cosim.native import NativeBuildError, compiler, fmi2_include, python_include  # noqa: E402,F401
 
 
 def fingerprint() -> str:
