@@ -39,7 +39,10 @@ Algorithm (``docs/cosimulation.md`` has the reasoning and the measurements):
   FMU's own logged messages.
 
 The hot loop calls the shared libraries' ``fmi2SetReal`` / ``fmi2DoStep`` /
-``fmi2GetReal`` with pre-built ctypes buffers (:mod:`cosim.instance`).
+``fmi2GetReal`` on pre-built buffers (:mod:`cosim.instance`): in C
+(``cosim/native/ticks.c``, :class:`_Run`) when the extension builds and
+every FMU is FMI 2.0, else in Python through ctypes; the results are the
+same bit for bit.
 """
 
 from __future__ import annotations

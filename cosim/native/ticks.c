@@ -19,7 +19,10 @@
  * which an FMU with event actions on its inputs is due (Python steps it),
  * at a sample when the row limit is reached (Python samples that row), on a
  * status worse than fmi2Warning (Python raises the error), and on a pending
- * signal (the exception propagates; Stepper.k says where).  The same doubles
+ * signal (the exception propagates; Stepper.k says where), checked before
+ * each tick and after a refused call (a Ctrl-C inside an FMU's Python comes
+ * back as a refusal with the interrupt pending: the interrupt wins, as in
+ * the Python loop).  The same doubles
  * as the Python loop, bit for bit: the times are computed by the same
  * operations, the values are copied, never computed.
  *
@@ -400,6 +403,8 @@ static PyObject *Stepper_run(Stepper *self, PyObject *args) {
         }
         for (i = 0; i < n_due; i++) {
             if ((call = step_fmu(self, &self->fmus[self->due[i]], t, !self->jacobi, &status)) >= 0) {
+                if (PyErr_CheckSignals() < 0)   /* Ctrl-C inside the FMU: the interrupt */
+                    goto out;
                 result = stopped(STEP_FAILED, k, row, self->due[i], call, status);
                 goto out;
             }
@@ -409,6 +414,8 @@ static PyObject *Stepper_run(Stepper *self, PyObject *args) {
                 const Fmu *m = &self->fmus[self->due[i]];
                 if (m->n_out && (status = m->get_real(m->component, m->out_vrs, m->n_out,
                                                       m->outputs)) > fmi2Warning) {
+                    if (PyErr_CheckSignals() < 0)
+                        goto out;
                     result = stopped(STEP_FAILED, k, row, self->due[i], CALL_GET, status);
                     goto out;
                 }
@@ -423,6 +430,8 @@ static PyObject *Stepper_run(Stepper *self, PyObject *args) {
             failed = sample(self, data + row * self->width,
                             self->start + (double)(k + 1) * self->base, &status);
             if (failed >= 0) {
+                if (PyErr_CheckSignals() < 0)
+                    goto out;
                 result = stopped(READ_FAILED, k, row, failed, 0, status);
                 goto out;
             }
