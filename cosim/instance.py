@@ -622,7 +622,7 @@ class Fmu3Instance(FmuInstance):
     no variable here is an array), ``fmi3DoStep`` four result pointers, and
     ``fmi3EnterInitializationMode`` the experiment that FMI 2.0 sets with
     ``fmi2SetupExperiment`` (kept by :meth:`setup_experiment` until then).
-    The master's hot loop calls the three closures of :class:`FastPath3`.
+    The master steps FMI 3.0 FMUs in its Python loop through :class:`FastPath3`.
     """
 
     def __init__(self, name: str, path: str | Path, log: Callable | None = None,
