@@ -427,3 +427,82 @@ def test_the_stepper_refuses_bad_records_without_crashing():
             stepper.run(*args)
     with pytest.raises(RuntimeError, match="not initialized"):
         module.Stepper.__new__(module.Stepper).run(0, 1, np.zeros((1, 2)), 0, 0)
+
+
+def test_the_stepper_on_fake_fmus_steps_copies_records_and_stops_as_documented():
+    """ticks.c on ctypes callbacks standing in for two FMUs: A every tick, B every second
+    tick fed A's output; Gauss-Seidel order, hand-over, rows, and each way it stops."""
+    import ctypes
+
+    module = _c_loop()
+    calls = []
+    status = {"step": {}, "read": 0}
+    values = {1: 0.0, 2: 0.0}          # per component: the value its outputs report
+    SET = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint),
+                           ctypes.c_size_t, ctypes.POINTER(ctypes.c_double))
+    STEP = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                            ctypes.c_int)
+    GETI = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint),
+                            ctypes.c_size_t, ctypes.POINTER(ctypes.c_int))
+
+    @SET
+    def set_real(c, vrs, n, v):
+        calls.append(("set", c, v[0]))
+        return 0
+
+    @STEP
+    def do_step(c, t, h, flag):
+        calls.append(("step", c, t))
+        values[c] = t + h
+        return status["step"].get((c, t), 0)
+
+    @SET
+    def get_real(c, vrs, n, v):
+        v[0] = values[c]
+        calls.append(("get", c))
+        return 0
+
+    @GETI
+    def get_integer(c, vrs, n, v):
+        v[0] = 7
+        return status["read"]
+
+    address = lambda x: ctypes.cast(x, ctypes.c_void_p).value      # noqa: E731
+    vrs = (ctypes.c_uint * 1)(0)
+    buffers = {name: (ctypes.c_double * 1)() for name in ("a_in", "a_out", "b_in", "b_out")}
+    int_buffer = (ctypes.c_int * 1)()
+
+    def fmu(component, inputs, outputs, ratio, python, copies):
+        return (component, address(set_real), address(do_step), address(get_real),
+                ctypes.addressof(vrs), ctypes.addressof(buffers[inputs]), 1,
+                ctypes.addressof(vrs), ctypes.addressof(buffers[outputs]), 1,
+                0.5 * ratio, ratio, python, copies)
+
+    def stepper(b_python=False, jacobi=False):
+        fmus = (fmu(1, "a_in", "a_out", 1, False, ()),
+                fmu(2, "b_in", "b_out", 2, b_python, ((0, 0, 0),)))
+        reads = ((1, address(get_integer), 2, ctypes.addressof(vrs),
+                  ctypes.addressof(int_buffer), (3,)),)
+        return module.Stepper(fmus, ((1, 0, 0), (2, 1, 0)), reads, jacobi, 10.0, 0.5, 1, 4,
+                              (buffers, int_buffer))
+
+    chunk = np.full((8, 4), np.nan)
+    assert stepper().run(0, 3, chunk, 0, 8) == (module.DONE, 3, 3, 0, 0, 0)
+    # tick 0: A steps at 10.0, B (fed A's new output 10.5) at 10.0; tick 1: A; tick 2: both
+    assert calls == [("step", 1, 10.0), ("get", 1), ("set", 2, 10.5), ("step", 2, 10.0),
+                     ("get", 2), ("step", 1, 10.5), ("get", 1),
+                     ("step", 1, 11.0), ("get", 1), ("set", 2, 11.5), ("step", 2, 11.0),
+                     ("get", 2)]
+    np.testing.assert_array_equal(chunk[:3], [[10.5, 10.5, 11.0, 7.0], [11.0, 11.0, 11.0, 7.0],
+                                              [11.5, 11.5, 12.0, 7.0]])
+    assert np.isnan(chunk[3:]).all()
+    calls.clear()                          # Jacobi: both step on the old values, then read
+    assert stepper(jacobi=True).run(0, 1, chunk, 0, 8)[0] == module.DONE
+    assert calls == [("step", 1, 10.0), ("set", 2, 11.5), ("step", 2, 10.0), ("get", 1), ("get", 2)]
+    # the ways it stops: a tick for Python, a full chunk, a refused step, a refused read
+    assert stepper(b_python=True).run(1, 3, chunk, 0, 8)[:3] == (module.PYTHON_TICK, 2, 1)
+    assert stepper().run(0, 3, chunk, 5, 6)[:3] == (module.SAMPLE, 1, 6)
+    status["step"][(2, 11.0)] = 3
+    assert stepper().run(0, 3, chunk, 0, 8) == (module.STEP_FAILED, 2, 2, 1, 1, 3)
+    status["read"] = 4
+    assert stepper().run(0, 3, chunk, 0, 8) == (module.READ_FAILED, 0, 0, 0, 0, 4)
