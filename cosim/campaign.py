@@ -63,7 +63,7 @@ import numpy as np
 
 from cosim import events as _events
 from cosim import system
-from cosim.master import ConfigurationError, base_step, to_fraction
+from cosim.timing import ConfigurationError, base_step, to_fraction
 from cosim.criteria import criterion as _criterion
 from cosim.reader import Reader as _Reader
 from cosim.scenario import (SCENARIO_DIR, Criterion, Scenario, ScenarioError, list_scenarios,

@@ -58,7 +58,7 @@ def scaled_steps(scenario, factor: float, only: list[str] | None) -> dict[str, f
 def common_grid(scenario, factors: list[float], only: list[str] | None) -> Fraction:
     """The output interval [s] all runs share: the scenario's, or its least common
     multiple with every run's base step."""
-    from cosim.master import base_step
+    from cosim.timing import base_step
 
     grid = to_fraction(scenario.output_interval)
     for f in factors:

@@ -38,7 +38,7 @@ from controllers import inner_loop, outer_loop
 from controllers.inner_loop import InnerLoopParameters
 from controllers.outer_loop import Integrators, Measurement, OuterLoopGains, Reference
 from cosim import system
-from cosim.master import base_step, event_ticks, to_fraction
+from cosim.timing import base_step, event_ticks, to_fraction
 from plant import model
 from plant.model import VehicleParameters
 

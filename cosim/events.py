@@ -191,7 +191,7 @@ class _Grid:
     """The run's base ticks (as the master counts them), to check an event's window."""
 
     def __init__(self, steps: Mapping[str, float], start_time: float, stop_time: float):
-        from cosim.master import ConfigurationError, base_step, event_ticks
+        from cosim.timing import ConfigurationError, base_step, event_ticks
 
         try:
             self.base, self.ratios = base_step(steps)

@@ -9,24 +9,13 @@ from typing import Callable, Optional
 from cosim import system
 from cosim.instance import ModelInfo, model_info
 from cosim.master import ComponentSetup, SimulationResult, simulate
+from cosim.signals import FIGURE_SIGNALS, OPTIONAL_SIGNALS
 from cosim.system import Connection
 from cosim.scenario import (Scenario, ScenarioError, check_against_models, model_mismatches,
                             resolve_vehicle)
 
 ROOT = Path(__file__).resolve().parent.parent
 FMU_DIR = ROOT / "fmus"
-
-# Signals the figures and the summary metrics need (always recorded), and
-# signals recorded when the FMU has them.
-FIGURE_SIGNALS = (
-    "plant.h", "command.h_d", "plant.gamma", "outer.gamma_d",
-    "inner.delta_e", "plant.delta_e_applied",
-    "plant.V", "command.V_d", "plant.beta", "outer.beta_c",
-    "plant.theta", "plant.q", "plant.alpha",
-)
-OPTIONAL_SIGNALS = ("command.h_c", "command.V_c", "plant.elevator_limited",
-                    "plant.throttle_limited", "inner.elevator_limited", "inner.gamma_c",
-                    "inner.s", "outer.throttle_limited", "outer.gamma_d_limited")
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 Every component's communication step (``[steps]`` over the defaults of
 :mod:`cosim.system`) must share a base step and divide the run, as the master
-checks (:func:`cosim.master.base_step`, :func:`cosim.master.ticks`); the run
+checks (:func:`cosim.timing.base_step`, :func:`cosim.timing.ticks`); the run
 must stay within :data:`MAX_BASE_STEPS` and :data:`MAX_RECORDED_ROWS` and
 inside the times doubles resolve (:data:`TIME_RESOLUTION`).  The limits are
 documented in ``docs/scenarios.md``; campaigns check a changed step or stop
@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 from cosim import system
-from cosim.master import ConfigurationError, base_step, ticks
+from cosim.timing import ConfigurationError, base_step, ticks
 from cosim.reader import Reader, ScenarioError
 from cosim.timing import to_fraction
 
@@ -40,7 +40,7 @@ envelope).  With a base step of 0.01 s the bound is 2**26 s = 6.7e7 s."""
 def read_steps(r: Reader, start: float, stop: float, output_interval: float):
     """Every component's communication step [s] (``[steps]`` over the system's defaults).
 
-    The steps must share a base step (:func:`cosim.master.base_step`) and
+    The steps must share a base step (:func:`cosim.timing.base_step`) and
     divide the run (the master's own check), the output interval must be a
     multiple of the base step dividing the run, and the run must stay within
     :data:`MAX_BASE_STEPS` and :data:`MAX_RECORDED_ROWS`.

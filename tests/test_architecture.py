@@ -49,12 +49,14 @@ def test_the_checker_sees_deferred_imports(tmp_path):
 # event kinds import none of what reads, checks, applies or draws them; the host
 # checks gather up to check.py.  Modules not listed here are not ranked.
 MODULE_LAYERS = {
-    "cosim": (("timing", "system", "signals", "reader"),
+    "cosim": (("timing", "system", "signals", "reader", "instance"),
               ("event_types", "commands"),
               ("event_actions", "event_checks", "event_marks"),
-              ("events",),
-              ("criteria", "scenario_steps", "scenario_parameters"),
-              ("scenario",)),
+              ("events", "master"),
+              ("criteria", "scenario_steps", "scenario_parameters", "plots"),
+              ("scenario",),
+              ("runner",),
+              ("results", "direct")),
     "interop": (("fmu_archive",),
                 ("fmu_runs", "closed_loop"),
                 ("omsimulator",),

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.master import (ComponentSetup, ConfigurationError, base_step,
-                          initialization_order, simulate)
+from cosim.master import ComponentSetup, initialization_order, simulate
+from cosim.timing import ConfigurationError, base_step
 from cosim.system import Connection
 
 HERE = Path(__file__).resolve().parent

@@ -225,7 +225,7 @@ def _results_root(args) -> Path:
 
 def cmd_run(args) -> int:
     from cosim import results as res
-    from cosim.master import ConfigurationError
+    from cosim.timing import ConfigurationError
     from cosim.runner import FMU_DIR, prepare, run
     from cosim.scenario import ScenarioError, load_scenario
     from tooling.build import FMI3_DIR
@@ -425,7 +425,7 @@ def add_convergence_parser(sub) -> None:
 
 def cmd_convergence(args) -> int:
     from cosim import convergence
-    from cosim.master import ConfigurationError
+    from cosim.timing import ConfigurationError
     from cosim.scenario import ScenarioError
 
     try:
