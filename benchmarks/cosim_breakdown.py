@@ -97,7 +97,8 @@ def _calibrate(n: int = 200000) -> tuple[float, float]:
 
 
 def _patch(obj, name, replacement, undo):
-    undo.append((obj, name, obj.__dict__[name] if isinstance(obj, type) else getattr(obj, name)))
+    undo.append((obj, name, obj.__dict__.get(name, getattr(obj, name)) if isinstance(obj, type)
+                 else getattr(obj, name)))
     setattr(obj, name, replacement)
 
 
@@ -124,7 +125,7 @@ def breakdown(setup, scenario, params) -> dict:
         timers.calls.clear()
         for name, layer in (("do_step", "python_step"), ("_fmi2_step", "python_step"),
                             ("get_real", "python_get_set"), ("set_real", "python_get_set")):
-            _patch(base.FmuBase, name, timers.wrap(layer, base.FmuBase.__dict__[name]), undo)
+            _patch(base.FmuBase, name, timers.wrap(layer, getattr(base.FmuBase, name)), undo)
         _patch(master.Recorder, "sample",
                timers.wrap("recording", master.Recorder.__dict__["sample"]), undo)
         init = instance.FastPath.__init__

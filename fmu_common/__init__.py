@@ -1,6 +1,8 @@
-"""What every FMU of this project shares: variable registration with units,
-the FMI 2.0 state machine (one table, checked in one place), checks of every
-value crossing the interface, and complete FMU-state save/restore.
+"""What every FMU of this project shares: variable registration with units
+(``variables``), the FMI 2.0 state machine (one table, checked in one place:
+``states``), checks of every value crossing the interface, complete
+FMU-state save/restore (``fmu_state``) and the binary's stepping protocol
+(``stepping``), assembled in ``base.FmuBase``.
 
 Each FMU class (``plant/hsv_plant_fmu.py``, ``controllers/*_fmu.py``) is a thin
 adapter over the pure model functions: it declares its variables with

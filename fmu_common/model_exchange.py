@@ -36,8 +36,9 @@ from __future__ import annotations
 import functools
 import math
 
-from fmu_common.base import (ALLOWED_STATES, PHASE_ERROR, PHASE_INITIALIZATION, PHASE_INSTANTIATED, PHASE_SET_UP,
-                              PHASE_STEPPING, PHASE_TERMINATED, FmuBase, FmuError, _callback_failed)
+from fmu_common.base import FmuBase
+from fmu_common.states import (ALLOWED_STATES, PHASE_ERROR, PHASE_INITIALIZATION, PHASE_INSTANTIATED,
+                               PHASE_SET_UP, PHASE_STEPPING, PHASE_TERMINATED, FmuError, callback_failed)
 
 _isfinite = math.isfinite
 
@@ -75,7 +76,7 @@ def _guarded(method):
         try:
             return method(self, *args)
         except BaseException as exc:
-            _callback_failed(self, method.__name__, exc)
+            callback_failed(self, method.__name__, exc)
             raise
     return guarded
 

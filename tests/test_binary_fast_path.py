@@ -187,7 +187,7 @@ def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
 
     calls = []
     for name in ("get_real", "set_real", "_fmi2_step", "do_step"):
-        original = base.FmuBase.__dict__[name]
+        original = getattr(base.FmuBase, name)
 
         def counted(self, *args, _original=original, _name=name):
             if getattr(self, "_fmi2_native", False):       # the FMU's slave, not the reference
