@@ -1,22 +1,22 @@
 #!/usr/bin/env python3
-"""Crossing cost per FMI call: the project's binary against pythonfmu 0.7.0's.
+"""Crossing cost per FMI call of the project's binary.
 
 Builds one trivial FMU (a pythonfmu ``Fmi2Slave`` with 12 Real inputs whose
-``do_step`` does nothing) twice, once with each binary, and measures in one
-run, best of ``--repeat``:
+``do_step`` does nothing) with the project's binary and measures in one run,
+best of ``--repeat``:
 
 * **fmpy host**: raw ctypes calls of ``fmi2DoStep``, ``fmi2SetReal`` and
   ``fmi2GetReal`` with 1 and 12 values on preallocated arrays (the way
   ``cosim/instance.py`` calls them), each in a fresh Python process;
 * **C host**: ``tests/c_host/host.c --bench`` (dlopen, no Python in the
-  process); ours with an empty environment, pythonfmu's with the
-  LD_PRELOAD/PYTHONPATH it needs;
+  process), with an empty environment;
 * **Python work**: the same slave methods called directly in Python
   (``do_step``, ``set_real``, ``get_real``): what every binary has to pay.
 
 Prints us per call and the crossing cost = call - Python work (issue 9
 target: at most 0.5 us from a C host for doStep and get/setReal of up to 12
-values).
+values).  The comparison with pythonfmu 0.7.0's binary, measured with an
+earlier version of this script, is in ``docs/fmi-notes.md``.
 
 Then the binary's stepping fast path (issue 11) on the built
 ``HypersonicVehicle`` FMU, after a doStep: fmi2SetReal of its 2 inputs
@@ -61,7 +61,7 @@ class BenchTrivial(Fmi2Slave):
         return True
 '''
 
-# One process per (binary, host): the FMU is loaded into a clean interpreter.
+# One process per host: the FMU is loaded into a clean interpreter.
 FMPY_PROBE = r'''
 import ctypes, json, sys, time
 from fmpy import extract, read_model_description
@@ -204,23 +204,19 @@ def fast_path_costs(calls: int, repeat: int, exe: Path) -> dict[str, dict[str, f
     return out
 
 
-def build(folder: Path) -> dict[str, Path]:
-    """The trivial FMU with each binary: {"native": path, "pythonfmu": path}."""
+def build(folder: Path) -> Path:
+    """The trivial FMU with the project's binary."""
     from pythonfmu.builder import FmuBuilder
     from tooling import native
 
     script = folder / "bench_trivial_fmu.py"
     script.write_text(TRIVIAL)
-    paths = {}
-    for binary in ("native", "pythonfmu"):
-        dest = folder / binary
-        dest.mkdir()
-        built = Path(FmuBuilder.build_FMU(script, dest=dest, needsExecutionTool=False,
-                                          canGetAndSetFMUstate=True, canSerializeFMUstate=True))
-        if binary == "native":
-            native.install(built, native.compile_binary())
-        paths[binary] = built
-    return paths
+    dest = folder / "native"
+    dest.mkdir()
+    built = Path(FmuBuilder.build_FMU(script, dest=dest, needsExecutionTool=False,
+                                      canGetAndSetFMUstate=True, canSerializeFMUstate=True))
+    native.install(built, native.compile_binary())
+    return built
 
 
 def c_host(folder: Path) -> Path:
@@ -233,7 +229,7 @@ def c_host(folder: Path) -> Path:
     return exe
 
 
-def run_c_host(exe: Path, fmu: Path, calls: int, repeat: int, env: dict) -> dict[str, float]:
+def run_c_host(exe: Path, fmu: Path, calls: int, repeat: int) -> dict[str, float]:
     from fmpy import read_model_description
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -244,7 +240,7 @@ def run_c_host(exe: Path, fmu: Path, calls: int, repeat: int, env: dict) -> dict
         for _ in range(repeat):
             done = subprocess.run([str(exe), tmp, md.coSimulation.modelIdentifier, md.guid, "2", "0.01",
                                    ",".join(map(str, range(12))), "--bench", str(calls)],
-                                  env=env, capture_output=True, text=True, timeout=600)
+                                  env={}, capture_output=True, text=True, timeout=600)
             if done.returncode != 0:
                 raise RuntimeError(f"C host failed on {fmu}: {done.stdout[-1000:]} {done.stderr[-1000:]}")
             for line in done.stdout.splitlines():
@@ -259,31 +255,24 @@ def main(argv=None) -> int:
     parser.add_argument("--calls", type=int, default=20000, help="calls per timing (default 20000)")
     parser.add_argument("--repeat", type=int, default=5, help="best of N (default 5)")
     args = parser.parse_args(argv)
-    from interop.hosts import pythonfmu_environment
-
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        fmus = build(folder)
+        fmu = build(folder)
         exe = c_host(folder)
         work = json.loads(subprocess.run([sys.executable, "-c", PYTHON_WORK, str(folder), str(args.calls),
                                           str(args.repeat)], capture_output=True, text=True,
                                          check=True).stdout)
-        results = {}
-        for binary, fmu in fmus.items():
-            results[("fmpy", binary)] = json.loads(subprocess.run(
-                [sys.executable, "-c", FMPY_PROBE, str(fmu), str(args.calls), str(args.repeat)],
-                capture_output=True, text=True, check=True, cwd=tmp).stdout)
-            env = {} if binary == "native" else pythonfmu_environment()
-            results[("C", binary)] = run_c_host(exe, fmu, args.calls, args.repeat, env)
+        results = {"fmpy": json.loads(subprocess.run(
+            [sys.executable, "-c", FMPY_PROBE, str(fmu), str(args.calls), str(args.repeat)],
+            capture_output=True, text=True, check=True, cwd=tmp).stdout),
+            "C": run_c_host(exe, fmu, args.calls, args.repeat)}
     print(f"us per call, best of {args.repeat} x {args.calls} calls; trivial FMU (12 Real inputs)")
-    print(f"{'call':<10} {'python':>7}   " + "   ".join(f"{h + ' ' + b:>18}" for h in ("fmpy", "C")
-                                                         for b in ("ours", "pythonfmu")))
+    print(f"{'call':<10} {'python':>7}   " + "   ".join(f"{h:>18}" for h in ("fmpy", "C")))
     for name in NAMES:
         cells = []
         for host in ("fmpy", "C"):
-            for binary in ("native", "pythonfmu"):
-                value = results[(host, binary)][name]
-                cells.append(f"{value:7.3f} ({value - work[name]:+6.3f})")
+            value = results[host][name]
+            cells.append(f"{value:7.3f} ({value - work[name]:+6.3f})")
         print(f"{name:<10} {work[name]:7.3f}   " + "   ".join(f"{c:>18}" for c in cells))
     print("(in brackets: crossing cost = call - python work; 'python' = the slave method called directly)")
     with tempfile.TemporaryDirectory() as tmp:

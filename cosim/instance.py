@@ -404,59 +404,28 @@ class FmuInstance:
         return self.component, self._set_real, self._do_step, self._get_real
 
     def terminate_and_free(self) -> None:
-        """Terminate and free the instance, release pythonfmu's global state, unload.
+        """Terminate and free the instance, unload.
 
-        After ``fmi2Error`` or ``fmi2Fatal`` only ``fmi2FreeInstance`` is
-        called, and only with the project's binary: an FMU built with
-        pythonfmu's binary has already released its Python objects then
-        (measured: ``fmi2DoStep`` after ``fmi2Fatal`` crashes the process).
-        ``fmi2Terminate`` only after initialization ended (FMI 2.0).
-
-        pythonfmu 0.7.0 keeps its interpreter state in a static
-        ``shared_ptr`` that a library destructor resets.  Its libraries
-        cannot be unloaded (they hold STB_GNU_UNIQUE symbols, so ``dlclose``
-        keeps them), hence at process exit ``exit()`` destroys the static
-        first and the library destructor then resets the destroyed pointer:
-        a write into freed memory (valgrind: "Invalid read ... in
-        finalizePythonInterpreter ... inside a block free'd"), which aborted
-        test processes at exit ("corrupted double-linked list").  Calling the
-        library's exported ``finalizePythonInterpreter`` now, while the static
-        is alive, resets it safely (live instances keep their own reference;
-        a later instantiation creates a new state), and the exit-time reset
-        then finds a null pointer.  See ``docs/cosimulation.md``.
+        ``fmi2Terminate`` only after initialization ended (FMI 2.0), and not
+        after ``fmi2Error`` or ``fmi2Fatal``; ``fmi2FreeInstance`` always
+        (FMI 2.0 allows it after an error; the project's binary accepts it),
+        so a failed run leaks nothing.
         """
         try:
             if self.component is not None:
-                if not self.failed:
-                    try:
-                        if self.initialized:   # FMI 2.0: no fmi2Terminate before that
-                            self._functions["fmi2Terminate"](self.component)
-                    finally:
-                        self._functions["fmi2FreeInstance"](self.component)
-                elif not self.pythonfmu_binary:
-                    # The project's binary: after fmi2Error or fmi2Fatal the
-                    # instance is still freed (FMI 2.0 allows it; the binary
-                    # accepts it), so a failed run leaks nothing.
+                try:
+                    if self.initialized and not self.failed:   # FMI 2.0: not before, not after an error
+                        self._functions["fmi2Terminate"](self.component)
+                finally:
                     self._functions["fmi2FreeInstance"](self.component)
         finally:
             self.component = None
             self._unload()
 
-    @property
-    def pythonfmu_binary(self) -> bool:
-        """True for an FMU built with pythonfmu's binary (``build.py build --binary pythonfmu``)."""
-        slave = getattr(self, "_slave", None)
-        return (slave is not None and slave.dll is not None
-                and hasattr(slave.dll, "finalizePythonInterpreter"))
-
     def _unload(self) -> None:
         slave = getattr(self, "_slave", None)
         if slave is None or slave.dll is None:
             return
-        finalize = getattr(slave.dll, "finalizePythonInterpreter", None)
-        if finalize is not None:       # a pythonfmu FMU (see terminate_and_free)
-            finalize.argtypes, finalize.restype = [], None
-            finalize()
         from fmpy import freeLibrary
 
         freeLibrary(slave.dll._handle)
@@ -694,10 +663,6 @@ class Fmu3Instance(FmuInstance):
         finally:
             self.component = None
             self._unload()
-
-    @property
-    def pythonfmu_binary(self) -> bool:
-        return False
 
 
 class FastPath3:

@@ -1,4 +1,4 @@
-"""Native FMI hosts: ``ecos`` (PyPI ``ecospy``), and what pythonfmu's binary needed.
+"""Native FMI hosts: ``ecos`` (PyPI ``ecospy``).
 
 Our FMUs carry the project's own binary (``fmu_common/native/fmi2_python.c``):
 it loads the libpython and finds the standard library and numpy from what the
@@ -12,10 +12,7 @@ What remains here is about the hosts themselves:
   ``libtbb.so.12`` (PyPI ``tbb``), which it finds through no RPATH;
   :func:`ecos_command` runs an executable copy under ``fmus/.hosts/``
   through the dynamic loader with ``--library-path`` to tbb, so even ecos
-  runs with an empty environment;
-* FMUs built with ``python build.py build --binary pythonfmu`` (for
-  comparison) still need pythonfmu's recipe in a native host:
-  :func:`pythonfmu_environment`.
+  runs with an empty environment.
 """
 
 from __future__ import annotations
@@ -26,7 +23,6 @@ import os
 import shutil
 import stat
 import subprocess
-import sysconfig
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,26 +32,6 @@ HOSTS_DIR = ROOT / "fmus" / ".hosts"
 
 class HostSetupError(RuntimeError):
     """Something a native host needs is missing; the message says what and how to get it."""
-
-
-def pythonfmu_environment() -> dict[str, str]:
-    """The environment a native host needs for FMUs with pythonfmu 0.7.0's binary.
-
-    That binary uses Python symbols without linking libpython: ``LD_PRELOAD``
-    of this interpreter's shared libpython and ``PYTHONPATH`` to the
-    site-packages holding numpy (measured: without ``LD_PRELOAD``, a
-    segmentation fault loading the FMU).  Our own binary needs none of it.
-    """
-    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
-    libpython = Path(libdir or "") / (soname or "")
-    if not soname or not libpython.is_file():
-        raise HostSetupError(f"no shared libpython for this interpreter ({libpython}): a Python "
-                             "built with --enable-shared is needed")
-    try:
-        numpy_site = Path(importlib.metadata.distribution("numpy").locate_file("")).resolve()
-    except importlib.metadata.PackageNotFoundError as exc:
-        raise HostSetupError("numpy is not installed: pip install -r requirements.txt") from exc
-    return {"LD_PRELOAD": str(libpython), "PYTHONPATH": str(numpy_site)}
 
 
 def _distribution_file(dist_name: str, file_name: str) -> Path:

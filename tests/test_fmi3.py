@@ -383,16 +383,3 @@ def test_no_path_or_user_of_the_build_machine_in_any_file_of_the_fmi3_fmus(fmi3_
                 data = zf.read(name)
                 found += [f"{path.name}!{name}: {n.decode()}" for n in needles if n in data]
     assert not found, found[:10]
-
-
-def test_a_build_with_pythonfmus_binary_leaves_no_fmi3_version_of_another_build(fmi3_fmus):
-    from tooling.build import build_all
-
-    lines = []
-    try:
-        build_all(log=lines.append, binary="pythonfmu", runtime="python")
-        assert not any(p.exists() for p in fmi3_fmus.values())
-        assert sum("FMI 3.0 version removed" in l for l in lines) == len(MODELS)
-    finally:
-        build_all(log=lambda *_: None)
-    assert all(p.exists() for p in fmi3_fmus.values())

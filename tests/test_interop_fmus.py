@@ -211,6 +211,7 @@ def leaky_fmu(tmp_path_factory):
 
     from pythonfmu.builder import FmuBuilder
 
+    from tooling import native
     from tooling.build import ROOT
     from tooling.model_description import rewrite_fmu
 
@@ -224,6 +225,7 @@ def leaky_fmu(tmp_path_factory):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     rewrite_fmu(built, module.LeakyProbe(instance_name="build").variable_info)
+    native.install(built, native.compile_binary())
     return built
 
 

@@ -44,12 +44,6 @@ def test_ecos_runs_the_plant_fmu_20_times_with_clean_exits_and_no_environment(bu
         assert abs(columns["instance::h"][-1] - 110000.0) < 10.0
 
 
-def test_the_environment_pythonfmus_binary_needed_is_still_known():
-    env = hosts.pythonfmu_environment()
-    assert Path(env["LD_PRELOAD"]).is_file()
-    assert (Path(env["PYTHONPATH"]) / "numpy" / "__init__.py").is_file()
-
-
 def test_host_env_verb_is_gone():
     done = subprocess.run([sys.executable, "build.py", "host-env"], cwd=ROOT,
                           capture_output=True, text=True)

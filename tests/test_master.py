@@ -21,7 +21,8 @@ ROOT = HERE.parent
 
 @pytest.fixture(scope="module")
 def ticker(tmp_path_factory):
-    """Build the Ticker test FMU (with the project's modelDescription completion).
+    """Build the Ticker test FMU (with the project's modelDescription completion
+    and binary).
 
     The build runs in a child process: pythonfmu's builder imports the FMU
     class into the building interpreter, and this one then loads the FMU.
@@ -39,6 +40,8 @@ def ticker(tmp_path_factory):
         f" dest=Path({str(dest)!r}), project_files=[Path({str(ROOT / 'fmu_common')!r})],"
         " needsExecutionTool=False)\n"
         "rewrite_fmu(Path(built), cosim_ticker.Ticker(instance_name='build').variable_info)\n"
+        "from tooling import native\n"
+        "native.install(Path(built), native.compile_binary())\n"
         "print(built)\n")
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          check=True, timeout=120)

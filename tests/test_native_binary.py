@@ -46,7 +46,7 @@ def extracted(built_fmus, tmp_path_factory):
     return {name: _extract(built_fmus[name], root / name) for name in MODELS}
 
 
-def build_probe(folder: Path, binary: str = "native") -> Path:
+def build_probe(folder: Path) -> Path:
     """tests/native_fmus/probe_native_fmu.py as an FMU (bundling fmu_common for FmuError)."""
     from pythonfmu.builder import FmuBuilder
 
@@ -54,8 +54,7 @@ def build_probe(folder: Path, binary: str = "native") -> Path:
     built = Path(FmuBuilder.build_FMU(ROOT / "tests" / "native_fmus" / "probe_native_fmu.py", dest=folder,
                                       project_files=[ROOT / "fmu_common"], needsExecutionTool=False,
                                       canGetAndSetFMUstate=True, canSerializeFMUstate=True))
-    if binary == "native":
-        native.install(built, native.compile_binary())
+    native.install(built, native.compile_binary())
     return built
 
 
@@ -129,8 +128,9 @@ def test_binary_links_no_python_symbol_and_exports_only_fmi2():
 def test_every_fmu_carries_the_binary_and_the_record(built_fmus):
     so = native.compile_binary().read_bytes()
     for name, fmu in built_fmus.items():
-        assert native.binary_kind(fmu) == "native"
         with zipfile.ZipFile(fmu) as zf:
+            assert [n for n in zf.namelist() if n.startswith("binaries/")] == [
+                f"binaries/linux64/{name}.so"]
             assert zf.read(f"binaries/linux64/{name}.so") == so
             record = zf.read("resources/fmi2_python.txt").decode()
             md = zf.read("modelDescription.xml").decode()
@@ -138,17 +138,15 @@ def test_every_fmu_carries_the_binary_and_the_record(built_fmus):
         assert 'providesDirectionalDerivative="false"' in md and 'canRunAsynchronuously="false"' in md
 
 
-def test_build_hash_covers_the_c_source_and_the_binary_choice(tmp_path, monkeypatch):
+def test_build_hash_covers_the_c_source(tmp_path, monkeypatch):
     from tooling import build
 
     source = build.FMU_SOURCES[0]
-    hashes = {b: build.build_hash(source, b) for b in native.BINARY_CHOICES}
-    assert len(set(hashes.values())) == 2
+    before = build.build_hash(source)
     changed = tmp_path / "fmi2_python.c"
     changed.write_text(native.SOURCE.read_text() + "\n/* changed */\n")
     monkeypatch.setattr(native, "SOURCE", changed)
-    assert build.build_hash(source, "native") != hashes["native"]
-    assert build.build_hash(source, "pythonfmu") == hashes["pythonfmu"]
+    assert build.build_hash(source) != before
 
 
 @pytest.mark.fmu

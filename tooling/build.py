@@ -2,8 +2,7 @@
 
 pythonfmu registers the variables and writes the modelDescription; the
 binary in every FMU is the project's own (``tooling/native.py``,
-``fmu_common/native/fmi2_python.c``) unless ``binary="pythonfmu"`` keeps
-pythonfmu 0.7.0's prebuilt one (for comparison).
+``fmu_common/native/fmi2_python.c``).
 
 The runtime (``runtime="compiled"``, the default) bundles, beside the
 sources in each FMU's ``resources/``, the extension modules that mypyc
@@ -14,7 +13,7 @@ FMUs (``runtime="python"``), which compute the same results.  The binary is
 C too: without a C compiler no FMU with it can be built (:data:`NO_COMPILER`).
 
 Idempotent: an FMU is rebuilt only when a source it bundles, the C source,
-the binary choice or the runtime (compiled or not, and then mypy's version
+or the runtime (compiled or not, and then mypy's version
 and the compiler flags) changed (a hash is kept in ``fmus/.build-hashes.json``).
 """
 
@@ -148,14 +147,13 @@ def check_source_tree() -> None:
                          "(the build compiles into fmus/.compiled/, docs/compiled-runtime.md)")
 
 
-def build_fmu(source: FmuSource, binary: str = "native", compiled_tree: Path | None = None) -> Path:
-    """Build one FMU into ``fmus/`` and return its path.
+def build_fmu(source: FmuSource, compiled_tree: Path | None = None) -> Path:
+    """Build one FMU into ``fmus/``, with the project's binary
+    (:func:`tooling.native.compile_binary`, compiled once per build), and
+    return its path.
 
     Parameters
     ----------
-    binary : {"native", "pythonfmu"}
-        The FMU's binary: the project's own (compiled once per build,
-        :func:`tooling.native.compile_binary`) or pythonfmu's.
     compiled_tree : Path, optional
         A compiled runtime tree of these sources (:func:`tooling.compiled.compiled_tree`):
         its extension modules go into ``resources/`` beside the sources.
@@ -164,10 +162,8 @@ def build_fmu(source: FmuSource, binary: str = "native", compiled_tree: Path | N
     from pythonfmu.builder import FmuBuilder
     from tooling import native
 
-    if binary not in native.BINARY_CHOICES:
-        raise ValueError(f"binary {binary!r}: expected one of {', '.join(native.BINARY_CHOICES)}")
     check_source_tree()
-    compiled = native.compile_binary() if binary == "native" else None
+    compiled = native.compile_binary()
 
     FMU_DIR.mkdir(exist_ok=True)
     module = _import_script(source)
@@ -187,8 +183,7 @@ def build_fmu(source: FmuSource, binary: str = "native", compiled_tree: Path | N
         zf.writestr(f"resources/{bundle.MANIFEST}", bundle.manifest(ROOT, source.packages))
         if compiled_tree is not None:
             _add_extensions(zf, Path(compiled_tree), source.packages)
-    if compiled is not None:
-        native.install(Path(built), compiled, model_exchange=getattr(cls, "model_exchange", False))
+    native.install(Path(built), compiled, model_exchange=getattr(cls, "model_exchange", False))
     return Path(built)
 
 
@@ -230,20 +225,19 @@ def _import_script(source: FmuSource):
     return importlib.import_module(source.script_path.stem)
 
 
-def build_hash(source: FmuSource, binary: str = "native", runtime: str = "python") -> str:
-    """What an FMU is rebuilt for: its bundled sources, the binary choice and,
-    for the project's binary, its C source, flags and interpreter; the
-    runtime and, compiled, :func:`tooling.compiled.fingerprint` (mypy's
+def build_hash(source: FmuSource, runtime: str = "python") -> str:
+    """What an FMU is rebuilt for: its bundled sources, the binary's C
+    source, flags and interpreter; the runtime and, compiled, :func:`tooling.compiled.fingerprint` (mypy's
     version, the compiler, every flag, the compiled modules)."""
     from tooling import compiled, native
 
     if runtime not in compiled.RUNTIME_CHOICES:
         raise ValueError(f"runtime {runtime!r}: expected one of "
                          f"{', '.join(compiled.RUNTIME_CHOICES)}")
-    extra = native.fingerprint() if binary == "native" else ""
+    extra = native.fingerprint()
     if runtime == "compiled":
         extra += "compiled" + compiled.fingerprint()
-    return hashlib.sha256((source.source_hash() + binary + extra).encode()).hexdigest()
+    return hashlib.sha256((source.source_hash() + "native" + extra).encode()).hexdigest()
 
 
 def _shown(path: Path) -> Path:
@@ -280,17 +274,17 @@ def resolve_runtime(runtime: str, log=print, warn=_warn) -> tuple[str, Path | No
         return "python", None
 
 
-def build_all(force: bool = False, log=print, binary: str = "native",
-              runtime: str = "compiled", warn=_warn) -> list[Path]:
+def build_all(force: bool = False, log=print, runtime: str = "compiled",
+              warn=_warn) -> list[Path]:
     """Build every FMU whose sources changed (or all, with ``force``).
 
-    ``binary`` as in :func:`build_fmu`; ``runtime`` ``"compiled"`` (the
+    ``runtime`` ``"compiled"`` (the
     math modules compiled with mypyc, :mod:`tooling.compiled`) or
-    ``"python"``; both are part of the build hash, so switching rebuilds.
+    ``"python"``, part of the build hash, so switching rebuilds.
     The compiled tree is made (or taken from its cache) only when an FMU is
     built: up-to-date FMUs need neither mypyc nor a compiler.  A compiled
-    runtime that cannot be built here (no mypy, a compile error; no compiler
-    with ``binary="pythonfmu"``) gives the pure-Python FMUs and one line to
+    runtime that cannot be built here (no mypy, a compile error) gives the
+    pure-Python FMUs and one line to
     ``warn`` (default: stderr, also when ``log`` is silenced): they compute
     the same results, so every command that builds on the way (``run``,
     ``check``) still works; ``tests/test_compiled_runtime.py`` fails instead.
@@ -300,7 +294,7 @@ def build_all(force: bool = False, log=print, binary: str = "native",
     Raises
     ------
     BuildError
-        No C compiler and an FMU to build with the project's binary
+        No C compiler and an FMU to build
         (:func:`require_c_compiler`), or an extension module inside the
         source tree's packages (:func:`check_source_tree`).
     tooling.native.NativeBuildError
@@ -320,10 +314,10 @@ def build_all(force: bool = False, log=print, binary: str = "native",
         except compiled.CompileUnavailable as exc:
             no_mypy, runtime = exc, "python"
     hashes = _load_hashes()
-    digests = {s.name: build_hash(s, binary, runtime) for s in available_sources()}
+    digests = {s.name: build_hash(s, runtime) for s in available_sources()}
     stale = {s.name for s in available_sources()
              if force or not s.fmu_path.exists() or hashes.get(s.name) != digests[s.name]}
-    if stale and binary == "native":
+    if stale:
         require_c_compiler()                   # before any line promising FMUs
     if no_mypy is not None:
         _unavailable(warn, no_mypy)
@@ -338,19 +332,13 @@ def build_all(force: bool = False, log=print, binary: str = "native",
             else:
                 if runtime == "compiled" and tree is None:
                     runtime, tree = resolve_runtime(runtime, log=log, warn=warn)
-                    digest = build_hash(source, binary, runtime)
-                build_fmu(source, binary, tree)
+                    digest = build_hash(source, runtime)
+                build_fmu(source, tree)
                 hashes[source.name] = digest
                 HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
                 log(f"{source.name}: built {_shown(source.fmu_path)} ({runtime} runtime)")
             paths.append(source.fmu_path)
-            if binary == "native":
-                _build_fmi3(source, hashes, digest, log, warn)
-            elif source.fmi3_path.exists():  # no FMI 3.0 binary for pythonfmu's: none of another build
-                source.fmi3_path.unlink()
-                hashes.pop(f"fmi3/{source.name}", None)
-                HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
-                log(f"{source.name}: FMI 3.0 version removed (pythonfmu's binary has none)")
+            _build_fmi3(source, hashes, digest, log, warn)
     finally:
         _forget_build_imports(modules_before, path_before)
     write_system_ssp(log=log)

@@ -46,18 +46,13 @@ def add_build_parser(sub) -> None:
                                    "fmus/HypersonicClosedLoop.ssp with the paper scenario's "
                                    "parameter values and steps.")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
-    p.add_argument("--binary", choices=("native", "pythonfmu"), default="native",
-                   help="the FMUs' binary: the project's own FMI 2.0 binary, compiled with the "
-                        "machine's C compiler (default), or pythonfmu 0.7.0's prebuilt one "
-                        "(for comparison; non-Python hosts then need LD_PRELOAD of libpython and "
-                        "PYTHONPATH to numpy: interop.hosts.pythonfmu_environment)")
     p.add_argument("--runtime", choices=("compiled", "python"), default="compiled",
                    help="the FMUs' mathematics: compiled with mypyc from the same Python sources "
                         "and bundled beside them (default; bit-identical results, faster; "
                         "docs/compiled-runtime.md), or the sources interpreted.  Without mypy, "
                         "or when the compile fails, the build says why in one line and builds "
                         "the pure-Python FMUs (exit code 0: they are correct).  Without a C "
-                        "compiler the FMUs' binary (C, --binary native) cannot be built, so "
+                        "compiler the FMUs' binary (C) cannot be built, so "
                         "nothing is: one line, exit code 2; up-to-date FMUs need no compiler")
     p.add_argument("--self-contained", action="store_true",
                    help="also write fmus/self-contained/: each FMU with the CPython that runs it "
@@ -69,7 +64,7 @@ def add_build_parser(sub) -> None:
 def cmd_build(args) -> int:
     from tooling.build import build_all
 
-    paths = build_all(force=args.force, binary=args.binary, runtime=args.runtime)
+    paths = build_all(force=args.force, runtime=args.runtime)
     if args.self_contained:
         from tooling import self_contained
 

@@ -14,8 +14,8 @@ later than that are ``dlopen``, ``dlsym``, ``dladdr``, ``dlclose`` and
 GLIBC_2.2.5, as every binary linked before 2.34 does (glibc keeps those
 versions).  :func:`glibc_floor` reads the result back from the binary.
 
-Each FMU gets ``binaries/linux64/<modelIdentifier>.so`` (replacing
-pythonfmu's; no other platform's binary: pythonfmu's win64 DLL is removed),
+Each FMU gets ``binaries/linux64/<modelIdentifier>.so`` (in place of the
+binaries pythonfmu's builder writes, every platform's: ours is the one binary),
 ``resources/fmi2_python.txt`` (the adapter module and class, the GUID, the
 refusal class; no path of the build machine), the bootstrap, and pythonfmu's
 pure-Python part (``resources/pythonfmu/``, its authoring API): what runs in
@@ -44,7 +44,6 @@ PLATFORM3 = "x86_64-linux"
 BOOTSTRAP = ROOT / "fmu_common" / "native" / "bootstrap.py"
 BUILD_DIR = ROOT / "fmus" / ".native"
 RECORD = "fmi2_python.txt"
-BINARY_CHOICES = ("native", "pythonfmu")
 CFLAGS = ("-std=c99", "-D_GNU_SOURCE", "-DNDEBUG", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
           "-Wall", "-Wextra", "-Werror")
 LIBS = ("-Wl,--no-as-needed", "-l:libdl.so.2", "-lpthread")
@@ -294,12 +293,6 @@ def install(fmu: Path, binary: Path, model_exchange: bool = False) -> None:
     write_archive(fmu, entries)
 
 
-def binary_kind(fmu: Path) -> str:
-    """``native`` when ``fmu`` carries this project's binary, else ``pythonfmu``."""
-    with zipfile.ZipFile(fmu) as zf:
-        return "native" if f"resources/{RECORD}" in zf.namelist() else "pythonfmu"
-
-
 def record_guid(text: str) -> str:
     """The ``guid=`` of a record's text (:func:`record_text`)."""
     for line in text.splitlines():
@@ -324,7 +317,7 @@ def derive_fmi3(fmu: Path, binary3: Path, target: Path) -> Path:
         entries = {info.filename: zf.read(info) for info in zf.infolist()}
     if f"resources/{RECORD}" not in entries:
         raise NativeBuildError(f"{fmu.name}: an FMI 3.0 version needs the project's binary "
-                               "(built with --binary pythonfmu)")
+                               "(this FMU has none: not built by tooling.build)")
     identifier = ET.fromstring(entries["modelDescription.xml"]).find("CoSimulation").get("modelIdentifier")
     entries["modelDescription.xml"] = fmi3_description(entries["modelDescription.xml"])
     for name in [n for n in entries if n.startswith("binaries/")]:
