@@ -66,7 +66,7 @@ class FmuBase(Variables, FmuState, SteppingProtocol, FmiStates, Fmi2Slave):
     author = "hypersonic-fmi project"
     license = "MIT"
     version = "0.1.0"
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self.variable_info: dict[str, VariableInfo] = {}
         self.phase = PHASE_INSTANTIATED
@@ -80,6 +80,7 @@ class FmuBase(Variables, FmuState, SteppingProtocol, FmiStates, Fmi2Slave):
         self._checked_outputs: tuple[str, ...] | None = None
         self._held_booleans: tuple[str, ...] = ()
         self._output_values: Callable | None = None   # built by _held_output_getter
+        self._held_getter: Callable | None = None     # _held_output_getter
         self._step_bound = math.inf                   # _step_bound_update
         self._computed_on_read: set[str] = set()   # outputs registered with a getter
         # Per-reference tables of fmi2GetReal / fmi2SetReal while stepping,

@@ -1,3 +1,4 @@
+# mypy: disable-error-code="attr-defined"
 """The complete FMU state of every FMU: fmi2GetFMUstate, fmi2SetFMUstate and
 their serialization.
 

@@ -1,3 +1,4 @@
+# mypy: disable-error-code="attr-defined"
 """The FMI 2.0 co-simulation state machine of every FMU, and its refusals.
 
 States (FMI 2.0, section 4.2.4, co-simulation): ``instantiated`` (with the

@@ -1,3 +1,4 @@
+# mypy: disable-error-code="attr-defined"
 """The project's binary's stepping protocol: one Python call per communication step.
 
 ``fmu_common/native/fmi2_python.c`` answers the master's hot loop with one
@@ -20,15 +21,24 @@ from __future__ import annotations
 
 import math
 import operator
-from typing import NoReturn
+from typing import Callable, NoReturn
 
 from fmu_common.states import PHASE_STEPPING, FmuError, callback_failed
-
-_isfinite = math.isfinite
+from fmu_common.step_kernel import all_finite, step_accepted, store
 
 
 class SteppingProtocol:
     """The stepping protocol's part of :class:`fmu_common.base.FmuBase` (module docstring)."""
+
+    # set by FmuBase.__init__, read here (declared for mypy)
+    time: float
+    _tuned: bool
+    _step_bound: float
+    _checked_outputs: tuple[str, ...] | None
+    _held_booleans: tuple[str, ...]
+    _output_values: Callable | None
+    _held_getter: Callable | None
+    fail: Callable[[str], NoReturn]
 
     def _fmi2_step(self, current_time, step_size, names, values) -> tuple:
         """fmi2DoStep: store the inputs the binary buffered (``names`` from
@@ -44,19 +54,16 @@ class SteppingProtocol:
                     self.set_real(tuple(by_name[n] for n in names), values)
                 else:
                     # plain instance attributes (_fmi2_inputs checked): the
-                    # setattr of each, in one call
-                    self.__dict__.update(zip(names, values))
+                    # setattr of each
+                    store(self.__dict__, names, values)
                     self._initial_outputs_stale = True
             if self.phase != PHASE_STEPPING:    # the one state allowing it: as _begin
                 self._begin("fmi2DoStep")
             t, dt = float(current_time), float(step_size)
-            now = self.time
             # every check of the call in one test; a refusal is worded by
             # _refuse_step (t, dt finite, dt > 0, t + dt finite, t the FMU's
             # time, dt within the bound)
-            scale = abs(now)
-            if not (dt > 0.0 and _isfinite(t + dt) and dt <= self._step_bound
-                    and abs(t - now) <= 1e-9 * (scale if scale > 1.0 else 1.0)):
+            if not step_accepted(t, dt, self.time, self._step_bound):
                 self._refuse_step(t, dt)
             if self._tuned:
                 try:
@@ -73,7 +80,12 @@ class SteppingProtocol:
                 raise
             except ValueError as exc:
                 self.fail(str(exc))
-            held = self._check_outputs("fmi2DoStep")
+            # the held outputs, then the time, all finite (else, or before
+            # the first check, _check_outputs refuses or builds the getter)
+            getter = self._held_getter
+            held = getter(self) if getter is not None else None
+            if held is None or not all_finite(held):
+                held = self._check_outputs("fmi2DoStep")
             self.time = t + dt
             return held
         except BaseException as exc:    # see states.SELF_GUARDED
@@ -146,6 +158,9 @@ class SteppingProtocol:
             if info.type == "Boolean" and info.causality == "output"
             and n not in self._computed_on_read and not n.count("."))
         self._output_values = operator.attrgetter(*names, *self._held_booleans, "time")
+        # _fmi2_step reads and checks them itself unless a class changes the check
+        if getattr(type(self), "_check_outputs") is SteppingProtocol._check_outputs:
+            self._held_getter = self._output_values
         return names
 
     def _check_outputs(self, function: str) -> tuple:
@@ -163,10 +178,7 @@ class SteppingProtocol:
         getter = self._output_values
         assert getter is not None           # _held_output_getter built it with names
         values = getter(self)
-        # A finite sum means every value is finite (NaN and inf propagate);
-        # only a non-finite sum (or an overflow of large finite values)
-        # needs the value-by-value look.
-        if math.isfinite(sum(values)) or all(map(math.isfinite, values)):
+        if all_finite(values):
             return values
         bad = [n for n in names if not math.isfinite(getattr(self, n))]
         deps: set[str] = set()
@@ -174,6 +186,6 @@ class SteppingProtocol:
             info = self.variable_info[n]
             deps.update(info.initial_dependencies if info.initial_dependencies is not None
                         else (info.dependencies or ()))
-        values = ", ".join(f"{n} = {getattr(self, n)!r}" for n in bad)
-        self.fail(f"{function}: {values} {'is' if len(bad) == 1 else 'are'} not finite "
+        text = ", ".join(f"{n} = {getattr(self, n)!r}" for n in bad)
+        self.fail(f"{function}: {text} {'is' if len(bad) == 1 else 'are'} not finite "
                   f"({self._inputs_text(deps or None)}); refused")

@@ -1,3 +1,4 @@
+# mypy: disable-error-code="attr-defined"
 """The variables of every FMU: registration with units and ranges, guarded
 setters, and fmi2Get/fmi2Set of each type.
 

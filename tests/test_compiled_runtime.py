@@ -57,9 +57,11 @@ def test_every_fmu_bundles_each_compiled_module_beside_its_source(built_fmus):
         assert shared in names, name
         assert record["mypy"] == compiled.mypy_version()
         assert "-ffp-contract=off" in record["flags"] and "-ffast-math" not in record["flags"]
-        # the FMU adapters and FmuBase stay interpreted
+        # the FMU adapters and FmuBase stay interpreted (of fmu_common, only the
+        # stepping protocol's plain functions are compiled)
         assert not any(n.endswith(SUFFIX) for n in names
-                       if n.startswith("resources/fmu_common/") or "_fmu" in n), name
+                       if n.startswith("resources/fmu_common/") and "/step_kernel." not in n
+                       or "_fmu" in n), name
 
 
 _MASTER = r"""
@@ -137,7 +139,9 @@ def test_fmus_run_whatever_runtime_module_the_host_imported_first(built_fmus, tm
     assert first in child["preloaded"]
     can_compile = all(m.startswith("fmu_common") for m in child["preloaded"])
     for module, file in child["files"].items():
-        assert file.endswith(SUFFIX if can_compile else ".py"), (first, module, file)
+        from_source = module in child["preloaded"]      # fmu_common's: imported with it
+        assert file.endswith(SUFFIX if can_compile and not from_source else ".py"), (
+            first, module, file)
     fmi = np.load(out)
     assert len(fmi) == len(direct_paper_2s)
     for column in ("time",) + COLUMNS:
@@ -251,7 +255,9 @@ print(json.dumps({m: sys.modules[m].__file__ for m in sys.argv[6:]}))
                                         ("density_step", 20.0)])
 def test_compiled_tree_direct_loop_equals_the_interpreted_one(built_fmus, tmp_path, name, stop):
     tree = compiled.compiled_tree(log=lambda *_: None)     # the built FMUs' own (cached)
-    modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
+    # the mathematics' modules (the direct loop runs no FMU protocol)
+    modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES
+               if not m.startswith("fmu_common/")]
     out = tmp_path / "tree.npy"
     files = _child(_TREE_DIRECT, str(ROOT), str(tree), name, str(stop), str(out), *modules,
                    cwd=tmp_path)
@@ -375,19 +381,18 @@ def test_python_runtime_is_pure_and_switching_rebuilds(scratch_build):
 
 def test_build_hash_covers_the_runtime_mypy_version_and_flags(monkeypatch):
     source = build.FMU_SOURCES[0]
-    pure, fast = build.build_hash(source, "native", "python"), build.build_hash(source, "native",
-                                                                               "compiled")
+    pure, fast = build.build_hash(source, "python"), build.build_hash(source, "compiled")
     assert pure != fast
     monkeypatch.setattr(compiled, "mypy_version", lambda: "0.0")
-    other_mypy = build.build_hash(source, "native", "compiled")
+    other_mypy = build.build_hash(source, "compiled")
     monkeypatch.undo()
     monkeypatch.setattr(compiled, "EXTRA_CFLAGS", ("-ffp-contract=off",))
-    other_flags = build.build_hash(source, "native", "compiled")
+    other_flags = build.build_hash(source, "compiled")
     monkeypatch.undo()
     monkeypatch.setattr(compiled, "COMPILED_MODULES", compiled.COMPILED_MODULES[:-1])
-    other_modules = build.build_hash(source, "native", "compiled")
+    other_modules = build.build_hash(source, "compiled")
     assert len({fast, other_mypy, other_flags, other_modules}) == 4
-    assert build.build_hash(source, "native", "python") == pure   # untouched by all of them
+    assert build.build_hash(source, "python") == pure   # untouched by all of them
 
 
 def test_an_extension_module_in_the_source_tree_is_refused(tmp_path, monkeypatch):
@@ -435,3 +440,51 @@ def test_first_error_line_of_a_failed_compile():
            "Found 2 errors in 1 file (checked 7 source files)\n")
     assert compiled._first_error(out) == ("controllers/smc.py:12: error: Incompatible types in "
                                           "assignment  [assignment] (and 1 more)")
+
+
+_KERNEL = r"""
+import itertools, json, math, sys
+sys.path.insert(0, sys.argv[1])              # the compiled tree first (or the sources)
+from fmu_common import step_kernel as k
+edges = [0.0, -0.0, 1.0, 5e-324, 1.7976931348623157e308, -1.7976931348623157e308,
+         math.inf, -math.inf, math.nan, True, 3]
+finite = [k.all_finite(v) for v in itertools.product(edges, repeat=2)]
+steps = [k.step_accepted(t, dt, now, b) for t, dt, now, b in itertools.product(
+    [0.0, 0.01, 2.0 + 1e-9, math.nan, math.inf], [0.01, 0.0, 1e308, math.nan], [0.0, 2.0],
+    [0.02, math.inf])]
+attributes = {}
+k.store(attributes, ("a", "b"), (1.5, -0.0))
+print(json.dumps({"file": k.__file__, "finite": finite, "steps": steps,
+                  "stored": [repr(v) for v in attributes.values()]}))
+"""
+
+
+def test_the_compiled_step_kernel_answers_as_its_source(built_fmus, tmp_path):
+    tree = compiled.compiled_tree(log=lambda *_: None)
+    fast = _child(_KERNEL, str(tree), cwd=tmp_path)
+    source = _child(_KERNEL, str(ROOT), cwd=tmp_path)
+    assert fast.pop("file").endswith(SUFFIX) and source.pop("file").endswith(".py")
+    assert fast == source
+
+
+_BUILD_THEN_RUN = r"""
+import dataclasses, json, sys
+sys.path.insert(0, sys.argv[1])
+from tooling.build import build_all
+build_all(log=lambda *_: None)                 # what `python build.py run` does first
+from cosim.runner import prepare, run
+from cosim.scenario import load_scenario
+result = run(prepare(dataclasses.replace(load_scenario("paper_square_wave"), stop_time=0.5)))
+print(json.dumps({"complete": result.complete,
+                  "files": [sys.modules[m].__file__ for m in ("fmu_common.step_kernel",
+                                                              "plant.model")]}))
+"""
+
+
+def test_a_run_after_the_build_runs_the_fmus_own_compiled_modules(built_fmus, tmp_path):
+    """The build's hashes import fmu_common from the source tree; it forgets it
+    afterwards, so the FMUs loaded next bring their own runtime, compiled."""
+    child = _child(_BUILD_THEN_RUN, str(ROOT), cwd=tmp_path)
+    assert child["complete"]
+    for file in child["files"]:
+        assert file.endswith(SUFFIX) and "/resources/" in file, file

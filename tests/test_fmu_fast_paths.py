@@ -110,3 +110,67 @@ def test_get_boolean_by_tuple_and_list_equals_the_generic_path():
     assert _refusal(lambda: fast.get_boolean((flags[0], real))) == _refusal(
         lambda: generic._read("fmi2GetBoolean", super(type(generic), generic).get_boolean,
                               (flags[0], real)))
+
+
+# ---------------------------------------------------------------------------- the step kernel
+_EDGES = (0.0, -0.0, 1.0, -2.5, 5e-324, 1.7976931348623157e308, -1.7976931348623157e308,
+          math.inf, -math.inf, math.nan, True, False, 3)
+
+
+def test_all_finite_says_what_math_isfinite_says_of_every_value():
+    from fmu_common.step_kernel import all_finite
+
+    cases = [(a, b) for a in _EDGES for b in _EDGES] + [(), (1e308, 1e308, -1e308)]
+    for values in cases:          # a sum that overflows, of finite values, is still finite
+        assert all_finite(values) is all(map(math.isfinite, values)), values
+
+
+def test_step_accepted_is_the_step_check():
+    from fmu_common.step_kernel import step_accepted
+
+    times = (0.0, 1e-10, 0.01, 1.0, 2.0 + 1e-9, 1e6, -1.0, math.inf, -math.inf, math.nan)
+    for t in times:
+        for dt in (0.01, 0.0, -0.01, 1e308, math.inf, math.nan):
+            for now in (0.0, 1.0, 2.0, 1e6):
+                for bound in (0.02, math.inf):
+                    scale = max(1.0, abs(now))
+                    expected = (dt > 0.0 and math.isfinite(t + dt) and dt <= bound
+                                and abs(t - now) <= 1e-9 * scale)
+                    assert step_accepted(t, dt, now, bound) is expected, (t, dt, now, bound)
+
+
+def test_store_sets_each_named_attribute():
+    from fmu_common.step_kernel import store
+
+    fmu = _stepping()
+    store(fmu.__dict__, ("delta_e", "beta_c"), (0.01, 0.2))
+    assert (fmu.delta_e, fmu.beta_c) == (0.01, 0.2)
+
+
+def test_a_class_that_checks_its_outputs_itself_is_asked_every_step():
+    from plant.hsv_plant_fmu import HypersonicVehicle
+
+    checks = []
+
+    class Checked(HypersonicVehicle):
+        def _check_outputs(self, function):
+            checks.append(function)
+            return super()._check_outputs(function)
+
+    fmu = Checked(instance_name="checked")
+    fmu.setup_experiment(0.0)
+    fmu.enter_initialization_mode()
+    fmu.exit_initialization_mode()
+    for k in range(3):
+        fmu.do_step(k * 0.01, 0.01)
+    assert checks == ["fmi2ExitInitializationMode"] + ["fmi2DoStep"] * 3
+
+
+def test_a_non_finite_output_after_a_step_is_refused_with_its_name():
+    fmu = _stepping()
+    fmu.do_step(0.0, 0.01)                         # the held-output getter is built
+    fmu.step = lambda t, dt: setattr(fmu, "h", math.inf)
+    message = _refusal(lambda: fmu.do_step(0.01, 0.01))
+    assert "fmi2DoStep: h = inf is not finite (computed from" in message and message.endswith(
+        "; refused")
+    assert fmu.phase == "error"

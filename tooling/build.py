@@ -28,7 +28,6 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from fmu_common import bundle
 from tooling.model_description import rewrite_fmu
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -160,6 +159,8 @@ def build_fmu(source: FmuSource, compiled_tree: Path | None = None) -> Path:
         None: the pure-Python FMU.
     """
     from pythonfmu.builder import FmuBuilder
+
+    from fmu_common import bundle
     from tooling import native
 
     check_source_tree()
@@ -197,6 +198,7 @@ def _add_extensions(zf: zipfile.ZipFile, tree: Path, packages) -> None:
     them; checked again here, package by package), so each extension is the
     compiled form of the ``.py`` next to it in the FMU.
     """
+    from fmu_common import bundle
     from tooling import compiled
 
     for package in packages:
@@ -301,6 +303,17 @@ def build_all(force: bool = False, log=print, runtime: str = "compiled",
         The project's binary cannot be compiled here (one line naming what
         is missing: Python headers, shared libpython, a compile error).
     """
+    modules_before, path_before = set(sys.modules), list(sys.path)
+    try:
+        paths = _build_stale(force, log, runtime, warn)
+    finally:
+        _forget_build_imports(modules_before, path_before)
+    write_system_ssp(log=log)
+    return paths
+
+
+def _build_stale(force: bool, log, runtime: str, warn) -> list[Path]:
+    """:func:`build_all` but the import bookkeeping and the SSP."""
     from tooling import compiled
 
     check_source_tree()
@@ -323,25 +336,20 @@ def build_all(force: bool = False, log=print, runtime: str = "compiled",
         _unavailable(warn, no_mypy)
     tree = None
     paths = []
-    modules_before, path_before = set(sys.modules), list(sys.path)
-    try:
-        for source in available_sources():
-            digest = digests[source.name]
-            if source.name not in stale:
-                log(f"{source.name}: up to date ({_shown(source.fmu_path)}, {runtime} runtime)")
-            else:
-                if runtime == "compiled" and tree is None:
-                    runtime, tree = resolve_runtime(runtime, log=log, warn=warn)
-                    digest = build_hash(source, runtime)
-                build_fmu(source, tree)
-                hashes[source.name] = digest
-                HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
-                log(f"{source.name}: built {_shown(source.fmu_path)} ({runtime} runtime)")
-            paths.append(source.fmu_path)
-            _build_fmi3(source, hashes, digest, log, warn)
-    finally:
-        _forget_build_imports(modules_before, path_before)
-    write_system_ssp(log=log)
+    for source in available_sources():
+        digest = digests[source.name]
+        if source.name not in stale:
+            log(f"{source.name}: up to date ({_shown(source.fmu_path)}, {runtime} runtime)")
+        else:
+            if runtime == "compiled" and tree is None:
+                runtime, tree = resolve_runtime(runtime, log=log, warn=warn)
+                digest = build_hash(source, runtime)
+            build_fmu(source, tree)
+            hashes[source.name] = digest
+            HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
+            log(f"{source.name}: built {_shown(source.fmu_path)} ({runtime} runtime)")
+        paths.append(source.fmu_path)
+        _build_fmi3(source, hashes, digest, log, warn)
     return paths
 
 

@@ -48,16 +48,17 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
-from fmu_common import bundle
 
 ROOT = Path(__file__).resolve().parent.parent
 TREE_DIR = ROOT / "fmus" / ".compiled"
 
-# The modules mypyc compiles: the pure mathematics of the hot path.  FmuBase
-# and the FMU adapters subclass pythonfmu's Fmi2Slave (interpreted classes
-# mypyc cannot derive from) and stay interpreted, like every package
+# The modules mypyc compiles: the pure mathematics of the hot path, and the
+# plain functions of the binary's stepping protocol (fmu_common/step_kernel.py).
+# FmuBase and the FMU adapters subclass pythonfmu's Fmi2Slave (interpreted
+# classes mypyc cannot derive from) and stay interpreted, like every package
 # __init__ (so a package imports the same submodules either way).
 COMPILED_MODULES: tuple[str, ...] = (
+    "fmu_common/step_kernel.py",
     "plant/model.py",
     "controllers/regular_form.py",
     "controllers/ts_fuzzy.py",
@@ -136,6 +137,8 @@ def fingerprint() -> str:
         raise CompileUnavailable("mypy is not installed (python -m pip install -r "
                                  "requirements.txt installs the pinned mypy, whose mypyc "
                                  "compiles the runtime)")
+    from fmu_common import bundle     # here, not at import: tooling leaves the runtime to the FMUs
+
     digest = hashlib.sha256()
     for part in (json.dumps(COMPILED_MODULES), version, flags_text(),
                  sys.version, EXTENSION_SUFFIX,

@@ -192,6 +192,12 @@ def _interpreted_here(name, fresh):
     return spec is not None and not isinstance(spec.loader, importlib.machinery.ExtensionFileLoader)
 
 
+# Compiled modules that define no class (plain functions of plain values):
+# compiled or interpreted, beside either kind of the others, they hand no
+# object to code that checks its class, so they do not decide the mode.
+CLASS_FREE = frozenset({"fmu_common.step_kernel"})
+
+
 def _runtime_mode(resources, manifest, fresh):
     """``"compiled"`` or ``"python"``: how this FMU's runtime is loaded, so that no
     process ever mixes compiled and interpreted classes of one module.
@@ -205,8 +211,9 @@ def _runtime_mode(resources, manifest, fresh):
     interpreted; a process holding both is refused.
     """
     compiled, shared = _bundled_extensions(resources, manifest)
+    compiled -= CLASS_FREE
     native = sorted(n for n in sys.modules if n.partition(".")[0] in manifest
-                    and _is_extension(sys.modules[n]))
+                    and n not in CLASS_FREE and _is_extension(sys.modules[n]))
     interpreted = sorted(n for n in compiled if _interpreted_here(n, fresh))
     if native and interpreted:
         raise RuntimeMismatch(
