@@ -102,7 +102,8 @@ def _calibrate(n: int = 200000) -> tuple[float, float]:
 
 
 def _patch(obj, name, replacement, undo):
-    undo.append((obj, name, obj.__dict__[name] if isinstance(obj, type) else getattr(obj, name)))
+    undo.append((obj, name, obj.__dict__.get(name, getattr(obj, name)) if isinstance(obj, type)
+                 else getattr(obj, name)))
     setattr(obj, name, replacement)
 
 
@@ -129,7 +130,7 @@ def breakdown(setup, scenario, params) -> dict:
         timers.calls.clear()
         for name, layer in (("do_step", "python_step"), ("_fmi2_step", "python_step"),
                             ("get_real", "python_get_set"), ("set_real", "python_get_set")):
-            _patch(base.FmuBase, name, timers.wrap(layer, base.FmuBase.__dict__[name]), undo)
+            _patch(base.FmuBase, name, timers.wrap(layer, getattr(base.FmuBase, name)), undo)
         _patch(master.Recorder, "sample",
                timers.wrap("recording", master.Recorder.__dict__["sample"]), undo)
         init, step_call = instance.FastPath.__init__, instance.FastPath.__dict__["step_call"]
