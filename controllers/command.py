@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Final
+from typing import Final, NamedTuple
 
 from plant.model import CRUISE_H, CRUISE_V, H_MIN, POSITIVE, V_MIN, Parameter
 
@@ -285,9 +285,13 @@ def velocity_filter_propagate(V_d: float, V_d_dot: float, V_c: float, dt: float,
 # The generator: state, initialization, sampled outputs, advance
 
 
-@dataclass(frozen=True)
-class CommandState:
-    """Filter states [ft, ft/s, ft/s^2, ft/s, ft/s^2] at one time."""
+class CommandState(NamedTuple):
+    """Filter states [ft, ft/s, ft/s^2, ft/s, ft/s^2] at one time.
+
+    A named tuple, like the other per-step results and states that leave
+    the mathematics: cheaper to build than a dataclass, whose generated
+    ``__init__`` sets each field (``docs/compiled-runtime.md``).
+    """
 
     h_d: float
     h_d_dot: float
@@ -296,9 +300,13 @@ class CommandState:
     V_d_dot: float
 
 
-@dataclass(frozen=True)
-class CommandOutputs:
-    """The command at one time: raw h_c, V_c and the filtered signals."""
+class CommandOutputs(NamedTuple):
+    """The command at one time: raw h_c, V_c and the filtered signals.
+
+    The field names are the ``CommandGenerator`` FMU's output names, in its
+    table's order (``controllers/hsv_command_fmu.py``, checked by
+    ``tests/test_command_fmu.py``): the adapter copies them in one statement.
+    """
 
     h_c: float
     h_d: float
@@ -320,14 +328,15 @@ def outputs(state: CommandState, t: float, p: CommandParameters) -> CommandOutpu
     """The command at time ``t`` from the filter state at ``t``."""
     h_c = altitude_command(t, p)
     V_c = velocity_command(t, p)
+    # positional (in field order): a keyword call of a named tuple costs more
     return CommandOutputs(
-        h_c=h_c, h_d=state.h_d, h_d_dot=state.h_d_dot, h_d_ddot=state.h_d_ddot,
-        h_d_dddot=altitude_filter_jerk(state.h_d, state.h_d_dot, state.h_d_ddot, h_c),
-        V_c=V_c,
+        h_c, state.h_d, state.h_d_dot, state.h_d_ddot,
+        altitude_filter_jerk(state.h_d, state.h_d_dot, state.h_d_ddot, h_c),
+        V_c,
         # unfiltered (tau_V = 0): V_d is the raw command itself, its impulse
         # derivative is not representable and left out (module docstring)
-        V_d=V_c if p.tau_V == 0.0 else state.V_d,
-        V_d_dot=0.0 if p.tau_V == 0.0 else state.V_d_dot)
+        V_c if p.tau_V == 0.0 else state.V_d,
+        0.0 if p.tau_V == 0.0 else state.V_d_dot)
 
 
 # The altitude filter forgets its state within FORGET_TIME [s]: its slowest

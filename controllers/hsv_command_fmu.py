@@ -12,7 +12,6 @@ FMU into one interpreter).
 
 from __future__ import annotations
 
-import operator
 from dataclasses import fields
 
 from pythonfmu import DefaultExperiment
@@ -33,10 +32,9 @@ _OUTPUTS = (
     ("V_d_dot", "ft/s2", "derivative of V_d (filter state; 0 if tau_V = 0)"),
 )
 
-# _publish stores them by name, in this order (one getter, one unpacking)
-_output_values = operator.attrgetter(*(name for name, _, _ in _OUTPUTS))
-assert tuple(name for name, _, _ in _OUTPUTS) == (
-    "h_c", "h_d", "h_d_dot", "h_d_ddot", "h_d_dddot", "V_c", "V_d", "V_d_dot")
+# command.CommandOutputs' fields are these names in this order
+# (tests/test_command_fmu.py): _publish copies the tuple in one statement.
+_OUTPUT_NAMES = tuple(name for name, _, _ in _OUTPUTS)
 
 
 class CommandGenerator(FmuBase):
@@ -97,9 +95,7 @@ class CommandGenerator(FmuBase):
         self.state = command.advance(self.state, t, dt, self.params)
 
     def _publish(self, t: float) -> None:
-        out = command.outputs(self.state, t, self.params)
-        (self.h_c, self.h_d, self.h_d_dot, self.h_d_ddot, self.h_d_dddot, self.V_c, self.V_d,
-         self.V_d_dot) = _output_values(out)
+        self.__dict__.update(zip(_OUTPUT_NAMES, command.outputs(self.state, t, self.params)))
         self.command_time = t
 
     # ------------------------------------------------------------------ FMU state

@@ -64,6 +64,9 @@ _BOOLEAN_OUTPUTS = (
     ("gain_condition_failed", "true while rho_2 <= k <= 1/(||[CB]^-1|| ||C||) fails "
                               "(logged when it starts and ends to fail)"),
 )
+# inner_loop.InnerLoopOutputs' fields are these names in this order
+# (tests/test_inner_loop_fmu.py): _evaluate copies the tuple in one statement.
+_OUTPUT_NAMES = tuple(o[0] for o in _REAL_OUTPUTS) + tuple(o[0] for o in _BOOLEAN_OUTPUTS)
 _MEMBERSHIP_FIELDS = ("grid", "v_bar", "zeta_bar", "v")
 
 
@@ -161,29 +164,22 @@ class InnerLoop(FmuBase):
         out = inner_loop.inner_loop_control(t, self.V, self.h, self.gamma, self.alpha, self.q,
                                             self.gamma_d, self.gamma_d_dot, self.gamma_d_ddot,
                                             self.gamma_d_time, p, jerk)
-        c = out.smc
-        self.delta_e = out.delta_e
-        self.s, self.u_eq, self.u_s, self.eta2, self.kappa = c.s, c.u_eq, c.u_s, c.eta2, c.kappa
-        self.e1, self.e2, self.e3 = out.e
-        self.gamma_c, self.gamma_c_dot, self.gamma_c_ddot = out.command
-        self.model_error, self.drift, self.b = out.model_error, out.drift, out.ts.b
-        self.gamma_d_dddot_used = jerk
-        self.elevator_limited = out.elevator_limited
-        failed = not c.condition_holds
-        if failed != self.gain_condition_failed:
+        was_failed = self.gain_condition_failed
+        self.__dict__.update(zip(_OUTPUT_NAMES, out))
+        failed = out.gain_condition_failed
+        if failed != was_failed:
             g = p.gains
             if failed:
                 action = {smc.POLICY_ZERO: "eta2 = 0 while kappa >= 1",
                           smc.POLICY_PRINTED: "eta2 as printed"}[g.policy]
                 self.log(f"{self.instance_name}: at t = {t:.6g} s the gain condition "
                          f"rho_2 <= k <= 1/(||[CB]^-1|| ||C||) fails: rho_2 = {g.rho_2:g}, "
-                         f"k = {g.k:g}, 1/(||[CB]^-1|| ||C||) = {g.k / c.kappa:.6g} "
-                         f"(kappa = {c.kappa:.6g}); the controller continues with {action}",
+                         f"k = {g.k:g}, 1/(||[CB]^-1|| ||C||) = {g.k / out.kappa:.6g} "
+                         f"(kappa = {out.kappa:.6g}); the controller continues with {action}",
                          status=Fmi2Status.warning)
             else:
                 self.log(f"{self.instance_name}: at t = {t:.6g} s the gain condition holds "
-                         f"again (kappa = {c.kappa:.6g})")
-            self.gain_condition_failed = failed
+                         f"again (kappa = {out.kappa:.6g})")
 
     # ------------------------------------------------------------------ FMU state
     def internal_state(self) -> dict:

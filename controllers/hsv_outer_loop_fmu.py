@@ -12,6 +12,7 @@ FMU into one interpreter).
 
 from __future__ import annotations
 
+import operator
 
 from pythonfmu import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
@@ -64,6 +65,12 @@ _BOOLEAN_OUTPUTS = (
                         "gamma_d = +-pi/2, derivatives 0, altitude integrator held (logged)",
      _ALTITUDE),
 )
+# The outputs that are fields of outer_loop.OuterLoopOutputs, copied in one
+# statement by _evaluate; it sets the others (time, integrators, limit flags)
+# itself (tests/test_outer_loop_fmu.py checks that each output is one or the other).
+_COPIED = tuple(name for name, *_ in _REAL_OUTPUTS + _BOOLEAN_OUTPUTS
+                if name in outer_loop.OuterLoopOutputs._fields)
+_copied_values = operator.attrgetter(*_COPIED)
 
 
 class OuterLoop(FmuBase):
@@ -126,15 +133,10 @@ class OuterLoop(FmuBase):
         elif self.gamma_d_limited and not limited:
             self.log(f"{self.modelName} '{self.instance_name}': at t = {t:.6g} s the arcsin "
                      f"argument of eq. (8) is back inside [-1, 1] ({out.arcsin_argument:.6g})")
-        self.beta_c, self.beta_demand = out.beta_c, out.beta_demand
-        self.gamma_d, self.gamma_d_dot, self.gamma_d_ddot = (out.gamma_d, out.gamma_d_dot,
-                                                             out.gamma_d_ddot)
+        self.__dict__.update(zip(_COPIED, _copied_values(out)))
         self.gamma_d_time = t
-        self.arcsin_argument, self.e_V, self.e_h = out.arcsin_argument, out.e_V, out.e_h
-        self.int_e_V, self.int_e_h = self.integrators.int_e_V, self.integrators.int_e_h
-        self.V_dot_model = out.V_dot
+        self.int_e_V, self.int_e_h = self.integrators
         self.throttle_limited = out.throttle_limit != 0
-        self.thrust_high_branch = out.high_branch
         self.gamma_d_limited = limited
         return out
 

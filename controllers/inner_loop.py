@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Final
+from typing import Final, NamedTuple
 
 from controllers import regular_form, smc, ts_fuzzy
 from controllers.smc import SlidingModeGains
@@ -230,39 +230,67 @@ class CommandRateEstimator:
         return self.rate
 
 
-@dataclass
-class InnerLoopOutput:
+class InnerLoopOutputs(NamedTuple):
     """One evaluation of the inner loop.
+
+    The fields are the ``InnerLoop`` FMU's outputs, named and ordered as its
+    tables (``controllers/hsv_inner_loop_fmu.py`` copies them in one
+    statement; ``tests/test_inner_loop_fmu.py`` checks the names).  A named
+    tuple: cheaper to build than a dataclass (``docs/compiled-runtime.md``).
 
     Attributes
     ----------
     delta_e : float
         Elevator deflection within the limits [rad].
-    command : tuple of 3 floats
-        y_fd at t [rad, rad/s, rad/s^2].
-    e : tuple of 3 floats
-        (e1 [rad], e2 [rad/s], e3 [rad/s^2]).
-    smc : controllers.smc.SlidingModeControl
-        s, u_eq, u_s, eta2, kappa, condition flag.
-    ts : controllers.ts_fuzzy.BlendedModel
-        The T-S model at this instant.
-    drift : float
-        The nonlinear a(e) of eq. (12) [rad/s^3].
+    s, u_eq, u_s, eta2, kappa : float
+        Of :class:`controllers.smc.SlidingModeControl`, eqs. (17)-(20).
+    e1, e2, e3 : float
+        The errors of eq. (10) [rad, rad/s, rad/s^2] (also :attr:`e`).
     model_error : float
         T-S model's a(e) minus the nonlinear a(e) [rad/s^3] (the input
         terms are equal: b does not depend on e).
+    drift : float
+        The nonlinear a(e) of eq. (12) [rad/s^3].
+    b : float
+        b of eq. (12) [1/s^3].
+    gamma_d_dddot_used : float
+        The gamma_d''' used in the extrapolation and in a(e) [rad/s^3].
+    gamma_c, gamma_c_dot, gamma_c_ddot : float
+        y_fd at t [rad, rad/s, rad/s^2] (also :attr:`command`).
     elevator_limited : bool
         u_eq + u_s was outside the deflection limits.
+    gain_condition_failed : bool
+        The gain condition of eq. (20) fails (``SlidingModeControl.condition_holds`` false).
     """
 
     delta_e: float
-    command: tuple
-    e: tuple
-    smc: smc.SlidingModeControl
-    ts: ts_fuzzy.BlendedModel
-    drift: float
+    s: float
+    e1: float
+    e2: float
+    e3: float
+    u_eq: float
+    u_s: float
+    eta2: float
+    kappa: float
     model_error: float
+    drift: float
+    b: float
+    gamma_d_dddot_used: float
+    gamma_c: float
+    gamma_c_dot: float
+    gamma_c_ddot: float
     elevator_limited: bool
+    gain_condition_failed: bool
+
+    @property
+    def e(self) -> tuple[float, float, float]:
+        """(e1, e2, e3)."""
+        return (self.e1, self.e2, self.e3)
+
+    @property
+    def command(self) -> tuple[float, float, float]:
+        """y_fd at t: (gamma_c, gamma_c_dot, gamma_c_ddot)."""
+        return (self.gamma_c, self.gamma_c_dot, self.gamma_c_ddot)
 
 
 def measured_state_violation(V: float, h: float, gamma: float, alpha: float, q: float) -> str | None:
@@ -274,7 +302,7 @@ def measured_state_violation(V: float, h: float, gamma: float, alpha: float, q: 
 def inner_loop_control(t: float, V: float, h: float, gamma: float, alpha: float, q: float,
                        gamma_d: float, gamma_d_dot: float, gamma_d_ddot: float,
                        gamma_d_time: float, p: InnerLoopParameters,
-                       gamma_d_dddot: float = 0.0) -> InnerLoopOutput:
+                       gamma_d_dddot: float = 0.0) -> InnerLoopOutputs:
     """Elevator deflection of the T-S fuzzy sliding mode controller, eqs. (9)-(20).
 
     Parameters
@@ -293,7 +321,7 @@ def inner_loop_control(t: float, V: float, h: float, gamma: float, alpha: float,
 
     Returns
     -------
-    InnerLoopOutput
+    InnerLoopOutputs
 
     Raises
     ------
@@ -314,5 +342,7 @@ def inner_loop_control(t: float, V: float, h: float, gamma: float, alpha: float,
     u = control.u_eq + control.u_s
     vp = p.vehicle
     delta_e = min(max(u, vp.delta_e_min), vp.delta_e_max)
-    return InnerLoopOutput(delta_e=delta_e, command=y_fd, e=e, smc=control, ts=ts, drift=drift,
-                           model_error=ts.drift(e) - drift, elevator_limited=delta_e != u)
+    return InnerLoopOutputs(delta_e, control.s, e[0], e[1], e[2], control.u_eq, control.u_s,
+                            control.eta2, control.kappa, ts.drift(e) - drift, drift, ts.b,
+                            gamma_d_dddot, y_fd[0], y_fd[1], y_fd[2], delta_e != u,
+                            not control.condition_holds)

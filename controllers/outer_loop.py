@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Final
+from typing import Final, NamedTuple
 
 from plant import model
 from plant.model import Parameter, VehicleParameters
@@ -63,9 +63,13 @@ class OuterLoopGains:
         return replace(self, **changes)
 
 
-@dataclass(frozen=True)
-class Measurement:
-    """Measured plant outputs [ft/s, ft, rad, rad, rad/s]."""
+# The per-evaluation classes are named tuples, cheaper to build than a
+# dataclass, whose generated ``__init__`` sets each field
+# (``docs/compiled-runtime.md``); ``_replace`` changes a field.
+
+
+class Measurement(NamedTuple):
+    """Measured plant outputs [ft/s, ft, rad, rad, rad/s] (the plant FMU's names)."""
 
     V: float
     h: float
@@ -74,9 +78,9 @@ class Measurement:
     q: float
 
 
-@dataclass(frozen=True)
-class Reference:
-    """Command from the command generator [ft, ft/s, ft/s^2, ft/s^3, ft/s, ft/s^2]."""
+class Reference(NamedTuple):
+    """Command from the command generator [ft, ft/s, ft/s^2, ft/s^3, ft/s, ft/s^2]
+    (the CommandGenerator FMU's output names)."""
 
     h_d: float
     h_d_dot: float
@@ -86,26 +90,27 @@ class Reference:
     V_d_dot: float
 
 
-@dataclass(frozen=True)
-class Integrators:
+class Integrators(NamedTuple):
     """int(V - V_d) dt [ft] and int(h - h_d) dt [ft s]."""
 
     int_e_V: float = 0.0
     int_e_h: float = 0.0
 
 
-@dataclass(frozen=True)
-class OuterLoopOutputs:
+class OuterLoopOutputs(NamedTuple):
     """Everything one evaluation of the outer loop produces.
 
+    A field named like an ``OuterLoop`` FMU output is that output
+    (``controllers/hsv_outer_loop_fmu.py`` copies those in one statement;
+    ``tests/test_outer_loop_fmu.py`` checks the names against its tables).
     ``throttle_limit`` and ``gamma_limit`` are -1 (below the lower limit),
     0 (not limited) or +1 (above the upper limit): the direction the
-    anti-windup needs.
+    anti-windup needs (the FMU outputs whether they are nonzero).
     """
 
     beta_c: float          # throttle command after the limits [1]
     beta_demand: float     # eq. (7) before the limits [1]
-    high_branch: bool      # thrust-law branch of beta_demand (beta > 1)
+    thrust_high_branch: bool  # thrust-law branch of beta_demand (beta > 1)
     throttle_limit: int
     gamma_d: float         # eq. (8) [rad]
     gamma_d_dot: float     # [rad/s]
@@ -114,7 +119,7 @@ class OuterLoopOutputs:
     gamma_limit: int
     e_V: float             # V - V_d [ft/s]
     e_h: float             # h - h_d [ft]
-    V_dot: float           # model V_dot at the commanded throttle [ft/s^2]
+    V_dot_model: float     # model V_dot at the commanded throttle [ft/s^2]
     h_dot: float           # V sin gamma [ft/s]
 
 
@@ -201,15 +206,8 @@ def _inputs_finite(ref: Reference, integ: Integrators) -> bool:
             and -_INF < integ.int_e_V < _INF and -_INF < integ.int_e_h < _INF)
 
 
-_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
-
-
 def _field_names(cls: type) -> tuple[str, ...]:
-    # dataclasses.fields once per class, not twice per evaluation (issue 11);
-    # a dict, not functools.cache: mypyc compiles this module (tooling/compiled.py)
-    names = _FIELD_NAMES.get(cls)
-    if names is None:
-        names = _FIELD_NAMES[cls] = tuple(f.name for f in fields(cls))
+    names: tuple[str, ...] = getattr(cls, "_fields")    # a named tuple's field names
     return names
 
 

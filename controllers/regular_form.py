@@ -38,15 +38,18 @@ Everything is scalar ``math`` (this runs 27 times per controller step).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from plant import model
 from plant.model import CL_ALPHA, CM_ALPHA, CMQ_ALPHA, CMQ_ALPHA2, VehicleParameters
 
 
-@dataclass
 class FastModel:
     """Constants of the nominal fast dynamics at frozen slow states (V, h).
+
+    A plain class with its ``__init__`` written out: mypyc compiles it to a
+    native class built in C (a dataclass's or a named tuple's constructor is
+    interpreted Python; ``docs/compiled-runtime.md``), and it is built once
+    per inner-loop evaluation.
 
     Attributes
     ----------
@@ -69,14 +72,16 @@ class FastModel:
         The vehicle parameters (ce, cm_alpha2 are read from here).
     """
 
-    V: float
-    h: float
-    k_lift: float
-    gravity: float
-    k_moment: float
-    k_damping: float
-    b: float
-    params: VehicleParameters
+    def __init__(self, V: float, h: float, k_lift: float, gravity: float, k_moment: float,
+                 k_damping: float, b: float, params: VehicleParameters) -> None:
+        self.V = V
+        self.h = h
+        self.k_lift = k_lift
+        self.gravity = gravity
+        self.k_moment = k_moment
+        self.k_damping = k_damping
+        self.b = b
+        self.params = params
 
 
 def fast_model(V: float, h: float, p: VehicleParameters) -> FastModel:
@@ -98,10 +103,8 @@ def fast_model(V: float, h: float, p: VehicleParameters) -> FastModel:
     qs = 0.5 * float(model.air_density(h, p)) * V * V * p.S
     k_lift = qs * CL_ALPHA / (p.m * V)
     k_moment = qs * p.cbar / p.Iyy
-    return FastModel(V=V, h=h, k_lift=k_lift,
-                     gravity=(p.mu - V * V * r) / (V * r * r),
-                     k_moment=k_moment, k_damping=p.cbar / (2.0 * V),
-                     b=k_lift * k_moment * p.ce, params=p)
+    return FastModel(V, h, k_lift, (p.mu - V * V * r) / (V * r * r), k_moment,
+                     p.cbar / (2.0 * V), k_lift * k_moment * p.ce, p)
 
 
 def flight_path_derivatives(fm: FastModel, gamma: float, alpha: float, q: float) -> tuple[float, float]:

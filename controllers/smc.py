@@ -126,9 +126,11 @@ def switching(gains: SlidingModeGains, s: float) -> float:
     return 0.0
 
 
-@dataclass
 class SlidingModeControl:
     """One evaluation of (17)-(20).
+
+    Built once per inner-loop evaluation: a plain class, which mypyc
+    compiles to a native class built in C (:class:`controllers.regular_form.FastModel`).
 
     Attributes
     ----------
@@ -144,12 +146,14 @@ class SlidingModeControl:
         rho_2 <= k and kappa < 1.
     """
 
-    s: float
-    u_eq: float
-    u_s: float
-    eta2: float
-    kappa: float
-    condition_holds: bool
+    def __init__(self, s: float, u_eq: float, u_s: float, eta2: float, kappa: float,
+                 condition_holds: bool) -> None:
+        self.s = s
+        self.u_eq = u_eq
+        self.u_s = u_s
+        self.eta2 = eta2
+        self.kappa = kappa
+        self.condition_holds = condition_holds
 
 
 def sliding_mode_control(gains: SlidingModeGains, ts: BlendedModel,

@@ -183,16 +183,18 @@ def local_models(fm: FastModel, y_fd, memberships, gamma_d_dddot: float = 0.0) -
     return rules
 
 
-@dataclass
 class BlendedModel:
     """The T-S model (14) at one instant: e_dot = A e + B u + d.
 
     A = [[0, 1, 0], [0, 0, 1], grad], B = [0, 0, b], d = [0, 0, d3].
+    Built once per inner-loop evaluation: a plain class, which mypyc
+    compiles to a native class built in C (:class:`controllers.regular_form.FastModel`).
     """
 
-    grad: tuple[float, float, float]
-    d3: float
-    b: float
+    def __init__(self, grad: tuple[float, float, float], d3: float, b: float) -> None:
+        self.grad = grad
+        self.d3 = d3
+        self.b = b
 
     def drift(self, e: tuple[float, float, float]) -> float:
         """The T-S model's a(e): the third row of A e + d [rad/s^3]."""

@@ -79,8 +79,8 @@ _RATE_UNITS = ("ft/s2", "ft/s", "rad/s", "rad/s", "rad/s2", "1/s", "1/s2")
 _DERIVATIVES = tuple(f"der({name})" for name in model.STATE_NAMES)
 _REAL_OUTPUTS = model.STATE_NAMES + ("theta",) + tuple(o[0] for o in _COMPUTED_OUTPUTS)
 _KNOWNS = model.STATE_NAMES + model.INPUT_NAMES
-_FORCE_OUTPUTS = ("qbar", "lift", "drag", "thrust", "pitching_moment")
-assert tuple(o[0] for o in _COMPUTED_OUTPUTS[:5]) == _FORCE_OUTPUTS and len(model.FORCE_NAMES) == 5
+# The first five computed outputs are plant.model.Forces, by field name.
+assert tuple(o[0] for o in _COMPUTED_OUTPUTS[:5]) == model.Forces._fields == model.FORCE_NAMES
 
 
 class HypersonicVehicle(ModelExchangeFmu):
@@ -226,7 +226,8 @@ class HypersonicVehicle(ModelExchangeFmu):
         if key != self._computed_key:
             applied = self._applied()
             f = model.forces(self.state, applied[0], self.params)
-            self._computed_values = (f.qbar, f.lift, f.drag, f.thrust, f.moment) + applied
+            # the first five computed outputs are the Forces fields (asserted above)
+            self._computed_values = tuple(f) + applied
             self._computed_key = key
         return self._computed_values
 

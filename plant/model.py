@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING, Final, NamedTuple
 
 if TYPE_CHECKING:  # the array API's annotations; numpy is imported only by it (below)
     import numpy as np
@@ -352,15 +352,18 @@ def moment_coefficient(V: float, alpha: float, q: float, delta_e: float,
 # Forces and the equations of motion
 
 
-@dataclass(frozen=True)
-class Forces:
-    """Dynamic pressure [lbf/ft^2], lift, drag, thrust [lbf], pitching moment [lbf ft]."""
+class Forces(NamedTuple):
+    """Dynamic pressure [lbf/ft^2], lift, drag, thrust [lbf], pitching moment [lbf ft].
+
+    A named tuple whose fields are the plant FMU's force outputs, in the
+    order of :data:`FORCE_NAMES` and :func:`forces_linearization`'s rows.
+    """
 
     qbar: float
     lift: float
     drag: float
     thrust: float
-    moment: float
+    pitching_moment: float
 
 
 def forces(x, delta_e, p: VehicleParameters) -> Forces:
@@ -368,13 +371,9 @@ def forces(x, delta_e, p: VehicleParameters) -> Forces:
     v, h, alpha, q, beta = x[V], x[H], x[ALPHA], x[Q], x[BETA]
     qbar = 0.5 * air_density(h, p) * v * v
     qs = qbar * p.S
-    return Forces(
-        qbar=qbar,
-        lift=qs * lift_coefficient(alpha),
-        drag=qs * drag_coefficient(alpha),
-        thrust=qs * thrust_coefficient(beta),
-        moment=qs * p.cbar * moment_coefficient(v, alpha, q, delta_e, p),
-    )
+    return Forces(qbar, qs * lift_coefficient(alpha), qs * drag_coefficient(alpha),
+                  qs * thrust_coefficient(beta),
+                  qs * p.cbar * moment_coefficient(v, alpha, q, delta_e, p))
 
 
 def rates(v: float, h: float, gamma: float, alpha: float, q: float, beta: float,
@@ -576,7 +575,7 @@ RATE_DEPENDENCIES: Final = (
 STATE_NOMINALS: Final = (1.0e4, 1.0e5, 0.1, 0.1, 0.1, 1.0, 1.0)
 # The forces of :func:`forces` as outputs, in the order of
 # :func:`forces_linearization`'s rows.
-FORCE_NAMES: Final = ("qbar", "lift", "drag", "thrust", "moment")
+FORCE_NAMES: Final = ("qbar", "lift", "drag", "thrust", "pitching_moment")
 
 
 def forces_linearization(x: State, delta_e: float, p: VehicleParameters) -> Rows:

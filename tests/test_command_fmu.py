@@ -124,3 +124,11 @@ def test_unfiltered_velocity_step_is_logged(fmu_path):
     inst.terminate_and_free()
     assert any(status == 1 and "tau_V = 0" in text and "not representable" in text
                for status, text in messages)
+
+
+def test_the_output_tuple_is_named_as_the_fmu_outputs():
+    """CommandOutputs' fields are the FMU's outputs, in its table's order: the
+    adapter copies the tuple by these names in one statement."""
+    from controllers import hsv_command_fmu
+    assert cmd.CommandOutputs._fields == tuple(name for name, _, _ in hsv_command_fmu._OUTPUTS)
+    assert hsv_command_fmu._OUTPUT_NAMES == cmd.CommandOutputs._fields

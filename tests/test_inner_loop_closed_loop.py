@@ -65,7 +65,7 @@ def simulate(params, x0, seconds, disturbance=None):
         h = 1e-4
         s_plus = sliding_variable_of_state(tuple(a + h * b for a, b in zip(x, f)), params.gains)
         s_minus = sliding_variable_of_state(tuple(a - h * b for a, b in zip(x, f)), params.gains)
-        rows.append((t, out.smc.s, (s_plus - s_minus) / (2 * h), *out.e, out.delta_e,
+        rows.append((t, out.s, (s_plus - s_minus) / (2 * h), *out.e, out.delta_e,
                      out.elevator_limited))
         x = model.integrate(x, (out.delta_e, TRIM.beta), DT, 0.01, P) if disturbance is None \
             else rk4(x, out.delta_e, w, DT)

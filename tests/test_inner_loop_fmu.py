@@ -109,7 +109,7 @@ def test_initialization_publishes_the_controller_outputs(make):
     fmu.initialize(booleans=HELD, inputs=inputs)
     out = inner_loop.inner_loop_control(0.0, *x[:5], 0.0, 0.0, 0.0, 0.0,
                                         InnerLoopParameters(extrapolate_command=False))
-    assert fmu.get("delta_e", "s", "e1", "e2", "e3") == [out.delta_e, out.smc.s, *out.e]
+    assert fmu.get("delta_e", "s", "e1", "e2", "e3") == [out.delta_e, out.s, *out.e]
     assert fmu.get_bool("elevator_limited", "gain_condition_failed") == [False, False]
 
 
@@ -142,7 +142,7 @@ def test_closed_loop_with_the_plant_fmu_equals_the_pure_functions(make):
     x = x0
     for k in range(steps):
         out = inner_loop.inner_loop_control(k * DT, *x[:5], 0.0, 0.0, 0.0, 0.0, params)
-        assert rows[k] == (out.delta_e, out.smc.s, out.e[0])
+        assert rows[k] == (out.delta_e, out.s, out.e[0])
         x = model.integrate(x, (out.delta_e, TRIM.beta), DT, 0.01, p)
     assert tuple(plant.get(*MEASURED)) == pytest.approx(x[:5], rel=1e-12)
     # Stabilized: s is inside the boundary layer, the pitch rate and the angle of
@@ -275,3 +275,11 @@ def test_stale_command_is_refused(make):
     message = expect_error(fmu, fmu.step, "stale", "gamma_d_time = 0.0 s", "max_command_age = 0.5 s")
     assert "connected" in message
     expect_error(fmu, fmu.step, "fmi2DoStep is not allowed in state 'error'")
+
+
+def test_the_output_tuple_is_named_as_the_fmu_outputs():
+    """InnerLoopOutputs' fields are the FMU's outputs, Real then Boolean, in its
+    tables' order: the adapter copies the tuple by these names in one statement."""
+    from controllers import hsv_inner_loop_fmu as adapter
+    table = tuple(o[0] for o in adapter._REAL_OUTPUTS + adapter._BOOLEAN_OUTPUTS)
+    assert inner_loop.InnerLoopOutputs._fields == table == adapter._OUTPUT_NAMES

@@ -327,8 +327,15 @@ def test_inner_loop_at_trim_gives_the_trim_elevator():
     out = inner_loop.inner_loop_control(0.0, *x[:5], 0.0, 0.0, 0.0, 0.0, params)
     assert max(abs(v) for v in out.e) < 1e-5            # the thrust term the nominal model neglects
     assert out.delta_e == pytest.approx(TRIM.delta_e, abs=2e-3)
-    assert not out.elevator_limited and out.smc.condition_holds
-    assert out.model_error == pytest.approx(out.ts.drift(out.e) - out.drift)
+    assert not out.elevator_limited and not out.gain_condition_failed
+    # the flat outputs are the pieces of eqs. (10)-(20), exactly
+    fm = regular_form.fast_model(x[0], x[1], params.vehicle)
+    e = regular_form.errors(fm, x[2], x[3], x[4], out.command)
+    ts = ts_fuzzy.ts_model(fm, e, out.command, params.memberships)
+    c = smc.sliding_mode_control(params.gains, ts, e)
+    assert out.e == e and (out.s, out.u_eq, out.u_s, out.eta2, out.kappa) == (c.s, c.u_eq, c.u_s,
+                                                                    c.eta2, c.kappa)
+    assert out.model_error == ts.drift(e) - out.drift and out.b == ts.b
 
 
 def test_inner_loop_refuses_invalid_measurements():

@@ -48,7 +48,7 @@ def test_eq7_gives_the_commanded_acceleration_on_both_branches(p):
     seen = set()
     for meas, ref, int_e_v in CASES:
         for v_dot_wanted_extra in (0.0, 5.0, 25.0, 1e3):
-            ref_k = dataclasses.replace(ref, V_d_dot=ref.V_d_dot + v_dot_wanted_extra)
+            ref_k = ref._replace(V_d_dot=ref.V_d_dot + v_dot_wanted_extra)
             beta, high = ol.throttle_demand(meas, ref_k, int_e_v, GAINS, p)
             wanted = ref_k.V_d_dot - GAINS.k1V * (meas.V - ref_k.V_d) - GAINS.k2V * int_e_v
             assert high == (beta > 1.0)
@@ -90,7 +90,7 @@ def test_trim_is_an_equilibrium_of_the_outer_loop():
     out = ol.evaluate(meas, ref, ol.Integrators(), GAINS, P)
     assert out.beta_c == pytest.approx(TRIM.beta, rel=1e-10)
     assert (out.gamma_d, out.gamma_d_dot) == (0.0, 0.0)
-    assert abs(out.gamma_d_ddot) < 1e-15 and abs(out.V_dot) < 1e-12
+    assert abs(out.gamma_d_ddot) < 1e-15 and abs(out.V_dot_model) < 1e-12
 
 
 def test_throttle_limits_and_anti_windup():
@@ -98,13 +98,13 @@ def test_throttle_limits_and_anti_windup():
     ref = ol.Reference(110000.0, 0.0, 0.0, 0.0, 15060.0, 0.0)     # far too slow: full throttle
     out = ol.evaluate(meas, ref, ol.Integrators(), GAINS, P)
     assert out.beta_demand > P.beta_c_max and out.beta_c == P.beta_c_max
-    assert out.throttle_limit == 1 and out.high_branch
-    assert out.V_dot == pytest.approx(v_dot_model(meas, P.beta_c_max, P), rel=1e-15)
+    assert out.throttle_limit == 1 and out.thrust_high_branch
+    assert out.V_dot_model == pytest.approx(v_dot_model(meas, P.beta_c_max, P), rel=1e-15)
     frozen = ol.advance_integrators(ol.Integrators(5.0, 7.0), out, 0.05)
     assert frozen.int_e_V == 5.0                       # e_V < 0 would push further up
     assert frozen.int_e_h == 7.0 + out.e_h * 0.05
     # far too fast: idle; the integrator is held while e_V > 0 pushes further down ...
-    out = ol.evaluate(dataclasses.replace(meas, V=16500.0), ref, ol.Integrators(), GAINS, P)
+    out = ol.evaluate(meas._replace(V=16500.0), ref, ol.Integrators(), GAINS, P)
     assert out.beta_c == P.beta_c_min and out.throttle_limit == -1
     assert ol.advance_integrators(ol.Integrators(5.0, 0.0), out, 0.05).int_e_V == 5.0
     # ... but integrates when the error leads out of the limit
@@ -120,7 +120,7 @@ def test_climb_rate_faster_than_V_saturates_the_arcsin_and_holds_the_integrator(
     assert out.gamma_limit == 1 and out.arcsin_argument > 1
     assert (out.gamma_d, out.gamma_d_dot, out.gamma_d_ddot) == (math.pi / 2, 0.0, 0.0)
     assert ol.advance_integrators(ol.Integrators(0.0, 3.0), out, 0.05).int_e_h == 3.0
-    down = ol.evaluate(meas, dataclasses.replace(ref, h_d_dot=-20000.0), ol.Integrators(), GAINS, P)
+    down = ol.evaluate(meas, ref._replace(h_d_dot=-20000.0), ol.Integrators(), GAINS, P)
     assert down.gamma_limit == -1 and down.gamma_d == -math.pi / 2
 
 
@@ -143,10 +143,10 @@ def test_bad_inputs_are_refused_by_name(meas, ref, words):
 def test_every_non_finite_reference_or_integrator_is_refused_by_name(cls, bad):
     """Each field of both classes, through the fast check and the named refusal."""
     ref, integ = CASES[0][1], ol.Integrators(1.0, 2.0)
-    for f in dataclasses.fields(cls):
-        changed = dataclasses.replace(ref if cls is ol.Reference else integ, **{f.name: bad})
+    for name in cls._fields:
+        changed = (ref if cls is ol.Reference else integ)._replace(**{name: bad})
         args = (changed, integ) if cls is ol.Reference else (ref, changed)
-        with pytest.raises(ValueError, match=rf"^{f.name} = {bad!r} is not finite$"):
+        with pytest.raises(ValueError, match=rf"^{name} = {bad!r} is not finite$"):
             ol.evaluate(CASES[0][0], *args, GAINS, P)
 
 

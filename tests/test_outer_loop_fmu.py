@@ -182,3 +182,16 @@ def test_impossible_climb_rate_at_initialization_is_logged_once(fmu_path):
     assert inst.get_values(["gamma_d_limited", "gamma_d"]) == [1.0, math.pi / 2]
     assert messages.count(1) == 1
     inst.terminate_and_free()
+
+
+def test_every_output_is_copied_from_the_outputs_tuple_or_set_by_the_adapter():
+    """The adapter copies the outputs named as OuterLoopOutputs' fields; it sets
+    only the time, the integrators and the limit flags itself.  A renamed field
+    would drop out of the copy: this names it."""
+    from controllers import hsv_outer_loop_fmu as adapter
+    names = [n for n, *_ in adapter._REAL_OUTPUTS + adapter._BOOLEAN_OUTPUTS]
+    assert set(names) - set(adapter._COPIED) == {
+        "gamma_d_time", "int_e_V", "int_e_h", "throttle_limited", "gamma_d_limited"}
+    assert set(adapter._COPIED) <= set(ol.OuterLoopOutputs._fields)
+    assert set(ol.OuterLoopOutputs._fields) - set(names) == {"throttle_limit", "gamma_limit",
+                                                             "h_dot"}

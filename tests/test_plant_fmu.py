@@ -168,7 +168,7 @@ def test_outputs_computed_from_state_and_held_inputs(plant):
     x = p.state()
     f = model.forces(x, 0.01, params)
     assert p.get("qbar", "lift", "drag", "thrust", "pitching_moment") == [
-        f.qbar, f.lift, f.drag, f.thrust, f.moment]
+        f.qbar, f.lift, f.drag, f.thrust, f.pitching_moment]
     assert p.get("delta_e_applied", "beta_c_applied") == [0.01, 0.25]
 
 

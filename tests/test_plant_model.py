@@ -523,7 +523,7 @@ def test_forces_linearization_agrees_with_central_differences():
 
         def f(z):
             f_ = model.forces(tuple(z[:7]), z[7], p)
-            return np.array([f_.qbar, f_.lift, f_.drag, f_.thrust, f_.moment])
+            return np.array([f_.qbar, f_.lift, f_.drag, f_.thrust, f_.pitching_moment])
 
         for j in range(8):
             step = 1e-6 * max(1.0, abs(z[j]))

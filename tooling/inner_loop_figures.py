@@ -243,7 +243,7 @@ def paper_scenario(params, seconds=200.0, estimate=False):
             for key, value in (("t", t), ("h", x[1]), ("h_d", h_d), ("gamma", x[2]),
                                ("gamma_d", out.command[0]), ("gamma_d_dot", out.command[1]),
                                ("alpha", x[3]), ("e1", out.e[0]),
-                               ("s", out.smc.s),
+                               ("s", out.s),
                                ("delta_e", out.delta_e), ("limited", out.elevator_limited)):
                 cols[key].append(value)
             u, _, _ = model.apply_actuator_limits((out.delta_e, oo.beta_c), VP)
@@ -369,7 +369,7 @@ def inner_only(params, x0, seconds, command_fn=None, jerk_fn=None, estimate=Fals
             jerk = est.update(tc, y[2]) if estimate else 0.0
         out = inner_loop.inner_loop_control(t, *x[:5], *y, tc, params, jerk)
         t_.append(t)
-        s_.append(out.smc.s)
+        s_.append(out.s)
         e1_.append(out.e[0])
         de_.append(out.delta_e)
         x = model.integrate(x, (out.delta_e, TRIM.beta), DT, 0.01, VP)
