@@ -212,7 +212,7 @@ class HypersonicVehicle(ModelExchangeFmu):
 
     def _set_state(self, x: tuple[float, ...]) -> None:
         self.state = x
-        self.V, self.h, self.gamma, self.alpha, self.q, self.beta, self.beta_dot = x
+        self.__dict__.update(zip(model.STATE_NAMES, x))    # the state outputs, by name
         self.theta = x[model.ALPHA] + x[model.GAMMA]
 
     # ------------------------------------------------------------------ computed outputs
