@@ -38,12 +38,12 @@ from controllers import inner_loop, outer_loop
 from controllers.inner_loop import InnerLoopParameters
 from controllers.outer_loop import Integrators, Measurement, OuterLoopGains, Reference
 from cosim import system
+from cosim.signals import DIRECT_SIGNALS
 from cosim.timing import base_step, event_ticks, to_fraction
 from plant import model
 from plant.model import VehicleParameters
 
-COLUMNS = ("plant.h", "plant.V", "plant.gamma", "plant.alpha", "plant.q", "command.h_d",
-           "command.V_d", "outer.gamma_d", "outer.beta_c", "inner.delta_e")
+COLUMNS = DIRECT_SIGNALS
 _VEHICLE = {f.name for f in fields(VehicleParameters)}
 
 
@@ -188,7 +188,8 @@ def _events(scenario, base, vehicle_p):
     changes : dict
         Base tick -> ``{VehicleParameters field: value}`` for the plant.
     """
-    from cosim.events import ParameterEvent, plan_events
+    from cosim.event_actions import plan_events
+    from cosim.event_types import ParameterEvent
 
     events = getattr(scenario, "events", ())
     for e in events:
