@@ -67,3 +67,31 @@ def test_without_a_compiler_up_to_date_fmus_run(built_fmus, no_compiler_env, tmp
     assert "HypersonicVehicle: up to date" in done.stderr and ": built" not in done.stderr
     assert (tmp_path / "results" / "short" / "results.csv").is_file()
     assert not (tmp_path / "results" / "short" / "INCOMPLETE").exists()
+
+
+def test_the_build_compiles_the_masters_c_loop_or_says_in_one_line_why_not(tmp_path, monkeypatch):
+    """``build`` leaves the master's C loop built for runs and campaign workers;
+    without a compiler it says so in one line and the build goes on."""
+    from cosim import native as master_native
+    from tooling import build
+
+    target = tmp_path / "_ticks-test.so"
+    monkeypatch.setattr(master_native, "ticks_target", lambda dest_dir=None: target)
+    compiled = []
+    monkeypatch.setattr(master_native, "compile_ticks",
+                        lambda dest_dir=None: compiled.append(target) or target)
+    lines: list[str] = []
+    build._compile_master_loop(lines.append)
+    assert compiled == [target] and len(lines) == 1 and lines[0].startswith("master's C loop: built")
+
+    def no_compiler(dest_dir=None):
+        raise master_native.NativeBuildError("no C compiler: 'cc' is not on the PATH")
+    monkeypatch.setattr(master_native, "compile_ticks", no_compiler)
+    lines.clear()
+    build._compile_master_loop(lines.append)
+    assert lines == ["master's C loop: not built (no C compiler: 'cc' is not on the PATH); "
+                     "runs use its Python loop (the same results)"]
+    target.write_bytes(b"")
+    lines.clear()
+    build._compile_master_loop(lines.append)
+    assert lines == []

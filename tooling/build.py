@@ -291,7 +291,10 @@ def build_all(force: bool = False, log=print, runtime: str = "compiled",
     the same results, so every command that builds on the way (``run``,
     ``check``) still works; ``tests/test_compiled_runtime.py`` fails instead.
     The project's binary is C: without a compiler, an FMU that needs
-    building is refused before anything is built or announced.
+    building is refused before anything is built or announced.  The
+    master's C loop (:mod:`cosim.native`) is compiled here too when a
+    compiler is present, so a run or a campaign's workers find it built;
+    without one the master runs its Python loop and says so.
 
     Raises
     ------
@@ -309,7 +312,23 @@ def build_all(force: bool = False, log=print, runtime: str = "compiled",
     finally:
         _forget_build_imports(modules_before, path_before)
     write_system_ssp(log=log)
+    _compile_master_loop(log)
     return paths
+
+
+def _compile_master_loop(log) -> None:
+    """Compile the master's C loop if a compiler and headers are here (else one line)."""
+    from cosim import native as master_native
+
+    target = master_native.ticks_target()
+    if target.exists():
+        return
+    try:
+        master_native.compile_ticks()
+    except master_native.NativeBuildError as exc:
+        log(f"master's C loop: not built ({exc}); runs use its Python loop (the same results)")
+        return
+    log(f"master's C loop: built {target}")
 
 
 def _build_stale(force: bool, log, runtime: str, warn) -> list[Path]:
