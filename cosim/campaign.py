@@ -51,7 +51,9 @@ from __future__ import annotations
 import hashlib
 import itertools
 import math
+import os
 import re
+import shutil
 import sys
 import time as _time
 from collections.abc import Sequence
@@ -1075,7 +1077,8 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
         ``failed``: an FMU or the model stopped it, ``message`` says why and
         ``time_of_failure`` when; ``error``: the run could not be made),
         ``values``, ``criteria`` [(name, value, passed)], ``metrics``
-        (:func:`cosim.results.summary`), ``trajectory``, ``wall_s``.
+        (:func:`cosim.results.summary`), ``trajectory``, ``wall_s``, ``runtime``
+        (:func:`runtime_of_process` after the run: which runtime ran it).
     """
     # The runtime (plant, controllers) is not imported here: the first FMU a
     # worker loads supplies it from its resources, compiled (docs/compiled-runtime.md),
@@ -1134,7 +1137,82 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
     finally:
         sys.path[:] = path_before
     record["wall_s"] = _time.perf_counter() - wall0
+    record["runtime"] = runtime_of_process()
     return record
+
+
+def runtime_of_process() -> Optional[str]:
+    """``compiled`` when this process's ``plant.model`` is the compiled extension,
+    ``python`` when it is the interpreted source, None before any run imported it."""
+    import importlib.machinery
+
+    module = sys.modules.get("plant.model")
+    if module is None:
+        return None
+    return ("compiled" if str(getattr(module, "__file__", "")).endswith(
+        tuple(importlib.machinery.EXTENSION_SUFFIXES)) else "python")
+
+
+# The FMU whose resources supply the direct loop's runtime in a worker (every
+# FMU bundles the whole runtime, compiled or not, the same files).
+RUNTIME_FMU = "HypersonicVehicle.fmu"
+_COMPILED_RECORD = "resources/compiled_runtime.json"   # tooling.build.COMPILED_RECORD
+
+
+def attach_direct_runtime(fmu_dir: Path) -> Optional[Path]:
+    """Make ``plant`` and ``controllers`` importable from the runtime the FMUs in
+    ``fmu_dir`` bundle, before :mod:`cosim.direct` is first imported in this process.
+
+    A Dask worker would otherwise import the source tree's packages, interpreted
+    (1.1 s per paper run against 0.3 s compiled, issue 21).  The compiled
+    extension modules of a compiled build (``tooling.compiled``: the tree
+    ``fmus/.compiled/<hash>/`` that the build copies into every FMU's
+    ``resources/``) are extracted from :data:`RUNTIME_FMU` into
+    ``fmu_dir/runtime/`` (once per folder; the worker's own) and imported from
+    there: the same extensions the FMUs run, so a later FMU of the same build
+    joins them (``fmu_common/native/bootstrap.py``) and the results are the
+    FMUs' and the interpreted loop's, bit for bit.
+
+    Returns the folder imported from, or None when nothing was done: the
+    runtime is already imported in this process (whichever it is, it stays:
+    compiled and interpreted classes cannot mix), or the build is not compiled.
+    ``sys.path`` is as before on return.
+    """
+    import zipfile
+
+    if "plant" in sys.modules or "controllers" in sys.modules:
+        return None
+    fmu_dir = Path(fmu_dir)
+    with zipfile.ZipFile(fmu_dir / RUNTIME_FMU) as zf:
+        names = zf.namelist()
+        if _COMPILED_RECORD not in names:
+            return None
+        folder = fmu_dir / "runtime"
+        if not (folder / "compiled_runtime.json").is_file():
+            staging = fmu_dir / f".runtime-{os.getpid()}"
+            shutil.rmtree(staging, ignore_errors=True)
+            for name in names:
+                parts = name.split("/")
+                if parts[0] != "resources" or len(parts) < 2:
+                    continue
+                if parts[1] in ("plant", "controllers") or (
+                        len(parts) == 2 and parts[1].startswith("hsv_runtime_")) or \
+                        name == _COMPILED_RECORD:
+                    target = staging.joinpath(*parts[1:])
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    target.write_bytes(zf.read(name))
+            try:
+                os.replace(staging, folder)
+            except OSError:      # another process of this folder extracted it first
+                shutil.rmtree(staging, ignore_errors=True)
+    before = list(sys.path)
+    sys.path.insert(0, str(folder))
+    try:
+        import controllers  # noqa: F401  (each package imports all its submodules)
+        import plant  # noqa: F401
+    finally:
+        sys.path[:] = before
+    return folder
 
 
 def error_record(spec: RunSpec, message: str) -> dict:
@@ -1144,10 +1222,29 @@ def error_record(spec: RunSpec, message: str) -> dict:
             "metrics": {}, "trajectory": None, "wall_s": 0.0}
 
 
+def build_id(build: Mapping[str, str]) -> str:
+    """The name of a build's upload to a Dask cluster: ``hsv-build-`` and 16 hex
+    digits of a hash over its {FMU file name: SHA-256} (:func:`build_hashes`)."""
+    digest = hashlib.sha256()
+    for name in sorted(build):
+        digest.update(f"{name}={build[name]}\0".encode())
+    return f"hsv-build-{digest.hexdigest()[:16]}"
+
+
 def run_on_worker(spec: RunSpec, direct: bool, expected_build: Mapping[str, str]) -> dict:
     """:func:`run_one` inside a Dask worker, on the FMUs the client uploaded there
-    (``Client.upload_file`` writes them into the worker's local directory)."""
+    (``tooling.campaign.ship``: the folder :func:`build_id` in the worker's own
+    local directory).  The direct loop runs the runtime those FMUs bundle
+    (:func:`attach_direct_runtime`).  The record's ``runtime`` says which ran
+    (``compiled`` or ``python``)."""
     from distributed import get_worker
 
-    return run_one(spec, Path(get_worker().local_directory), direct, expected_build)
+    fmu_dir = Path(get_worker().local_directory) / build_id(expected_build)
+    if direct:
+        try:
+            check_build(fmu_dir, expected_build)
+            attach_direct_runtime(fmu_dir)
+        except Exception:  # noqa: BLE001 - run_one makes the run's error record
+            pass
+    return run_one(spec, fmu_dir, direct, expected_build)
 

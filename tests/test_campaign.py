@@ -328,8 +328,11 @@ def test_interrupted_campaign_resumes_with_the_missing_runs(tmp_path, two_worker
 
 
 def test_existing_cluster_without_the_project(tmp_path, two_workers):
-    """``--scheduler``: a hand-started scheduler and worker, in a folder without the
-    project and without PYTHONPATH, get the code and the FMUs from the client."""
+    """``--scheduler``: a hand-started scheduler and two workers of one nanny
+    process each, in a folder without the project and without PYTHONPATH, get the
+    code and the FMUs from the client; a second campaign uploads nothing again
+    (the scheduler's plugins stay as they are), the workers' profiler is
+    stopped, and each nanny extracts the packages into a folder of its own."""
     import os
     import socket
     import subprocess
@@ -347,17 +350,41 @@ def test_existing_cluster_without_the_project(tmp_path, two_workers):
                               stderr=subprocess.DEVNULL)]
     try:
         procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker",
-                                       address, "--nthreads", "1", "--no-dashboard",
+                                       address, "--nworkers", "2", "--nthreads", "1",
+                                       "--no-dashboard",
                                        "--local-directory", str(tmp_path / "worker")],
                                       cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL))
         from distributed import Client
+
+        def plugins():
+            def names(dask_scheduler=None):
+                return [sorted(dask_scheduler.worker_plugins),
+                        sorted(dask_scheduler.nanny_plugins), sorted(dask_scheduler.plugins)]
+            with Client(address, timeout="30s") as client:
+                return client.run_on_scheduler(names)
+
+        def workers():
+            def inside(dask_worker=None):
+                import cosim
+                return (sorted(dask_worker.periodic_callbacks),
+                        str(Path(cosim.__file__).parent.parent))
+            with Client(address, timeout="30s") as client:
+                return list(client.run(inside).values())
+
         with Client(address, timeout="30s") as client:
-            client.wait_for_workers(1, timeout=30)
-        assert cli(path, "--scheduler", address, "--results", tmp_path / "remote",
-                   "--no-figures") == 0
-        assert rows_without_wall(tmp_path / "remote" / "small" / "runs.csv") == \
-            rows_without_wall(folder / "dask" / "small" / "runs.csv")
+            client.wait_for_workers(2, timeout=30)
+        for results in ("remote", "again"):
+            assert cli(path, "--scheduler", address, "--results", tmp_path / results,
+                       "--no-figures") == 0
+            assert rows_without_wall(tmp_path / results / "small" / "runs.csv") == \
+                rows_without_wall(folder / "dask" / "small" / "runs.csv")
+            if results == "remote":
+                first = plugins()
+        assert plugins() == first
+        (a, folder_a), (b, folder_b) = workers()
+        assert not {"profile", "profile-cycle"} & set(a + b)
+        assert folder_a != folder_b
     finally:
         for p in reversed(procs):
             p.terminate()

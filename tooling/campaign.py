@@ -43,7 +43,9 @@ from __future__ import annotations
 
 import datetime
 import errno
+import functools
 import json
+import math
 import os
 import shutil
 import signal
@@ -61,6 +63,7 @@ OUTPUTS = ("runs.csv", "summary.json", "journal.jsonl", "campaign.json", "figure
            "indices.csv")   # and a sensitivity campaign's figure_indices_<k>.png
 LOCK = "campaign.lock"
 PREVIOUS = "previous-"   # + UTC time: the outputs a run without --resume moved aside
+THREADS_REFRESH_S = 5.0  # how often run_campaign asks the scheduler for the cluster's threads
 
 
 def add_campaign_parser(sub) -> None:
@@ -103,6 +106,11 @@ def add_campaign_parser(sub) -> None:
                    help="write DIR/<campaign>/ (created if needed) instead of "
                         "results/<campaign>/ in the project folder, which is used whatever "
                         "the current folder")
+    p.add_argument("--runtime", choices=("compiled", "python"),
+                   help="the FMUs' mathematics, as for build (default compiled): the build of "
+                        "fmus/ is kept when it has this runtime, else rebuilt, and said so; "
+                        "with --no-build the FMUs must already have it.  --direct runs the "
+                        "runtime the FMUs bundle, in the workers too")
     p.add_argument("--no-build", action="store_true", help="use the FMUs in fmus/ as they are")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -332,6 +340,144 @@ class _IgnoreSigint:
             pass
 
 
+# Dask's housekeeping in this process (the client; the scheduler and the nannies
+# of a local cluster) and in the local cluster's workers, which get this
+# process's configuration: the event loop's health tick (default every 20 ms),
+# the memory monitors (100 ms) and the system monitor (500 ms) cost an idle
+# 2-worker cluster 90-116 ms of CPU per second, 17 ms at these intervals (issue
+# 21); the sampling profiler (every 10 ms) competes for the GIL with the
+# simulation (FIELD-NOTES).  Hand-started workers keep their own configuration:
+# the NoProfiler plugin (:func:`_plugins`) stops their profiler.
+HOUSEKEEPING = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.tick.limit": "60s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
+
+
+@functools.cache
+def _plugins():
+    """The Dask plugins of a campaign, defined here so that they pickle by value
+    (cloudpickle: a class local to a function): a worker, nanny or scheduler
+    started by hand, without the project, can load them.
+
+    * ``NoProfiler`` (worker): stops and drops the worker's ``profile`` and
+      ``profile-cycle`` periodic callbacks (Dask's sampling profiler; a worker
+      started with ``distributed.worker.profile.enabled`` false has none).
+    * ``BuildUpload(build_id, {file name: bytes})`` (worker): writes the FMUs into
+      ``<worker's local directory>/<build_id>/`` (each worker its own folder),
+      staged and renamed, once; a worker that joins later gets them too.
+    * ``ProjectUpload(name, zip bytes)`` (worker): extracts the project's packages
+      into a folder of its own in the worker's local directory (two workers of
+      one host, even of one nanny process, never share one: a nanny's
+      ``sys.path`` is its worker processes' and is shared by every nanny of a
+      ``dask worker --nworkers N`` process) and puts it first on the worker's
+      ``sys.path``; removed again by ``teardown``.
+    """
+    import types
+
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class NoProfiler(WorkerPlugin):
+        name = "hsv-no-profiler"
+
+        def setup(self, worker=None):
+            for key in ("profile", "profile-cycle"):
+                pc = worker.periodic_callbacks.pop(key, None)
+                if pc is not None:
+                    pc.stop()
+
+    class BuildUpload(WorkerPlugin):
+        def __init__(self, name, files):
+            self.name, self.files = name, files
+
+        def setup(self, worker=None):
+            import os
+            import shutil
+            from pathlib import Path
+
+            folder = Path(worker.local_directory) / self.name
+            if folder.is_dir():
+                return
+            staging = folder.with_name(f".{self.name}-{os.getpid()}")
+            shutil.rmtree(staging, ignore_errors=True)
+            staging.mkdir(parents=True)
+            for filename, data in self.files.items():
+                (staging / filename).write_bytes(data)
+            os.replace(staging, folder)
+
+    class ProjectUpload(WorkerPlugin):
+        def __init__(self, name, data):
+            self.name, self.data, self.folder = name, data, None
+
+        def setup(self, worker=None):
+            self.folder = extract_private(worker.local_directory, self.name, self.data)
+
+        def teardown(self, worker=None):
+            import shutil
+            import sys
+
+            if self.folder is not None:
+                if self.folder in sys.path:
+                    sys.path.remove(self.folder)
+                shutil.rmtree(self.folder, ignore_errors=True)
+
+    def extract_private(base, name, data):
+        """``data`` (a zip) extracted into a new folder ``<base>/<name>-XXXX``, first on
+        ``sys.path``; the folder."""
+        import io
+        import os
+        import sys
+        import tempfile
+        import zipfile
+
+        os.makedirs(base, exist_ok=True)
+        folder = tempfile.mkdtemp(prefix=f"{name}-", dir=base)
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            z.extractall(folder)
+        sys.path.insert(0, folder)
+        return folder
+
+    def on_scheduler(dask_scheduler=None, name=None, data=None):
+        """The project's packages for the scheduler, which unpickles the tasks, once."""
+        import sys
+
+        if not any(f"{name}-" in p for p in sys.path):
+            extract_private(dask_scheduler.local_directory, name, data)
+
+    def plugin_names(dask_scheduler=None):
+        return {"worker": sorted(dask_scheduler.worker_plugins),
+                "nanny": sorted(dask_scheduler.nanny_plugins),
+                "scheduler": sorted(dask_scheduler.plugins)}
+
+    return types.SimpleNamespace(NoProfiler=NoProfiler, BuildUpload=BuildUpload,
+                                 ProjectUpload=ProjectUpload, on_scheduler=on_scheduler,
+                                 plugin_names=plugin_names)
+
+
+def plugin_names(client) -> dict[str, list[str]]:
+    """The scheduler's registered plugins: {"worker", "nanny", "scheduler": [names]}."""
+    return client.run_on_scheduler(_plugins().plugin_names)
+
+
+def register_once(client, plugin, names: dict | None = None,
+                  stale_prefix: str | None = None) -> bool:
+    """Register the worker plugin ``plugin`` under its name unless the scheduler holds it;
+    then unregister the plugins named ``stale_prefix...`` but for this one (older
+    builds' uploads).  True when it was registered."""
+    names = names if names is not None else plugin_names(client)
+    new = plugin.name not in names["worker"]
+    if new:
+        client.register_plugin(plugin, name=plugin.name)
+    if stale_prefix:
+        for old in names["worker"]:
+            if old.startswith(stale_prefix) and old != plugin.name:
+                client.unregister_worker_plugin(old)
+    return new
+
+
 class _CancelRaceFilter:
     """Drops the one tornado log record that a Ctrl-C during a client call can
     produce: distributed's ``sync`` schedules its ``cancel`` callback, which
@@ -359,8 +505,7 @@ def start_cluster(workers: int | None = None, scheduler: str | None = None):
     if not any(isinstance(f, _CancelRaceFilter) for f in tornado_log.filters):
         tornado_log.addFilter(_CancelRaceFilter())
 
-    dask.config.set({"distributed.worker.profile.enabled": False,
-                     "distributed.admin.tick.limit": "60s"})
+    dask.config.set(HOUSEKEEPING)
     if scheduler:
         return Client(scheduler, timeout="30s"), None
     n = workers or os.cpu_count() or 1
@@ -411,23 +556,55 @@ def close_quietly(client, cluster) -> None:
         pass
 
 
+def project_archive() -> tuple[str, bytes]:
+    """(name, zip bytes) of the project's packages (:data:`PROJECT_PACKAGES`, their
+    ``*.py`` files) for a cluster without the project: the name is
+    ``hsv-project-`` and 16 hex digits of a hash over the files' names and bytes."""
+    import hashlib
+    import io
+    import zipfile
+
+    files = sorted(p for package in PROJECT_PACKAGES for p in (ROOT / package).rglob("*.py")
+                   if "__pycache__" not in p.parts)
+    digest = hashlib.sha256()
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
+        for path in files:
+            name = path.relative_to(ROOT).as_posix()
+            data = path.read_bytes()
+            digest.update(name.encode() + b"\0" + data + b"\0")
+            z.writestr(name, data)
+    return f"hsv-project-{digest.hexdigest()[:16]}", buffer.getvalue()
+
+
 def ship(client, fmu_paths, remote: bool, log=lambda m: None) -> None:
     """Give every worker (also those that join later) the FMUs, and on a remote
-    cluster the project's packages (fresh worker interpreters)."""
+    cluster the project's packages (fresh worker interpreters).
+
+    One upload per build, whatever the number of campaigns: the FMUs go as one
+    worker plugin named by the build (:func:`cosim.campaign.build_id`), the
+    packages as one worker plugin named by their content (:func:`project_archive`);
+    either is skipped when the scheduler already holds it, and replaces the
+    upload of another build or version (which is unregistered).  Each worker
+    writes the FMUs and extracts the packages into its own local directory; a
+    new version of the packages restarts the workers (``client.restart``).
+    """
+    from cosim import campaign as cmp
+
+    kit = _plugins()
+    names = plugin_names(client)
+    register_once(client, kit.NoProfiler(), names)
     if remote:
-        from distributed.diagnostics.plugin import UploadDirectory
-
-        keep = {str(ROOT / p) for p in PROJECT_PACKAGES}
-
-        def skip(filename: str) -> bool:
-            return (filename.endswith(".pyc")
-                    or not any(filename.startswith(k + os.sep) for k in keep))
-
-        log(f"uploading {', '.join(PROJECT_PACKAGES)} to the scheduler and the workers (they restart)")
-        client.register_plugin(UploadDirectory(str(ROOT), restart_workers=True, update_path=True, mode="all",
-                                               skip_words=("__pycache__",), skip=(skip,)))
-    for path in fmu_paths:
-        client.upload_file(str(path), load=False)
+        name, data = project_archive()
+        if name not in names["worker"]:
+            log(f"uploading {', '.join(PROJECT_PACKAGES)} to the scheduler and the workers "
+                "(they restart)")
+            client.run_on_scheduler(kit.on_scheduler, name=name, data=data)
+        if register_once(client, kit.ProjectUpload(name, data), names, "hsv-project-"):
+            client.restart()     # fresh interpreters: no module of another version cached
+    build = {Path(p).name: cmp.file_hash(Path(p)) for p in fmu_paths}
+    files = {Path(p).name: Path(p).read_bytes() for p in fmu_paths}
+    register_once(client, kit.BuildUpload(cmp.build_id(build), files), names, "hsv-build-")
 
 
 class JournalError(OSError):
@@ -440,6 +617,13 @@ def run_campaign(campaign, specs, folder: Path, client, build: dict,
     """Submit the runs of ``specs`` (a :class:`cosim.campaign.Plan`) not in ``done``,
     a window of twice the cluster's threads at a time, and stream their records
     into the journal.
+
+    The results come back in batches: ``as_completed(..., with_results=True)``
+    fetches each result on the client's event loop as its run finishes, and the
+    loop here takes every result that has arrived at once (``batches``), writes
+    their journal lines and refills the window; the cluster's thread count is
+    asked for at most every :data:`THREADS_REFRESH_S` (workers may join or
+    leave), not once per result.
 
     Returns ({run: record}, interrupted).
 
@@ -458,11 +642,15 @@ def run_campaign(campaign, specs, folder: Path, client, build: dict,
     todo = (i for i in range(len(specs)) if i not in records)
     journal = open_journal(folder / "journal.jsonl")
     futures: dict = {}
-    pending = as_completed()
+    pending = as_completed(with_results=True, raise_errors=False)
     interrupted = False
+    threads = [0, -math.inf]      # the cluster's threads, when they were asked for
 
     def window() -> int:
-        return 2 * max(1, sum(client.nthreads().values()))
+        now = time.monotonic()
+        if now - threads[1] >= THREADS_REFRESH_S:
+            threads[:] = [max(1, sum(client.nthreads().values())), now]
+        return 2 * threads[0]
 
     def submit(n: int) -> None:
         for _ in range(n):
@@ -476,23 +664,24 @@ def run_campaign(campaign, specs, folder: Path, client, build: dict,
 
     try:
         submit(window())
-        for f in pending:
-            spec = futures.pop(f)
-            if f.status == "finished":
-                r = f.result()
-            else:
-                exc = f.exception()
-                r = cmp.error_record(spec, " ".join(f"{type(exc).__name__}: {exc}".split()))
-            records[spec.index] = r
-            try:
-                journal.write((json.dumps(json_safe(r)) + "\n").encode())
-                journal.flush()
-            except OSError as exc:
-                client.cancel(list(futures))
-                raise JournalError(f"cannot write {folder / 'journal.jsonl'} "
-                                   f"({exc.strerror or exc})") from None
-            if progress:
-                progress.update(r)
+        for batch in pending.batches():
+            for f, result in batch:
+                spec = futures.pop(f)
+                if f.status == "finished":
+                    r = result
+                else:   # "error": (type, exception, traceback); cancelled: the exception
+                    exc = result[1] if isinstance(result, tuple) else result
+                    r = cmp.error_record(spec, " ".join(f"{type(exc).__name__}: {exc}".split()))
+                records[spec.index] = r
+                try:
+                    journal.write((json.dumps(json_safe(r)) + "\n").encode())
+                    journal.flush()
+                except OSError as exc:
+                    client.cancel(list(futures))
+                    raise JournalError(f"cannot write {folder / 'journal.jsonl'} "
+                                       f"({exc.strerror or exc})") from None
+                if progress:
+                    progress.update(r)
             submit(window() - len(futures))
     except KeyboardInterrupt:
         interrupted = True
@@ -589,9 +778,20 @@ def _campaign(args, campaign, folder: Path) -> int:
     from cosim.runner import FMU_DIR, prepare
     from cosim.scenario import ScenarioError
 
-    if not args.no_build:
-        from tooling.build import build_all
-        build_all(log=lambda m: None)
+    from tooling import build as builder
+
+    found = fmus_runtime()
+    if args.no_build:
+        if args.runtime and found not in (None, args.runtime):
+            _err(f"--runtime {args.runtime} --no-build: the FMUs in {FMU_DIR} are a {found} "
+                 f"build; run without --no-build to rebuild them, or with --runtime {found}")
+            return EXIT_USAGE
+    else:
+        builder.build_all(log=lambda m: None, runtime=args.runtime or "compiled")
+    runtime = fmus_runtime()
+    if found is not None and runtime != found:
+        print(f"  {FMU_DIR}: the {found}-runtime FMUs there were rebuilt with the {runtime} "
+              f"runtime (--runtime {found} keeps such a build)", file=sys.stderr, flush=True)
     try:
         setup = prepare(campaign.scenario)
         specs = cmp.plan(campaign, setup.infos, runs=args.runs)
@@ -601,7 +801,8 @@ def _campaign(args, campaign, folder: Path) -> int:
     fmu_paths = [c.path for c in setup.components]
     build = cmp.build_hashes(FMU_DIR)
     header = {"campaign": campaign.name, "fingerprint": cmp.fingerprint(campaign),
-              "direct": bool(args.direct), "build": build, "runs": len(specs)}
+              "direct": bool(args.direct), "build": build, "runtime": runtime,
+              "runs": len(specs)}
     done: dict = {}
     resume = args.resume and (folder / "campaign.json").exists()
     if resume:
@@ -651,7 +852,8 @@ def _campaign(args, campaign, folder: Path) -> int:
                 progress.workers = max(1, sum(threads.values()))
                 print(f"  {todo} of {len(specs)} runs on {workers} workers"
                       + (f" at {args.scheduler}" if args.scheduler else " (local cluster)")
-                      + (", direct loop" if args.direct else ", through the FMUs"), flush=True)
+                      + (", direct loop" if args.direct else ", through the FMUs")
+                      + f" ({runtime} runtime)", flush=True)
                 progress.update(force=True)
                 records, interrupted = run_campaign(campaign, specs, folder, client, build,
                                                     args.direct, progress, done)
@@ -669,7 +871,8 @@ def _campaign(args, campaign, folder: Path) -> int:
         wall = time.perf_counter() - wall0
         extra = {"nominal": cmp.nominal_values(campaign, setup.infos),
                  "direct": bool(args.direct), "workers": workers, "wall_time_s": wall,
-                 "runs_this_execution": len(records) - len(done), "build": build}
+                 "runs_this_execution": len(records) - len(done), "build": build,
+                 "runtime": {"build": runtime, "ran": ran_runtimes(records.values())}}
         try:
             s = write_outputs(campaign, list(records.values()), folder, len(specs), extra,
                               figures=not args.no_figures)
@@ -693,6 +896,31 @@ def _campaign(args, campaign, folder: Path) -> int:
             close_quietly(client, cluster)
         if previous_handler is not None:
             signal.signal(signal.SIGINT, previous_handler)
+
+
+def fmus_runtime() -> str | None:
+    """``compiled`` or ``python``: the runtime the FMUs in ``fmus/`` bundle
+    (``mixed`` when they differ), None when some are missing."""
+    from cosim import system
+    from cosim.runner import FMU_DIR
+    from tooling.build import runtime_kind
+
+    paths = [FMU_DIR / f"{c.model}.fmu" for c in system.COMPONENTS]
+    if not all(p.is_file() for p in paths):
+        return None
+    kinds = {runtime_kind(p) for p in paths}
+    return kinds.pop() if len(kinds) == 1 else "mixed"
+
+
+def ran_runtimes(records) -> dict[str, int]:
+    """{runtime: number of runs} over the records' ``runtime`` (which runtime each
+    run's process had loaded; ``unknown`` for a run that never reached a worker
+    or a journal written before runs said so)."""
+    counts: dict[str, int] = {}
+    for r in records:
+        key = r.get("runtime") or "unknown"
+        counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items()))
 
 
 def _print_summary(s: dict, folder: Path) -> None:
