@@ -204,6 +204,34 @@ def trajectories(records: Sequence[dict]) -> tuple[np.ndarray, dict[str, np.ndar
     return time, arrays, [r["run"] for r in with_t]
 
 
+ENVELOPE_PERCENTILES = (0, 5, 25, 50, 75, 95, 100)
+
+
+def percentile_bands(a: np.ndarray, qs: Sequence[float] = ENVELOPE_PERCENTILES
+                     ) -> dict[float, np.ndarray]:
+    """``{q: np.nanpercentile(a, q, axis=0)}`` (runs x time), the same numbers in
+    bounded time.
+
+    ``np.nanpercentile`` takes a Python call per column once any value is NaN
+    (a run that stopped leaves NaN to the end), 21 x 201 calls for the envelope
+    of a 200 s campaign.  Here the columns are grouped by which runs have a value
+    there (a few groups: one per distinct stop), and each group is one
+    ``np.percentile`` over those runs and all the group's columns, which is what
+    ``np.nanpercentile`` computes column by column (NaN removed, the same
+    quantiles).  A column without any value is NaN.
+    """
+    a = np.asarray(a, float)
+    out = np.full((len(qs), a.shape[1] if a.ndim == 2 else 0), np.nan)
+    if a.ndim == 2 and a.size:
+        valid = ~np.isnan(a)
+        masks, group = np.unique(valid.T, axis=0, return_inverse=True)
+        for g, rows in enumerate(masks):
+            if rows.any():
+                cols = np.flatnonzero(group.reshape(-1) == g)
+                out[:, cols] = np.percentile(a[rows][:, cols], qs, axis=0)
+    return {q: out[i] for i, q in enumerate(qs)}
+
+
 _LABELS = {"h_error": "h - h_d [ft]", "V_error": "V - V_d [ft/s]", "alpha": "alpha [deg]"}
 _STRIP_PT = 9.0     # height of a row of stopped-run marks above a sweep panel [pt]
 TITLE_CHARS = 44
@@ -292,12 +320,7 @@ def plot_envelope(campaign: Campaign, records, path: Path, alpha_max: Optional[f
     time, arrays, runs = trajectories(records)
     fig, axes = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True)
     for ax, key in zip(axes, TRAJECTORY_UNITS):
-        a = _scaled(key, arrays[key])
-        with np.errstate(all="ignore"):
-            import warnings
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                p = {q: np.nanpercentile(a, q, axis=0) for q in (0, 5, 25, 50, 75, 95, 100)}
+        p = percentile_bands(_scaled(key, arrays[key]))
         ax.fill_between(time, p[0], p[100], color="C0", alpha=0.12, label="min-max")
         ax.fill_between(time, p[5], p[95], color="C0", alpha=0.25, label="5-95 %")
         ax.fill_between(time, p[25], p[75], color="C0", alpha=0.45, label="25-75 %")

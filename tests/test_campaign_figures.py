@@ -112,3 +112,35 @@ def test_histograms_in_the_criteria_units(sweep):
         assert ax.get_xlabel() == label and ax.get_ylabel() == "runs"
         assert ax.get_title() == title
     plt.close(fig)
+
+
+def test_envelope_bands_are_nanpercentiles_without_a_call_per_column(tmp_path, monkeypatch):
+    """The envelope's percentile bands: ``np.nanpercentile`` value for value, computed
+    per group of columns with the same runs present (issue 21: the Python call per
+    column made the figures' cost grow with the time grid and the stopped runs)."""
+    import warnings
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(40, 201))
+    for row, stop in zip(range(0, 40, 3), rng.integers(0, 201, 14)):
+        a[row, stop:] = np.nan          # runs that stopped at various times
+    a[:, 7] = np.nan                    # a column no run reached
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        expected = {q: np.nanpercentile(a, q, axis=0) for q in report.ENVELOPE_PERCENTILES}
+    got = report.percentile_bands(a)
+    for q in report.ENVELOPE_PERCENTILES:
+        assert np.array_equal(got[q], expected[q], equal_nan=True), q
+
+    def per_column(*args, **kwargs):
+        raise AssertionError("np.nanpercentile called")
+
+    monkeypatch.setattr(np, "nanpercentile", per_column)
+    campaign = cmp.load_campaign("xu_uncertainty")
+    made = records(campaign, values=[1.0, 2.0, 3.0], stopped={3.0})
+    for r in made:
+        r["values"] = {d.target.text: 1.0 for d in campaign.dispersions}
+        r["trajectory"]["h_error"][3:] = [math.nan] * 2 if r["status"] == "failed" else \
+            r["trajectory"]["h_error"][3:]
+    report.plot_envelope(campaign, made, tmp_path / "envelope.png", 0.35)
+    assert (tmp_path / "envelope.png").stat().st_size > 10_000
