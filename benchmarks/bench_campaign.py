@@ -1,97 +1,237 @@
-"""Campaign throughput on Dask: runs per minute with 1 and 2 local workers, in one run.
+"""Campaign throughput on Dask: runs per minute on 1 and 2 local workers, and what
+the engine costs beside the runs, optionally against another checkout, in one run.
 
-    python benchmarks/bench_campaign.py [--runs N] [--full] [--direct]
+    python benchmarks/bench_campaign.py [--runs N] [--full] [--direct] [--before DIR]
 
-Runs the first N runs (default 8) of ``xu_uncertainty`` (the paper scenario,
-200 s, through the FMUs) in the main process without Dask, then on a fresh
-local cluster of 1 worker and of 2 workers, one after the other, and prints
-runs per minute and the speed-up.  Cluster start and FMU upload are timed
-apart from the runs.  ``--full`` then runs the whole 200-run campaign on 2
-workers and prints its wall time; without it, the time of 200 runs is
-printed as an extrapolation from the 2-worker rate, labelled so.
+Every measurement runs in a child process on a project checkout (this one, and
+with ``--before DIR`` also the checkout in DIR, e.g. ``git archive <commit>``
+extracted there with this checkout's ``fmus/`` copied in; the two alternate, so
+they are measured under the same load):
 
-The machine is shared: run it when nothing else runs, and read the figures
-side by side (they are measured in one run, under the same load).
+* **the run alone**: runs 0..2 of ``xu_uncertainty`` (the paper scenario, 200 s,
+  through the FMUs, or ``--direct`` the loop without FMI on the compiled runtime
+  tree when the FMUs are compiled) one after the other in one process, after a
+  first run: CPU seconds and wall seconds per run;
+* **on a fresh local cluster of 1 and of 2 workers** (``tooling.campaign``'s
+  ``start_cluster``, ``ship``, ``run_campaign``, ``write_outputs``): the first N
+  runs (default 8); cluster start and upload, the runs' wall time (runs/min),
+  the CPU of the whole (every worker process, ``time.process_time`` through
+  ``client.run``, and the driver process: its main thread, which takes the
+  results and writes the journal, and its other threads: the scheduler, the
+  nannies and the client's event loop) per run against the run alone, the
+  driver's CPU per result, the idle cluster's CPU per second (3 s after the
+  upload), the figures' time, which runtime the workers ran;
+* ``--full``: the whole 200-run campaign through the command (``build.py
+  campaign xu_uncertainty --workers 2 --no-build --quiet``, figures included):
+  its wall time from the command's start to its end and the CPU of the command
+  and every process it started (``RUSAGE_CHILDREN``) per run; with ``--before``
+  also whether both checkouts' ``runs.csv`` are the same (but the wall column).
+
+The machine is shared: read the figures side by side (they are measured in one
+run, under the same load).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import resource
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
-# (No import of plant or controllers here: the Dask workers, started by
-# spawning, import this module again, and the FMUs must supply the compiled
-# runtime to them, as in python build.py campaign.)
-from cosim import campaign as cmp  # noqa: E402
-from cosim import system  # noqa: E402
-from cosim.runner import FMU_DIR, prepare  # noqa: E402
-from tooling import campaign as driver  # noqa: E402
-from tooling.build import build_all  # noqa: E402
+# argv: root, runs, workers, direct (0/1).  Prints one JSON line.
+ON_CLUSTER = r"""
+import json, sys, tempfile, time
+root, n_runs, workers, direct = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
+sys.path.insert(0, root)
+from pathlib import Path
+from cosim import campaign as cmp, system
+from cosim.runner import FMU_DIR, prepare
+from tooling import campaign as driver
 
+def worker_cpu(client):
+    return sum(client.run(time.process_time).values())
 
-def on_cluster(campaign, specs, workers: int, direct: bool):
-    """(start + upload s, run s, runs not completed, mean run time inside a worker s)
-    on a new local cluster."""
+if __name__ == "__main__":
+    campaign = cmp.load_campaign("xu_uncertainty")
+    if direct:
+        campaign = cmp.for_direct_loop(campaign)
+    infos = prepare(campaign.scenario).infos
+    specs = cmp.plan(campaign, infos, runs=n_runs)
     build = cmp.build_hashes(FMU_DIR)
     t0 = time.perf_counter()
     client, cluster = driver.start_cluster(workers)
     try:
-        driver.ship(client, [FMU_DIR / f"{c.model}.fmu" for c in system.COMPONENTS],
-                    remote=False)
+        driver.ship(client, [FMU_DIR / f"{c.model}.fmu" for c in system.COMPONENTS], remote=False)
         t1 = time.perf_counter()
+        w0, p0 = worker_cpu(client), time.process_time()
+        time.sleep(3.0)
+        w1, p1 = worker_cpu(client), time.process_time()
+        idle, idle_driver = (w1 - w0 + p1 - p0) / 3.0, (p1 - p0) / 3.0
         with tempfile.TemporaryDirectory() as folder:
+            w0, p0, m0 = worker_cpu(client), time.process_time(), time.thread_time()
+            t2 = time.perf_counter()
             records, _ = driver.run_campaign(campaign, specs, Path(folder), client, build, direct)
-        t2 = time.perf_counter()
+            t3 = time.perf_counter()
+            w1, p1, m1 = worker_cpu(client), time.process_time(), time.thread_time()
+            recs = list(records.values())
+            t4 = time.perf_counter()
+            driver.write_outputs(campaign, recs, Path(folder), len(specs), {}, figures=False)
+            t5 = time.perf_counter()
+            driver.write_outputs(campaign, recs, Path(folder), len(specs), {}, figures=True)
+            t6 = time.perf_counter()
     finally:
-        client.close()
-        cluster.close()
-    bad = sum(r["status"] != "completed" for r in records.values())
-    inside = sum(r["wall_s"] for r in records.values()) / max(len(records), 1)
-    return t1 - t0, t2 - t1, bad, inside
+        driver.close_quietly(client, cluster)
+    n = len(recs)
+    print(json.dumps({
+        "start_s": t1 - t0, "run_s": t3 - t2, "runs": n,
+        "bad": sum(r["status"] != "completed" for r in recs),
+        "inside_s": sum(r["wall_s"] for r in recs) / n,
+        "workers_cpu": (w1 - w0) / n, "main_cpu": (m1 - m0) / n,
+        "other_cpu": ((p1 - p0) - (m1 - m0)) / n, "idle_cpu_per_s": idle,
+        "idle_driver_per_s": idle_driver,
+        "outputs_s": t5 - t4, "figures_s": (t6 - t5) - (t5 - t4),
+        "runtime": sorted({str(r.get("runtime", "not recorded")) for r in recs})}))
+"""
+
+# argv: root, direct (0/1), runs.  The run alone: one first run, then `runs` runs.
+ALONE = r"""
+import json, sys, time
+root, direct, k = sys.argv[1], sys.argv[2] == "1", int(sys.argv[3])
+sys.path.insert(0, root)
+if direct:
+    from tooling import build, compiled
+    if all(build.runtime_kind(s.fmu_path) == "compiled" for s in build.FMU_SOURCES):
+        sys.path.insert(0, str(compiled.compiled_tree(log=lambda *_: None)))
+from cosim import campaign as cmp
+from cosim.runner import prepare
+campaign = cmp.load_campaign("xu_uncertainty")
+if direct:
+    campaign = cmp.for_direct_loop(campaign)
+specs = cmp.plan(campaign, prepare(campaign.scenario).infos, runs=k + 1)
+cmp.run_one(specs[0], direct=direct)
+c0, t0 = time.process_time(), time.perf_counter()
+records = [cmp.run_one(specs[i], direct=direct) for i in range(1, k + 1)]
+c1, t1 = time.process_time(), time.perf_counter()
+import plant.model
+print(json.dumps({"cpu": (c1 - c0) / k, "wall": (t1 - t0) / k,
+                  "runtime": "compiled" if plant.model.__file__.endswith(".so") else "python",
+                  "bad": sum(r["status"] != "completed" for r in records)}))
+"""
+
+
+def child(script: str, root: Path, *args) -> dict:
+    """Run ``script`` in a child process in the checkout ``root`` (its working folder, so
+    that ``python -c``'s first ``sys.path`` entry is that checkout too)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run([sys.executable, "-c", script, str(root), *map(str, args)], env=env,
+                          cwd=root, capture_output=True, text=True)
+    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
+    if done.returncode != 0 or not lines:
+        raise SystemExit(f"bench_campaign: child failed:\n{done.stderr[-3000:]}")
+    return json.loads(lines[-1])
+
+
+def full_campaign(root: Path, results: Path, direct: bool) -> dict:
+    """The 200-run campaign through the command: wall s, CPU s of it and its children."""
+    cmd = [sys.executable, str(root / "build.py"), "campaign", "xu_uncertainty", "--workers", "2",
+           "--no-build", "--quiet", "--results", str(results)] + (["--direct"] if direct else [])
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        raise SystemExit(f"bench_campaign: {' '.join(cmd)} exited {done.returncode}:\n"
+                         f"{done.stderr[-3000:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    s = json.loads((results / "xu_uncertainty" / "summary.json").read_text())
+    return {"wall": wall, "cpu": cpu, "runs": s["runs_done"],
+            "completed": s["status"]["completed"]}
+
+
+def runs_csv(path: Path) -> list[dict]:
+    import csv
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        r.pop("wall_s", None)
+    return rows
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--runs", type=int, default=8, help="runs per measurement (default 8)")
-    ap.add_argument("--full", action="store_true", help="also run all 200 runs on 2 workers")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=8, help="runs per cluster measurement (default 8)")
+    ap.add_argument("--full", action="store_true", help="also the 200-run campaign on 2 workers")
     ap.add_argument("--direct", action="store_true", help="the loop without FMI")
+    ap.add_argument("--before", type=Path, metavar="DIR",
+                    help="also measure the checkout in DIR (with its fmus/ built), side by side")
     args = ap.parse_args()
-    build_all(log=lambda m: None)
-    campaign = cmp.load_campaign("xu_uncertainty")
-    infos = prepare(campaign.scenario).infos
-    specs = cmp.plan(campaign, infos, runs=args.runs)
+    subprocess.run([sys.executable, str(ROOT / "build.py"), "build"], check=True,
+                   capture_output=True)
+    roots = {"after": ROOT} if args.before is None else {"before": args.before.resolve(),
+                                                        "after": ROOT}
     loop = "direct loop" if args.direct else "FMUs"
-    print(f"xu_uncertainty, runs 0..{args.runs - 1}, {campaign.scenario.stop_time:g} s each, "
-          f"through the {loop}")
+    print(f"xu_uncertainty, 200 s runs through the {loop}; {os.cpu_count()} CPUs, load "
+          f"average {os.getloadavg()[0]:.2f} at start; "
+          + ", ".join(f"{k} = {v}" for k, v in roots.items()))
+    alone = child(ALONE, ROOT, int(args.direct), 3)
+    print(f"the run alone (runs 1..3 in one process, {alone['runtime']} runtime): "
+          f"{alone['cpu']:.3f} s CPU, {alone['wall']:.3f} s wall per run")
+    table: dict[str, dict[str, str]] = {}
 
-    t0 = time.perf_counter()
-    for s in specs[:2]:
-        cmp.run_one(s, direct=args.direct)
-    plain = (time.perf_counter() - t0) / 2
-    print(f"  main process, no Dask:  {plain:6.2f} s per run  ({60 / plain:5.1f} runs/min)")
-    rates = {}
+    def put(row: str, column: str, text: str) -> None:
+        table.setdefault(row, {})[column] = text
+
     for n in (1, 2):
-        setup, wall, bad, inside = on_cluster(campaign, specs, n, args.direct)
-        rates[n] = len(specs) / wall * 60
-        print(f"  {n} worker{'s' if n > 1 else ' '}:              {wall / len(specs):6.2f} s per "
-              f"run  ({rates[n]:5.1f} runs/min; one run inside a worker {inside:.2f} s; "
-              f"cluster start + upload {setup:.2f} s; {bad} not completed)")
-    print(f"  speed-up 2 workers / 1 worker: {rates[2] / rates[1]:.2f}")
+        for name, root in roots.items():
+            m = child(ON_CLUSTER, root, args.runs, n, int(args.direct))
+            col = f"{n}w {name}"
+            cpu = m["workers_cpu"] + m["main_cpu"] + m["other_cpu"]
+            put("runs/min (runs only)", col, f"{m['runs'] / m['run_s'] * 60:.1f}")
+            put("wall s per run inside a worker", col, f"{m['inside_s']:.3f}")
+            put("CPU s per run, whole cluster", col, f"{cpu:.3f}")
+            put("  / the run alone", col, f"{cpu / alone['cpu']:.2f}")
+            put("  workers' processes", col, f"{m['workers_cpu']:.3f}")
+            put("  driver main thread (per result)", col, f"{1000 * m['main_cpu']:.1f} ms")
+            put("  driver other threads (scheduler, nannies, loop)", col,
+                f"{1000 * m['other_cpu']:.1f} ms")
+            per_task = m["other_cpu"] - m["idle_driver_per_s"] * m["run_s"] / m["runs"]
+            put("    of which per task, beyond the idle cost", col, f"{1000 * per_task:.1f} ms")
+            put("idle cluster CPU per s", col, f"{1000 * m['idle_cpu_per_s']:.0f} ms")
+            put("  of which the driver process", col, f"{1000 * m['idle_driver_per_s']:.0f} ms")
+            put("cluster start + upload", col, f"{m['start_s']:.2f} s")
+            put("runs.csv + summary.json", col, f"{m['outputs_s']:.2f} s")
+            put("figures", col, f"{m['figures_s']:.2f} s")
+            put("runtime in the workers", col, "/".join(m["runtime"]))
+            put("runs not completed", col, str(m["bad"]))
+    columns = [f"{n}w {name}" for n in (1, 2) for name in roots]
+    width = max(len(r) for r in table) + 2
+    print(f"{args.runs} runs per cluster:")
+    print(" " * width + "".join(f"{c:>14}" for c in columns))
+    for row, cells in table.items():
+        print(f"{row:<{width}}" + "".join(f"{cells.get(c, ''):>14}" for c in columns))
     if args.full:
-        full = cmp.plan(campaign, infos)
-        setup, wall, bad, _ = on_cluster(campaign, full, 2, args.direct)
-        print(f"  all {len(full)} runs on 2 workers: {wall:.1f} s (measured; + {setup:.2f} s "
-              f"cluster start), {bad} not completed")
-    else:
-        print(f"  200 runs on 2 workers: {200 / rates[2] * 60:.0f} s "
-              f"(EXTRAPOLATED from the {len(specs)}-run rate, not measured)")
+        with tempfile.TemporaryDirectory() as tmp:
+            full = {}
+            for name, root in roots.items():
+                f = full[name] = full_campaign(root, Path(tmp) / name, args.direct)
+                print(f"  {name}: all {f['runs']} runs on 2 workers through the command: "
+                      f"{f['wall']:.1f} s wall incl. cluster start and figures "
+                      f"({f['runs'] / f['wall'] * 60:.1f} runs/min), {f['cpu'] / f['runs']:.3f} "
+                      f"s CPU per run end to end ({f['cpu'] / f['runs'] / alone['cpu']:.2f} x the "
+                      f"run alone), {f['completed']} completed")
+            if len(full) == 2:
+                same = runs_csv(Path(tmp) / "before" / "xu_uncertainty" / "runs.csv") == \
+                    runs_csv(Path(tmp) / "after" / "xu_uncertainty" / "runs.csv")
+                print(f"  runs.csv before = after (but wall_s): {same}")
     return 0
 
 

@@ -10,13 +10,17 @@ client process's peak resident memory then (``VmHWM`` of
 ``/proc/PID/status``: the workers are other processes); waits 5 s, sends
 SIGINT to the whole process group (a Ctrl-C in a terminal) and prints how
 long the command took to exit, its exit code, its last line and how many
-other lines it wrote on stderr.  Linux only (``/proc``).
+other lines it wrote on stderr, and the CPU seconds of the command and every
+process it started (``RUSAGE_CHILDREN``) against its wall time.  ``--root DIR``
+runs the command of another checkout (e.g. the one before a change).  Linux
+only (``/proc``).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -31,9 +35,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1_000_000)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--root", type=Path, default=ROOT, help="the checkout to run")
     args = ap.parse_args()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, str(ROOT / "build.py"), "campaign", "xu_uncertainty",
+        cmd = [sys.executable, str(args.root / "build.py"), "campaign", "xu_uncertainty",
                "--runs", str(args.runs), "--workers", str(args.workers), "--no-build",
                "--no-figures", "--results", tmp]
         t0 = time.perf_counter()
@@ -54,6 +60,10 @@ def main() -> int:
               f"{time.perf_counter() - t1:.1f} s")
         print(f"last line: {out.strip().splitlines()[-1] if out.strip() else ''!r}")
         print(f"other stderr lines: {len(err.splitlines())}")
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        print(f"CPU of the command and its workers: {cpu:.1f} s over "
+              f"{time.perf_counter() - t0:.1f} s wall")
     return 0
 
 

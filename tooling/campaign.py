@@ -6,18 +6,27 @@ process per core and one thread each (pythonfmu FMUs share their process's
 interpreter: never two simulations in one process at once); ``--scheduler
 ADDRESS`` uses an existing cluster (the same code path).
 
-* **FMUs**: the client uploads its FMU files to every worker
-  (``Client.upload_file``, no shared file system), with the SHA-256 of each;
-  a worker refuses FMUs that differ from the client's, or a build other than
-  the one its interpreter already ran (its modules stay cached by name).
-  On an existing cluster the project's Python packages are uploaded too
-  (``UploadDirectory`` with ``restart_workers=True``: fresh interpreters).
+* **FMUs**: the client uploads its FMU files once per build, whatever the
+  number of campaigns (:func:`ship`: one worker plugin named by the build's
+  hash, skipped when the scheduler holds it already), into a folder of each
+  worker's own, with the SHA-256 of each; a worker refuses FMUs that differ
+  from the client's, or a build other than the one its interpreter already
+  ran (its modules stay cached by name).  On an existing cluster the
+  project's Python packages are uploaded too, once per version (a worker
+  plugin named by their content; each worker extracts them into its own
+  folder; a new version restarts the workers: fresh interpreters).
+* **The runtime**: ``--runtime`` as for ``build`` (a rebuild over FMUs of
+  the other runtime is said in one line); the FMU runs take the runtime
+  their FMUs bundle, and so do ``--direct`` runs in the workers
+  (:func:`cosim.campaign.attach_direct_runtime`); each record says which ran,
+  ``summary.json`` counts them (``runtime``).
 * **Runs are submitted as workers free up** (a window of twice the
   workers' threads, :func:`run_campaign`), each built by the lazy plan
   (:class:`cosim.campaign.Plan`) when it is submitted: the largest campaign
   starts in seconds and holds a few runs in flight, whatever its size.
-* **Results stream back** (``as_completed``) into ``journal.jsonl`` as they
-  finish; Ctrl-C cancels what is running and writes the outputs of what
+* **Results stream back** in batches (``as_completed(with_results=True)``:
+  fetched on the client's event loop as they finish, taken together) into
+  ``journal.jsonl``; Ctrl-C cancels what is running and writes the outputs of what
   finished (exit 130, one line: the worker processes ignore the terminal's
   SIGINT, the client stops them); ``--resume`` runs only the runs the
   journal lacks.
@@ -29,8 +38,11 @@ ADDRESS`` uses an existing cluster (the same code path).
   inside the folder once its cluster is up (never deletes them); the
   outputs are written into a hidden staging folder and renamed into place,
   so a disk that fills leaves the previous complete files and the journal.
-* Dask's sampling profiler is switched off in the workers: it competes for
-  the GIL with the simulation (FIELD-NOTES).
+* Dask's sampling profiler is switched off in every worker, hand-started
+  ones included: it competes for the GIL with the simulation (FIELD-NOTES);
+  the housekeeping of the driver and the local cluster runs at longer
+  intervals (:data:`HOUSEKEEPING`); the figures' matplotlib is imported while
+  the runs go (:func:`preload_figures`).
 
 Exit codes: 0 every run has a result (failed runs are results); 1 some runs
 could not be made (status ``error``: a worker died, a wrong build) or the
@@ -855,6 +867,8 @@ def _campaign(args, campaign, folder: Path) -> int:
                       + (", direct loop" if args.direct else ", through the FMUs")
                       + f" ({runtime} runtime)", flush=True)
                 progress.update(force=True)
+                if not args.no_figures:
+                    preload_figures()
                 records, interrupted = run_campaign(campaign, specs, folder, client, build,
                                                     args.direct, progress, done)
             except KeyboardInterrupt:
@@ -896,6 +910,26 @@ def _campaign(args, campaign, folder: Path) -> int:
             close_quietly(client, cluster)
         if previous_handler is not None:
             signal.signal(signal.SIGINT, previous_handler)
+
+
+def _import_matplotlib() -> None:
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot  # noqa: F401
+    except Exception:  # noqa: BLE001 - the figures' own import says what is wrong
+        pass
+
+
+def preload_figures():
+    """Import matplotlib (about 0.6 s of CPU) in a thread while the runs go, so the
+    end of the campaign pays for drawing the figures only; the thread."""
+    import threading
+
+    thread = threading.Thread(target=_import_matplotlib, name="preload-matplotlib",
+                              daemon=True)
+    thread.start()
+    return thread
 
 
 def fmus_runtime() -> str | None:
