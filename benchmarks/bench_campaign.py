@@ -21,10 +21,15 @@ they are measured under the same load):
   nannies and the client's event loop) per run against the run alone, the
   driver's CPU per result, the idle cluster's CPU per second (3 s after the
   upload), the figures' time, which runtime the workers ran;
+* **the engine per task**: ``--tasks`` runs (default 200) of 1 s (direct loop,
+  1 local worker), where the run is next to nothing: the CPU per task of the
+  driver's main thread, of its other threads and of the worker, beyond what the
+  idle cluster costs in the same time, and the runs/min this allows;
 * ``--full``: the whole 200-run campaign through the command (``build.py
   campaign xu_uncertainty --workers 2 --no-build --quiet``, figures included):
   its wall time from the command's start to its end and the CPU of the command
-  and every process it started (``RUSAGE_CHILDREN``) per run; with ``--before``
+  and every process it started (``RUSAGE_CHILDREN``) per run, against the run
+  alone measured again just before (the machine's speed drifts); with ``--before``
   also whether both checkouts' ``runs.csv`` are the same (but the wall column).
 
 The machine is shared: read the figures side by side (they are measured in one
@@ -100,6 +105,51 @@ if __name__ == "__main__":
         "runtime": sorted({str(r.get("runtime", "not recorded")) for r in recs})}))
 """
 
+# argv: root, tasks.  The engine's cost per task: `tasks` runs of 1 s of the paper
+# scenario, direct loop, on 1 local worker (the run is next to nothing).
+PER_TASK = r"""
+import json, sys, tempfile, time
+root, n = sys.argv[1], int(sys.argv[2])
+sys.path.insert(0, root)
+from pathlib import Path
+from cosim import campaign as cmp, system
+from cosim.runner import FMU_DIR, prepare
+from tooling import campaign as driver
+TEXT = "\n".join(['name = "tasks"', 'description = "1 s runs"',
+                  'scenario = "paper_square_wave"', 'stop_time = 1.0',
+                  'trajectory_interval = 0.5', '[monte_carlo]', 'runs = %d', 'seed = 1',
+                  '[[monte_carlo.dispersions]]', 'target = "plant.m"',
+                  'distribution = "uniform"', 'half_width = 0.03', ''])
+if __name__ == "__main__":
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "tasks.toml"
+        path.write_text(TEXT % n)
+        campaign = cmp.for_direct_loop(cmp.load_campaign(path))
+        specs = cmp.plan(campaign, prepare(campaign.scenario).infos)
+        build = cmp.build_hashes(FMU_DIR)
+        client, cluster = driver.start_cluster(1)
+        try:
+            driver.ship(client, [FMU_DIR / f"{c.model}.fmu" for c in system.COMPONENTS],
+                        remote=False)
+            cpu = lambda: sum(client.run(time.process_time).values())
+            w0, p0 = cpu(), time.process_time()
+            time.sleep(3.0)
+            w1, p1 = cpu(), time.process_time()
+            idle_w, idle_d = (w1 - w0) / 3.0, (p1 - p0) / 3.0
+            w0, p0, m0, t0 = cpu(), time.process_time(), time.thread_time(), time.perf_counter()
+            records, _ = driver.run_campaign(campaign, specs, Path(folder), client, build, True)
+            w1, p1, m1, t1 = cpu(), time.process_time(), time.thread_time(), time.perf_counter()
+        finally:
+            driver.close_quietly(client, cluster)
+    wall = t1 - t0
+    print(json.dumps({"tasks": len(records), "wall": wall,
+                      "main": (m1 - m0) / n,
+                      "other": ((p1 - p0) - (m1 - m0) - idle_d * wall) / n,
+                      "worker": (w1 - w0 - idle_w * wall) / n,
+                      "inside": sum(r["wall_s"] for r in records.values()) / n,
+                      "bad": sum(r["status"] != "completed" for r in records.values())}))
+"""
+
 # argv: root, direct (0/1), runs.  The run alone: one first run, then `runs` runs.
 ALONE = r"""
 import json, sys, time
@@ -171,6 +221,8 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=8, help="runs per cluster measurement (default 8)")
     ap.add_argument("--full", action="store_true", help="also the 200-run campaign on 2 workers")
     ap.add_argument("--direct", action="store_true", help="the loop without FMI")
+    ap.add_argument("--tasks", type=int, default=200, metavar="N",
+                    help="the engine's cost per task from N runs of 1 s (default 200; 0: skip)")
     ap.add_argument("--before", type=Path, metavar="DIR",
                     help="also measure the checkout in DIR (with its fmus/ built), side by side")
     args = ap.parse_args()
@@ -218,16 +270,28 @@ def main() -> int:
     print(" " * width + "".join(f"{c:>14}" for c in columns))
     for row, cells in table.items():
         print(f"{row:<{width}}" + "".join(f"{cells.get(c, ''):>14}" for c in columns))
+    if args.tasks:
+        print(f"the engine per task: {args.tasks} runs of 1 s, direct loop, 1 local worker "
+              "(CPU beyond the idle cluster's)")
+        for name, root in roots.items():
+            m = child(PER_TASK, root, args.tasks)
+            print(f"  {name}: {m['tasks'] / m['wall'] * 60:7.0f} runs/min; CPU per task: driver "
+                  f"main thread {1000 * m['main']:.2f} ms, driver other threads (scheduler, "
+                  f"nanny, client loop) {1000 * m['other']:.2f} ms, worker "
+                  f"{1000 * m['worker']:.2f} ms (of which the run {1000 * m['inside']:.2f} ms "
+                  f"wall); {m['bad']} not completed")
     if args.full:
         with tempfile.TemporaryDirectory() as tmp:
             full = {}
             for name, root in roots.items():
+                # the run alone again, just before: the machine's speed drifts
+                here = child(ALONE, ROOT, int(args.direct), 3)
                 f = full[name] = full_campaign(root, Path(tmp) / name, args.direct)
                 print(f"  {name}: all {f['runs']} runs on 2 workers through the command: "
                       f"{f['wall']:.1f} s wall incl. cluster start and figures "
                       f"({f['runs'] / f['wall'] * 60:.1f} runs/min), {f['cpu'] / f['runs']:.3f} "
-                      f"s CPU per run end to end ({f['cpu'] / f['runs'] / alone['cpu']:.2f} x the "
-                      f"run alone), {f['completed']} completed")
+                      f"s CPU per run end to end ({f['cpu'] / f['runs'] / here['cpu']:.2f} x the "
+                      f"run alone just before: {here['cpu']:.3f} s), {f['completed']} completed")
             if len(full) == 2:
                 same = runs_csv(Path(tmp) / "before" / "xu_uncertainty" / "runs.csv") == \
                     runs_csv(Path(tmp) / "after" / "xu_uncertainty" / "runs.csv")

@@ -1231,12 +1231,23 @@ def build_id(build: Mapping[str, str]) -> str:
     return f"hsv-build-{digest.hexdigest()[:16]}"
 
 
-def run_on_worker(spec: RunSpec, direct: bool, expected_build: Mapping[str, str]) -> dict:
+def journal_line(record: dict) -> bytes:
+    """The record's line of ``journal.jsonl`` (JSON, NaN as null, one line)."""
+    import json
+
+    from cosim.results import json_safe
+
+    return (json.dumps(json_safe(record)) + "\n").encode()
+
+
+def run_on_worker(spec: RunSpec, direct: bool,
+                  expected_build: Mapping[str, str]) -> tuple[dict, bytes]:
     """:func:`run_one` inside a Dask worker, on the FMUs the client uploaded there
     (``tooling.campaign.ship``: the folder :func:`build_id` in the worker's own
-    local directory).  The direct loop runs the runtime those FMUs bundle
-    (:func:`attach_direct_runtime`).  The record's ``runtime`` says which ran
-    (``compiled`` or ``python``)."""
+    local directory); (record, its :func:`journal_line`), serialized here so
+    that the driver only writes it.  The direct loop runs the runtime those FMUs
+    bundle (:func:`attach_direct_runtime`).  The record's ``runtime`` says which
+    ran (``compiled`` or ``python``)."""
     from distributed import get_worker
 
     fmu_dir = Path(get_worker().local_directory) / build_id(expected_build)
@@ -1246,5 +1257,6 @@ def run_on_worker(spec: RunSpec, direct: bool, expected_build: Mapping[str, str]
             attach_direct_runtime(fmu_dir)
         except Exception:  # noqa: BLE001 - run_one makes the run's error record
             pass
-    return run_one(spec, fmu_dir, direct, expected_build)
+    record = run_one(spec, fmu_dir, direct, expected_build)
+    return record, journal_line(record)
 

@@ -648,7 +648,6 @@ def run_campaign(campaign, specs, folder: Path, client, build: dict,
     from distributed import as_completed
 
     from cosim import campaign as cmp
-    from cosim.results import json_safe
 
     records = dict(done or {})
     todo = (i for i in range(len(specs)) if i not in records)
@@ -680,13 +679,14 @@ def run_campaign(campaign, specs, folder: Path, client, build: dict,
             for f, result in batch:
                 spec = futures.pop(f)
                 if f.status == "finished":
-                    r = result
+                    r, line = result     # the journal line made on the worker
                 else:   # "error": (type, exception, traceback); cancelled: the exception
                     exc = result[1] if isinstance(result, tuple) else result
                     r = cmp.error_record(spec, " ".join(f"{type(exc).__name__}: {exc}".split()))
+                    line = cmp.journal_line(r)
                 records[spec.index] = r
                 try:
-                    journal.write((json.dumps(json_safe(r)) + "\n").encode())
+                    journal.write(line)
                     journal.flush()
                 except OSError as exc:
                     client.cancel(list(futures))
