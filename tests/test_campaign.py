@@ -373,7 +373,7 @@ def test_existing_cluster_without_the_project(tmp_path, two_workers):
                 return list(client.run(inside).values())
 
         with Client(address, timeout="30s") as client:
-            client.wait_for_workers(2, timeout=30)
+            client.wait_for_workers(2, timeout=120)   # two processes to start on a loaded machine
         for results in ("remote", "again"):
             assert cli(path, "--scheduler", address, "--results", tmp_path / results,
                        "--no-figures") == 0
