@@ -66,12 +66,13 @@ import numpy as np
 from cosim import events as _events
 from cosim import system
 from cosim.timing import ConfigurationError, base_step, to_fraction
-from cosim.criteria import criterion as _criterion
-from cosim.reader import Reader as _Reader
+from cosim.criteria import criterion
+from cosim.reader import Reader
+from cosim.signals import TRAJECTORY_SIGNALS, TRAJECTORY_UNITS
 from cosim.scenario import (SCENARIO_DIR, Criterion, Scenario, ScenarioError, list_scenarios,
                             load_scenario, read_name_and_description, read_toml_file,
                             resolve_vehicle, scenario_path)
-from cosim.scenario_steps import read_steps as _read_steps
+from cosim.scenario_steps import read_steps
 
 CAMPAIGN_DIR = SCENARIO_DIR / "campaigns"
 
@@ -90,14 +91,6 @@ probability (``truncate`` >= 0.0125): its draws are redrawn until they fall
 inside (the values of every seed stay those of the rejection sampler), at
 most 100 draws per value on average."""
 
-# The downsampled trajectory every run returns for the envelope figures:
-# name -> (signal, reference or None).
-TRAJECTORY_SIGNALS = {
-    "h_error": ("plant.h", "command.h_d"),       # ft
-    "V_error": ("plant.V", "command.V_d"),       # ft/s
-    "alpha": ("plant.alpha", None),              # rad
-}
-TRAJECTORY_UNITS = {"h_error": "ft", "V_error": "ft/s", "alpha": "rad"}
 
 STATUSES = ("completed", "failed", "error")
 
@@ -218,7 +211,7 @@ def list_campaigns() -> list[Path]:
     return sorted(CAMPAIGN_DIR.glob("*.toml"))
 
 
-def _target(r: _Reader, key: str, text, events=()) -> Target:
+def _target(r: Reader, key: str, text, events=()) -> Target:
     if not isinstance(text, str):
         raise ScenarioError(r.path, key, f"expected a string 'component.parameter', "
                                          f"'vehicle.NAME', 'step.component' or "
@@ -244,7 +237,7 @@ def _target(r: _Reader, key: str, text, events=()) -> Target:
     return Target(text, "parameter", head, name)
 
 
-def _event_target(r: _Reader, key: str, text: str, events) -> Target:
+def _event_target(r: Reader, key: str, text: str, events) -> Target:
     """``event.NAME.FIELD``: NAME an event of the base scenario (it may hold dots),
     FIELD one it has (:func:`cosim.events.fields`)."""
     name, dot, what = text[len("event."):].rpartition(".")
@@ -268,7 +261,7 @@ def _event_target(r: _Reader, key: str, text: str, events) -> Target:
     return Target(text, "event", None, name, what)
 
 
-def _apply_to(r: _Reader, targets) -> str:
+def _apply_to(r: Reader, targets) -> str:
     apply_to = r.string("apply_to", required=False, default="plant", choices=APPLY_TO)
     if r.has("apply_to") and any(t.kind != "vehicle" for t in targets):
         raise r.error("apply_to", "applies to 'vehicle.NAME' targets only (a "
@@ -276,7 +269,7 @@ def _apply_to(r: _Reader, targets) -> str:
     return apply_to
 
 
-def _dispersion(r: _Reader, events=()) -> Dispersion:
+def _dispersion(r: Reader, events=()) -> Dispersion:
     target = _target(r, r.key("target"), r.string("target"), events)
     if target.kind == "step":
         raise r.error("target", f"{target.text!r}: a communication step is swept, not dispersed")
@@ -325,7 +318,7 @@ def _least_truncate() -> float:
     return hi
 
 
-def _axis(r: _Reader, events=()) -> Axis:
+def _axis(r: Reader, events=()) -> Axis:
     if r.has("target") == r.has("targets"):
         raise r.error("target", "give target (one name) or targets (a list set to the same "
                                 "value), not both" if r.has("target") else
@@ -390,7 +383,7 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     """
     path = campaign_path(name_or_path)
     text, data = read_toml_file(path, "campaign", list_campaigns)
-    r = _Reader(path, data)
+    r = Reader(path, data)
     name, description = read_name_and_description(r)
     base = r.string("scenario")
     base_path = scenario_path(base)
@@ -436,7 +429,7 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
         tables = mc.list_of("dispersions", dict, required=True)
         if not tables:
             raise mc.error("dispersions", "empty: give at least one [[monte_carlo.dispersions]]")
-        dispersions = tuple(_dispersion(_Reader(path, t, f"{mc.key('dispersions')}[{i}]."),
+        dispersions = tuple(_dispersion(Reader(path, t, f"{mc.key('dispersions')}[{i}]."),
                                         scenario.events)
                             for i, t in enumerate(tables))
         _unique_targets(path, [(d.key, d.target) for d in dispersions])
@@ -448,7 +441,7 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     tables = sw.list_of("axes", dict, required=True)
     if not 1 <= len(tables) <= 2:
         raise sw.error("axes", f"a sweep has one or two axes, got {len(tables)}")
-    axes = tuple(_axis(_Reader(path, t, f"{sw.key('axes')}[{i}]."), scenario.events)
+    axes = tuple(_axis(Reader(path, t, f"{sw.key('axes')}[{i}]."), scenario.events)
                  for i, t in enumerate(tables))
     _unique_targets(path, [(a.key, t) for a in axes for t in a.targets])
     sw.finish()
@@ -509,13 +502,13 @@ def _scenario_limits(path, key: str, scenario: Scenario, steps: Mapping[str, flo
     """
     table = {"steps": dict(steps), "output_interval": scenario.output_interval}
     try:
-        _read_steps(_Reader(scenario.path, table), scenario.start_time, stop,
+        read_steps(Reader(scenario.path, table), scenario.start_time, stop,
                     scenario.output_interval)
     except ScenarioError as exc:
         raise ScenarioError(path, key, f"{told}{exc.reason}") from None
 
 
-def _with_stop_time(r: _Reader, scenario: Scenario, stop: float):
+def _with_stop_time(r: Reader, scenario: Scenario, stop: float):
     """The scenario shortened (or lengthened) to ``stop``, criteria outside it dropped."""
     if stop <= scenario.start_time:
         raise r.error("stop_time", f"{stop:g} s must be after the scenario's start_time "
@@ -713,7 +706,7 @@ def _run_events(campaign: Campaign, values: Mapping[str, float], steps: Mapping[
             continue
         try:
             resolved = _events.criteria_windows([table], events)[0]
-            criteria.append(_criterion(_Reader(s.path, resolved, f"criteria[{j}]."),
+            criteria.append(criterion(Reader(s.path, resolved, f"criteria[{j}]."),
                                        s.start_time, s.stop_time, s.output_interval))
         except (_events.EventError, ScenarioError) as exc:
             key = keys[name].get("time") or next(iter(keys[name].values()))

@@ -55,7 +55,7 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from cosim.reader import Reader as _Reader
+from cosim.reader import Reader
 from cosim.scenario import ScenarioError
 
 METHODS = ("sobol", "morris")
@@ -86,7 +86,7 @@ def runs_of(s: Sensitivity, d: int) -> int:
     return s.trajectories * (d + 1)
 
 
-def _integer(r: _Reader, name: str, least: int, default=None, required=True):
+def _integer(r: Reader, name: str, least: int, default=None, required=True):
     if not r.has(name):
         if required:
             raise r.error(name, "missing (required)")
@@ -98,7 +98,7 @@ def _integer(r: _Reader, name: str, least: int, default=None, required=True):
     return value
 
 
-def _parameter(r: _Reader, events):
+def _parameter(r: Reader, events):
     from cosim import campaign as cmp
 
     target = cmp._target(r, r.key("target"), r.string("target"), events)
@@ -116,7 +116,7 @@ def _parameter(r: _Reader, events):
                           apply_to)
 
 
-def read(r: _Reader, scenario, max_runs: int):
+def read(r: Reader, scenario, max_runs: int):
     """The ``[sensitivity]`` table of the campaign file read by ``r``:
     (:class:`Sensitivity`, parameters, number of runs).
 
@@ -177,7 +177,7 @@ def read(r: _Reader, scenario, max_runs: int):
     if len(tables) < 2:
         raise se.error("parameters", f"{len(tables)} parameter(s): a ranking needs at least "
                                      "two [[sensitivity.parameters]]")
-    parameters = tuple(_parameter(_Reader(r.path, t, f"{se.key('parameters')}[{i}]."),
+    parameters = tuple(_parameter(Reader(r.path, t, f"{se.key('parameters')}[{i}]."),
                                   scenario.events)
                        for i, t in enumerate(tables))
     cmp._unique_targets(r.path, [(p.key, p.target) for p in parameters])
