@@ -44,6 +44,12 @@ half_width = 0.03
 apply_to = "both"
 """
 
+# The same study as Sobol indices: N = 4, 4 x (3 + 2) = 20 runs.
+SOBOL = (MORRIS.replace("Morris screening of 3 parameters, 16 runs", "Sobol indices of 3 parameters, 20 runs")
+         .replace('method = "morris"\nseed = 7\ntrajectories = 4\nlevels = 4',
+                  'method = "sobol"\nseed = 7\nsamples = 4'))
+RUNS = {"morris": 16, "sobol": 20}
+
 # The Ishigami function's inputs are uniform on [-pi, pi]: absolute offsets of three
 # plant parameters whose declared ranges hold nominal +- pi (the stand-in run reads
 # the offsets back as value - nominal).
@@ -304,12 +310,14 @@ def test_shipped_sensitivity_campaigns(infos):
 # Through the FMUs, on Dask
 
 
-@pytest.fixture(scope="module")
-def morris_two_workers(tmp_path_factory, built_fmus):
+@pytest.fixture(scope="module", params=("morris", "sobol"))
+def two_workers(request, tmp_path_factory, built_fmus):
+    """A small study through the FMUs on 2 workers: ``(folder, file, method)``."""
+    method = request.param
     folder = tmp_path_factory.mktemp("sensitivity")
-    path = write(folder, MORRIS, "morris")
+    path = write(folder, MORRIS if method == "morris" else SOBOL, method)
     assert cli(path, "--workers", 2, "--results", folder / "two") == 0
-    return folder, path
+    return folder, path, method
 
 
 def _indices(folder: Path) -> tuple[dict, str]:
@@ -317,8 +325,10 @@ def _indices(folder: Path) -> tuple[dict, str]:
     return s["sensitivity"], (folder / "indices.csv").read_text()
 
 
-def test_morris_campaign_through_the_fmus(morris_two_workers, capsys):
-    folder, _ = morris_two_workers
+def test_morris_campaign_through_the_fmus(two_workers, capsys):
+    folder, _, method = two_workers
+    if method != "morris":
+        pytest.skip("the Morris study's own figures")
     analysis, text = _indices(folder / "two" / "morris")
     assert analysis["runs"] == 16 and analysis["failed_runs"] == 0
     for name in ("max_abs_alpha_rad", "max_abs_altitude_error_ft"):
@@ -335,14 +345,31 @@ def test_morris_campaign_through_the_fmus(morris_two_workers, capsys):
     assert (folder / "two" / "morris" / "figure_envelope.png").exists()
 
 
-def test_morris_indices_identical_on_one_worker_and_after_resume(morris_two_workers, tmp_path,
-                                                                 monkeypatch, capsys):
+def test_sobol_campaign_through_the_fmus(two_workers):
+    folder, _, method = two_workers
+    if method != "sobol":
+        pytest.skip("the Sobol study's own figures")
+    analysis, text = _indices(folder / "two" / "sobol")
+    assert analysis["runs"] == 20 and analysis["failed_runs"] == 0
+    for name in ("max_abs_alpha_rad", "max_abs_altitude_error_ft"):
+        entry = analysis["outputs"][name]
+        assert entry["status"] == "computed", entry
+        assert sorted(entry["ranking"]) == ["plant.ce", "plant.rho0", "vehicle.m"]
+        assert all(math.isfinite(entry["indices"][p][k]) for p in entry["ranking"]
+                   for k in ("S1", "ST", "S1_conf", "ST_conf"))
+    assert len(text.splitlines()) == 1 + 2 * 3
+
+
+def test_indices_identical_on_one_worker_and_after_resume(two_workers, tmp_path, monkeypatch,
+                                                          capsys):
+    """Morris and Sobol: the indices, value for value, on 1 worker and on 2, and
+    after Ctrl-C at 7 runs and ``--resume``."""
     from tooling import campaign as driver
 
-    folder, path = morris_two_workers
-    expected = _indices(folder / "two" / "morris")
+    folder, path, method = two_workers
+    expected = _indices(folder / "two" / method)
     assert cli(path, "--workers", 1, "--results", tmp_path / "one", "--no-figures") == 0
-    assert _indices(tmp_path / "one" / "morris") == expected
+    assert _indices(tmp_path / "one" / method) == expected
 
     update = driver.Progress.update
 
@@ -353,13 +380,13 @@ def test_morris_indices_identical_on_one_worker_and_after_resume(morris_two_work
 
     monkeypatch.setattr(driver.Progress, "update", interrupt)
     assert cli(path, "--workers", 2, "--results", tmp_path, "--no-figures") == 130
-    analysis, _ = _indices(tmp_path / "morris")
+    analysis, _ = _indices(tmp_path / method)
     entry = analysis["outputs"]["max_abs_alpha_rad"]
-    assert entry["status"] == "refused" and analysis["missing_runs"] == 16 - 7
+    assert entry["status"] == "refused" and analysis["missing_runs"] == RUNS[method] - 7
     out = capsys.readouterr().out
     assert "refused: " in out and "not run" in out
     monkeypatch.setattr(driver.Progress, "update", update)
     assert cli(path, "--workers", 2, "--results", tmp_path, "--no-figures", "--resume") == 0
-    assert _indices(tmp_path / "morris") == expected
+    assert _indices(tmp_path / method) == expected
     out = capsys.readouterr().out
     assert "max_abs_altitude_error_ft:" in out and "1. plant.rho0" in out
