@@ -81,6 +81,7 @@ class FmuBase(Variables, FmuState, SteppingProtocol, FmiStates, Fmi2Slave):
         self._held_booleans: tuple[str, ...] = ()
         self._output_values: Callable | None = None   # built by _held_output_getter
         self._held_getter: Callable | None = None     # _held_output_getter
+        self._held_names: tuple[str, ...] | None = None   # _held_output_getter
         self._step_bound = math.inf                   # _step_bound_update
         self._computed_on_read: set[str] = set()   # outputs registered with a getter
         # Per-reference tables of fmi2GetReal / fmi2SetReal while stepping,

@@ -53,3 +53,23 @@ def all_finite(values: tuple) -> bool:
         if not math.isfinite(value):
             return False
     return True
+
+
+def held_values(attributes: dict, names: tuple) -> Optional[tuple]:
+    """``tuple(attributes[n] for n in names)`` when every one of them is
+    there and finite as ``math.isfinite`` says, read and checked in one loop
+    (what ``operator.attrgetter(*names)`` and :func:`all_finite` answer for
+    plain instance attributes); else None (the caller then asks the getter
+    and words the refusal).  A value that is neither a float nor an int
+    (a bool is one) is None's case too: the getter's check decides it."""
+    values = []
+    for i in range(len(names)):
+        value = attributes.get(names[i])
+        if isinstance(value, float):
+            x: float = value
+            if x - x != 0.0:             # not finite (module docstring)
+                return None
+        elif not isinstance(value, int):
+            return None                  # absent (None) or of another type
+        values.append(value)
+    return tuple(values)

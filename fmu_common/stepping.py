@@ -24,7 +24,7 @@ import operator
 from typing import Callable, NoReturn
 
 from fmu_common.states import PHASE_STEPPING, FmuError, callback_failed
-from fmu_common.step_kernel import all_finite, step_accepted, store
+from fmu_common.step_kernel import all_finite, held_values, step_accepted, store
 
 
 class SteppingProtocol:
@@ -38,6 +38,7 @@ class SteppingProtocol:
     _held_booleans: tuple[str, ...]
     _output_values: Callable | None
     _held_getter: Callable | None
+    _held_names: tuple[str, ...] | None
     fail: Callable[[str], NoReturn]
 
     def _fmi2_step(self, current_time, step_size, names, values) -> tuple:
@@ -82,9 +83,15 @@ class SteppingProtocol:
                 self.fail(str(exc))
             # the held outputs, then the time, all finite (else, or before
             # the first check, _check_outputs refuses or builds the getter)
-            getter = self._held_getter
-            held = getter(self) if getter is not None else None
-            if held is None or not all_finite(held):
+            plain = self._held_names
+            if plain is not None:       # plain instance attributes: read and checked at once
+                held = held_values(self.__dict__, plain)
+            else:
+                getter = self._held_getter
+                held = getter(self) if getter is not None else None
+                if held is not None and not all_finite(held):
+                    held = None
+            if held is None:
                 held = self._check_outputs("fmi2DoStep")
             self.time = t + dt
             return held
@@ -158,9 +165,15 @@ class SteppingProtocol:
             if info.type == "Boolean" and info.causality == "output"
             and n not in self._computed_on_read and not n.count("."))
         self._output_values = operator.attrgetter(*names, *self._held_booleans, "time")
-        # _fmi2_step reads and checks them itself unless a class changes the check
-        if getattr(type(self), "_check_outputs") is SteppingProtocol._check_outputs:
+        # _fmi2_step reads and checks them itself unless a class changes the
+        # check: from the attribute dictionary when each is a plain instance
+        # attribute (no class attribute, no property: what the getter reads)
+        cls = type(self)
+        if getattr(cls, "_check_outputs") is SteppingProtocol._check_outputs:
             self._held_getter = self._output_values
+            held = (*names, *self._held_booleans, "time")
+            if not any(hasattr(cls, n) or n not in self.__dict__ for n in held):
+                self._held_names = held
         return names
 
     def _check_outputs(self, function: str) -> tuple:

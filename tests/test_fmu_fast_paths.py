@@ -125,6 +125,46 @@ def test_all_finite_says_what_math_isfinite_says_of_every_value():
         assert all_finite(values) is all(map(math.isfinite, values)), values
 
 
+def test_held_values_reads_what_the_getter_reads_when_all_are_finite():
+    from fmu_common.step_kernel import held_values
+
+    for a in _EDGES:
+        for b in _EDGES:
+            attributes = {"x": a, "flag": b, "time": 0.5}
+            names = ("x", "flag", "time")
+            values = tuple(attributes[n] for n in names)
+            expected = values if all(map(math.isfinite, values)) else None
+            held = held_values(attributes, names)
+            assert held == expected or (held is None and expected is None), (a, b)
+            if held is not None:         # the very objects, not copies
+                assert all(h is v for h, v in zip(held, values))
+    assert held_values({"x": 1.0}, ("x", "time")) is None              # absent
+    assert held_values({"x": 1.0, "time": "0"}, ("x", "time")) is None  # not a number
+
+
+def test_every_fmu_reads_its_held_outputs_from_the_attribute_dictionary():
+    """The held outputs are plain instance attributes, so _fmi2_step reads and
+    checks them in one compiled loop (step_kernel.held_values), not through
+    operator.attrgetter and a second pass."""
+    from controllers.hsv_command_fmu import CommandGenerator
+    from controllers.hsv_inner_loop_fmu import InnerLoop
+    from controllers.hsv_outer_loop_fmu import OuterLoop
+    from plant.hsv_plant_fmu import HypersonicVehicle
+
+    for cls in (HypersonicVehicle, InnerLoop, OuterLoop, CommandGenerator):
+        fmu = cls(instance_name="plain")
+        fmu.setup_experiment(0.0)
+        fmu.enter_initialization_mode()
+        if cls is InnerLoop:
+            fmu.V, fmu.h = 15060.0, 110000.0
+        if cls is OuterLoop:
+            fmu.V, fmu.h, fmu.V_d, fmu.h_d = 15060.0, 110000.0, 15060.0, 110000.0
+        fmu.exit_initialization_mode()
+        assert fmu._held_names == fmu._checked_outputs + fmu._held_booleans + ("time",), cls
+        held = fmu._fmi2_step(0.0, 0.01 if cls is not OuterLoop else 0.02, None, None)
+        assert held[:-1] == fmu._output_values(fmu)[:-1]
+
+
 def test_step_accepted_is_the_step_check():
     from fmu_common.step_kernel import step_accepted
 
