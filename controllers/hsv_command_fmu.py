@@ -20,6 +20,7 @@ from pythonfmu.enums import Fmi2Status
 from controllers import command
 from controllers.command import PARAMETER_INFO, CommandParameters
 from fmu_common import BEFORE_INITIALIZATION_END, FmuBase
+from fmu_common.step_kernel import store
 
 _OUTPUTS = (
     ("h_c", "ft", "raw altitude command (square wave or step), before the filter"),
@@ -95,7 +96,7 @@ class CommandGenerator(FmuBase):
         self.state = command.advance(self.state, t, dt, self.params)
 
     def _publish(self, t: float) -> None:
-        self.__dict__.update(zip(_OUTPUT_NAMES, command.outputs(self.state, t, self.params)))
+        store(self.__dict__, _OUTPUT_NAMES, command.outputs(self.state, t, self.params))
         self.command_time = t
 
     # ------------------------------------------------------------------ FMU state

@@ -24,6 +24,7 @@ from controllers.inner_loop import (COMMAND_NOT_CONNECTED, CONTROLLER_PARAMETER_
 from controllers.smc import SlidingModeGains
 from controllers.ts_fuzzy import Membership
 from fmu_common import BEFORE_INITIALIZATION_END, FmuBase
+from fmu_common.step_kernel import store
 from plant.fmu_interface import (MEASURED, add_measured_inputs, add_vehicle_parameters,
                                  vehicle_parameters)
 
@@ -165,7 +166,7 @@ class InnerLoop(FmuBase):
                                             self.gamma_d, self.gamma_d_dot, self.gamma_d_ddot,
                                             self.gamma_d_time, p, jerk)
         was_failed = self.gain_condition_failed
-        self.__dict__.update(zip(_OUTPUT_NAMES, out))
+        store(self.__dict__, _OUTPUT_NAMES, out)
         failed = out.gain_condition_failed
         if failed != was_failed:
             g = p.gains

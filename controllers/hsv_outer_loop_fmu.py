@@ -21,6 +21,7 @@ from controllers import outer_loop
 from controllers.outer_loop import (GAIN_INFO, VEHICLE_PARAMETERS, Integrators, Measurement,
                                     OuterLoopGains, Reference)
 from fmu_common import BEFORE_INITIALIZATION_END, FmuBase
+from fmu_common.step_kernel import store
 from plant.fmu_interface import (MEASURED, add_measured_inputs, add_vehicle_parameters,
                                  vehicle_parameters)
 from plant.model import CRUISE_H, CRUISE_V, VehicleParameters
@@ -133,7 +134,7 @@ class OuterLoop(FmuBase):
         elif self.gamma_d_limited and not limited:
             self.log(f"{self.modelName} '{self.instance_name}': at t = {t:.6g} s the arcsin "
                      f"argument of eq. (8) is back inside [-1, 1] ({out.arcsin_argument:.6g})")
-        self.__dict__.update(zip(_COPIED, _copied_values(out)))
+        store(self.__dict__, _COPIED, _copied_values(out))
         self.gamma_d_time = t
         self.int_e_V, self.int_e_h = self.integrators
         self.throttle_limited = out.throttle_limit != 0

@@ -20,6 +20,7 @@ from pythonfmu.enums import Fmi2Status
 
 from fmu_common import BEFORE_INITIALIZATION_END, PHASE_INSTANTIATED, PHASE_SET_UP
 from fmu_common.model_exchange import ModelExchangeFmu
+from fmu_common.step_kernel import store
 from plant import model
 from plant.fmu_interface import TUNABLE_IN_FLIGHT, add_vehicle_parameters, vehicle_parameters
 from plant.model import VehicleParameters
@@ -212,7 +213,7 @@ class HypersonicVehicle(ModelExchangeFmu):
 
     def _set_state(self, x: tuple[float, ...]) -> None:
         self.state = x
-        self.__dict__.update(zip(model.STATE_NAMES, x))    # the state outputs, by name
+        store(self.__dict__, model.STATE_NAMES, x)    # the state outputs, by name
         self.theta = x[model.ALPHA] + x[model.GAMMA]
 
     # ------------------------------------------------------------------ computed outputs
