@@ -202,7 +202,7 @@ def test_a_host_holding_compiled_and_interpreted_runtime_modules_is_refused(buil
     child = _child(_MIXED, str(ROOT), str(tree), cwd=tmp_path)
     assert child["files"][0].endswith(SUFFIX) and child["files"][1].endswith(".py"), child
     assert not child["complete"]
-    assert ("module 'plant.model' is loaded compiled and 'controllers.command' interpreted in "
+    assert ("module 'plant.equations' is loaded compiled and 'controllers.command' interpreted in "
             "this process") in child["error"], child["error"]
     assert "Traceback" not in child["error"]
 

@@ -533,3 +533,38 @@ def test_forces_linearization_agrees_with_central_differences():
             # truncation O(step^2 f''') and rounding eps |f| / step
             scale = np.abs(f(z)) / max(1.0, abs(z[j]))
             assert np.all(np.abs(difference - exact[:, j]) <= 1e-6 * scale + 1e-9 * np.abs(exact[:, j])), j
+
+
+# ---------------------------------------------------------------------------- the modules
+
+PLANT_MATHEMATICS = ("state", "parameters", "equations", "linearization", "integration", "trim")
+
+
+@pytest.mark.parametrize("name", PLANT_MATHEMATICS)
+def test_model_gathers_every_public_name_of_the_plant_modules(name):
+    """``from plant import model; model.X`` reaches every public definition, the same object."""
+    import ast
+    import importlib
+    from pathlib import Path
+
+    module = importlib.import_module(f"plant.{name}")
+    tree = ast.parse((Path(__file__).resolve().parent.parent / "plant" / f"{name}.py").read_text())
+    defined = set()
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            defined.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            for target in (node.targets if isinstance(node, ast.Assign) else [node.target]):
+                defined |= {n.id for n in ast.walk(target) if isinstance(n, ast.Name)}
+    public = sorted(n for n in defined if not n.startswith("_"))
+    assert public
+    missing = [n for n in public if getattr(model, n, None) is not getattr(module, n)]
+    assert not missing, f"plant.model does not re-export {missing} of plant/{name}.py"
+
+
+def test_every_plant_mathematics_module_is_compiled():
+    """What the plant FMU's hot path runs is compiled for the FMUs, module by module
+    (compiled and interpreted classes of one runtime cannot mix)."""
+    from tooling import compiled
+
+    assert {f"plant/{n}.py" for n in PLANT_MATHEMATICS + ("model",)} <= set(compiled.COMPILED_MODULES)

@@ -4,8 +4,8 @@ The Python sources stay the one definition of every equation: mypyc (the
 compiler of mypy, ``docs/compiled-runtime.md``) translates the type-annotated
 modules of :data:`COMPILED_MODULES` into C extension modules with the same
 floating-point operations in the same order, so results are bit-identical
-to the interpreted sources (``tests/test_compiled_runtime.py``) and about
-20-40 % faster.
+to the interpreted sources (``tests/test_compiled_runtime.py``), and faster
+(``benchmarks/bench_cosim.py`` measures by how much).
 
 :func:`compiled_tree` produces ``fmus/.compiled/<fingerprint>/`` (build
 output, git-ignored): the run-time packages (``tooling.build.RUNTIME``) as
@@ -59,6 +59,12 @@ TREE_DIR = ROOT / "fmus" / ".compiled"
 # __init__ (so a package imports the same submodules either way).
 COMPILED_MODULES: tuple[str, ...] = (
     "fmu_common/step_kernel.py",
+    "plant/state.py",
+    "plant/parameters.py",
+    "plant/equations.py",
+    "plant/linearization.py",
+    "plant/integration.py",
+    "plant/trim.py",
     "plant/model.py",
     "controllers/regular_form.py",
     "controllers/ts_fuzzy.py",

@@ -1,0 +1,114 @@
+"""Integration of the equations of motion with the inputs held: classical
+Runge-Kutta in equal substeps (:func:`integrate`, the plant FMU's doStep),
+and the actuator limits."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from plant.equations import rates
+from plant.parameters import VehicleParameters
+from plant.state import State, as_state, state_is_valid, validity_violation
+
+if TYPE_CHECKING:  # the array API's annotations; numpy is imported only by it (below)
+    import numpy as np
+
+
+def apply_actuator_limits(u, p: VehicleParameters) -> tuple[tuple[float, float], bool, bool]:
+    """Saturate [delta_e, beta_c] to the actuator limits.
+
+    Returns
+    -------
+    (delta_e, beta_c), elevator_limited, throttle_limited
+    """
+    delta_e_in, beta_c_in = float(u[0]), float(u[1])
+    delta_e = min(max(delta_e_in, p.delta_e_min), p.delta_e_max)
+    beta_c = min(max(beta_c_in, p.beta_c_min), p.beta_c_max)
+    return (delta_e, beta_c), delta_e != delta_e_in, beta_c != beta_c_in
+
+
+def rk4_step_scalar(x: State, delta_e: float, beta_c: float, h: float,
+                    p: VehicleParameters) -> State:
+    """One classical Runge-Kutta step of size ``h`` [s] on a tuple of floats.
+
+    The inputs are held over the step.  Scalar arithmetic, unrolled over the
+    seven states: this is the FMU's hot path (four :func:`rates` calls).
+    """
+    x0, x1, x2, x3, x4, x5, x6 = x
+    a = 0.5 * h
+    k1 = rates(x0, x1, x2, x3, x4, x5, x6, delta_e, beta_c, p)
+    k2 = rates(x0 + a * k1[0], x1 + a * k1[1], x2 + a * k1[2], x3 + a * k1[3],
+               x4 + a * k1[4], x5 + a * k1[5], x6 + a * k1[6], delta_e, beta_c, p)
+    k3 = rates(x0 + a * k2[0], x1 + a * k2[1], x2 + a * k2[2], x3 + a * k2[3],
+               x4 + a * k2[4], x5 + a * k2[5], x6 + a * k2[6], delta_e, beta_c, p)
+    k4 = rates(x0 + h * k3[0], x1 + h * k3[1], x2 + h * k3[2], x3 + h * k3[3],
+               x4 + h * k3[4], x5 + h * k3[5], x6 + h * k3[6], delta_e, beta_c, p)
+    b = h / 6.0
+    return (x0 + b * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            x1 + b * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            x2 + b * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            x3 + b * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            x4 + b * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            x5 + b * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+            x6 + b * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]))
+
+
+def rk4_step(x, u, h: float, p: VehicleParameters) -> np.ndarray:
+    """One classical Runge-Kutta step of size ``h`` [s] with ``u`` held (array API;
+    numpy is imported here, never on the FMUs' path)."""
+    import numpy as np
+
+    return np.array(rk4_step_scalar(as_state(x), float(u[0]), float(u[1]), h, p))
+
+
+def substeps(duration: float, max_step: float) -> tuple[int, float]:
+    """Number and size of equal fixed steps, each at most ``max_step``, covering ``duration``.
+
+    A duration within 1e-9 relative of a whole number of ``max_step`` takes
+    that number (0.1 / 0.01 is 10 steps, not 11 because of rounding).
+    """
+    n = max(1, math.ceil(duration / max_step - 1e-9))
+    return n, duration / n
+
+
+def integrate(x, u, duration: float, max_step: float, p: VehicleParameters) -> State:
+    """Integrate over ``duration`` [s] with ``u`` held, in equal RK4 steps <= ``max_step``.
+
+    The same function is the FMU's doStep, so a direct call and an FMU step
+    give the same numbers, bit for bit.
+
+    Parameters
+    ----------
+    x : sequence of 7 floats
+        State at the start (see :func:`rates`).
+    u : sequence of 2 floats
+        [delta_e rad, beta_c 1], held over the whole duration.
+    duration, max_step : float
+        [s]; the duration is cut into ``substeps(duration, max_step)``.
+    p : VehicleParameters
+
+    Returns
+    -------
+    State
+        State at the end (a tuple of 7 floats).
+
+    Raises
+    ------
+    ValueError
+        If a substep ends outside the validity envelope (:func:`validity_violation`,
+        so the message names the variable and its value); the trajectory is
+        checked at every substep, not only at the end.
+    """
+    n, h = substeps(duration, max_step)
+    s = as_state(x)
+    delta_e, beta_c = float(u[0]), float(u[1])
+    for i in range(n):
+        try:
+            s = rk4_step_scalar(s, delta_e, beta_c, h, p)
+        except (ArithmeticError, ValueError) as exc:  # overflow, math domain
+            raise ValueError(f"integration failed {i * h:.6g} s into the step from "
+                             f"state {s}: {exc}") from None
+        if not state_is_valid(s):
+            raise ValueError(f"{(i + 1) * h:.6g} s into the step: {validity_violation(s)}")
+    return s
