@@ -7,18 +7,18 @@ best of ``--repeat``:
 
 * **fmpy host**: raw ctypes calls of ``fmi2DoStep``, ``fmi2SetReal`` and
   ``fmi2GetReal`` with 1 and 12 values on preallocated arrays (the way
-  ``cosim/instance.py`` calls them), each in a fresh Python process;
+  ``cosim/fast_path.py`` calls them), each in a fresh Python process;
 * **C host**: ``tests/c_host/host.c --bench`` (dlopen, no Python in the
   process), with an empty environment;
 * **Python work**: the same slave methods called directly in Python
   (``do_step``, ``set_real``, ``get_real``): what every binary has to pay.
 
-Prints us per call and the crossing cost = call - Python work (issue 9
-target: at most 0.5 us from a C host for doStep and get/setReal of up to 12
+Prints us per call and the crossing cost = call - Python work (the target:
+at most 0.5 us from a C host for doStep and get/setReal of up to 12
 values).  The comparison with pythonfmu 0.7.0's binary, measured with an
 earlier version of this script, is in ``docs/fmi-notes.md``.
 
-Then the binary's stepping fast path (issue 11) on the built
+Then the binary's stepping fast path on the built
 ``HypersonicVehicle`` FMU, after a doStep: fmi2SetReal of its 2 inputs
 (checked and buffered in C), fmi2GetReal of 1 and 12 held outputs (answered
 from C), and for comparison 1 output computed on read (a Python call), from
@@ -122,11 +122,12 @@ print(json.dumps(best))
 
 NAMES = ("doStep", "setReal1", "getReal1", "setReal12", "getReal12")
 
-# The stepping fast path through fmpy, as cosim/instance.py's FastPath calls.
+# The stepping fast path through fmpy, as cosim/fast_path.py's FastPath calls.
 FAST_PROBE = r'''
 import ctypes, json, sys, time
 sys.path.insert(0, sys.argv[1])
-from cosim.instance import FmuInstance, _unconverted
+from cosim.fast_path import unconverted
+from cosim.instance import FmuInstance
 calls, repeat = int(sys.argv[3]), int(sys.argv[4])
 inst = FmuInstance("bench", sys.argv[2])
 inst.setup_experiment(0.0)
@@ -141,7 +142,7 @@ for k in range(3):                  # the tuple is learnt, the state known to be
 held = ["V", "h", "gamma", "alpha", "q", "theta", "beta", "beta_dot", "alpha_trim", "beta_trim",
         "delta_e_trim", "V"]
 c = ctypes.c_void_p(inst.component)
-get_real, set_real = _unconverted(inst._get_real), _unconverted(inst._set_real)
+get_real, set_real = unconverted(inst._get_real), unconverted(inst._set_real)
 def buffers(names):
     vrs, values = inst.real_buffers(names)
     return vrs, ctypes.c_size_t(len(names)), values

@@ -2,7 +2,7 @@
 
 A host's cost of one communication step of one FMU, measured the way a
 simple fmpy master pays it (fmpy's FMU2Slave, which builds ctypes arrays per
-call; the project's master avoids that, see cosim/instance.py).
+call; the project's master avoids that, see cosim/fast_path.py).
 """
 
 from __future__ import annotations

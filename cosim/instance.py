@@ -1,12 +1,14 @@
 """One FMU instance on fmpy's ``FMU2Slave`` (or ``FMU3Slave``), with a fast path for the master.
 
 fmpy's ``FMU2Slave.setReal`` / ``getReal`` build fresh ctypes arrays and go
-through a logging wrapper on every call (a ``getReal`` of 5 plant outputs:
-4.8 us through fmpy, 2.7 us raw; ``docs/cosimulation.md``).  The master calls them tens of
-thousands of times per run, so :class:`FmuInstance` pre-builds the
-value-reference arrays and value buffers once and calls the shared library's
-``fmi2SetReal`` / ``fmi2DoStep`` / ``fmi2GetReal`` directly, checking the
-returned status itself.
+through a logging wrapper on every call (``docs/cosimulation.md``).  The
+master calls them tens of thousands of times per run, so :class:`FmuInstance`
+pre-builds the value-reference arrays and value buffers once and calls the
+shared library's ``fmi2SetReal`` / ``fmi2DoStep`` / ``fmi2GetReal`` directly,
+checking the returned status itself: :meth:`FmuInstance.fast_path` gives the
+master's hot-loop calls (:mod:`cosim.fast_path`).  The modelDescription is
+read by :mod:`cosim.model_info`, statuses and :class:`FmuCallError` are
+:mod:`cosim.fmi_status`'s (all importable from here too).
 
 An FMI 3.0 co-simulation FMU gets a :class:`Fmu3Instance` (:func:`open_instance`
 decides by the modelDescription's ``fmiVersion``): the same methods on
@@ -26,150 +28,27 @@ import ctypes
 import shutil
 import tempfile
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, NoReturn, Optional, Sequence
+from typing import Callable, NoReturn, Sequence
 
-from fmpy import extract, read_model_description
+from fmpy import extract
 from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE,
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, fmi2Integer, fmi2Real, fmi2ValueReference)
 import fmpy.fmi2 as _fmi2
 
-STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-# fmi2Status (FMI 2.0.4, section 2.1.3).  A status above FMI2_WARNING stops
-# the run; from FMI2_ERROR on the instance may not be called again.
-FMI2_OK, FMI2_WARNING, FMI2_DISCARD, FMI2_ERROR, FMI2_FATAL, FMI2_PENDING = range(6)
+from cosim.fast_path import FastPath, FastPath3, unconverted
+from cosim.fmi_status import (FMI2_DISCARD, FMI2_ERROR, FMI2_FATAL, FMI2_OK,  # noqa: F401
+                              FMI2_PENDING, FMI2_WARNING, OUTPUT_READS, STATUS_NAMES,
+                              FmuCallError, status_name)
+from cosim.model_info import ModelInfo, Variable, file_key, model_info  # noqa: F401
 
-
-def status_name(status: int) -> str:
-    """``fmi2Error`` style name of an FMI 2 status code."""
-    if 0 <= status < len(STATUS_NAMES):
-        return "fmi2" + STATUS_NAMES[status]
-    return f"status {status}"
-
-
-class FmuCallError(RuntimeError):
-    """An FMU returned a status worse than warning.
-
-    Attributes
-    ----------
-    component : str
-        Instance name (``plant``, ``inner``, ...).
-    function : str
-        The FMI function that failed (``fmi2DoStep``, ...).
-    status : int
-        The FMI status code (2 discard, 3 error, 4 fatal).
-    time : float or None
-        Simulation time of the call [s], None outside stepping.
-    messages : list of str
-        The FMU's last logged messages, oldest first.
-    """
-
-    def __init__(self, component: str, function: str, status: int, time: float | None,
-                 messages: Sequence[str]):
-        self.component, self.function, self.status = component, function, status
-        self.time, self.messages = time, list(messages)
-        when = f" at t = {time:.6g} s" if time is not None else ""
-        text = f"FMU '{component}': {function}{when} returned {status_name(status)}"
-        if self.messages:
-            text += ": " + " | ".join(self.messages)
-        super().__init__(text)
-
-
-@dataclass(frozen=True)
-class Variable:
-    """What the master needs to know about one model variable."""
-
-    name: str
-    value_reference: int
-    type: str            # "Real" | "Integer" | "Boolean" | "String" | "Enumeration"
-    causality: str
-    variability: str
-    unit: Optional[str]
-    start: Optional[str]
-    minimum: Optional[float]
-    maximum: Optional[float]
-    description: str
-    dependencies: Optional[tuple[str, ...]]  # outputs only: None = unknown (all inputs)
-    # outputs only, from ModelStructure/InitialUnknowns: what the value after
-    # initialization depends on (None = not listed there, or no dependencies
-    # attribute: unknown)
-    initial_dependencies: Optional[tuple[str, ...]] = None
-
-
-@dataclass
-class ModelInfo:
-    """A parsed modelDescription: the model's name and its variables by name."""
-
-    path: Path
-    model_name: str
-    model_identifier: str
-    guid: str
-    description: str
-    variables: dict[str, Variable]
-    fmi_version: str = "2.0"
-
-    def names(self, causality: str) -> list[str]:
-        return [v.name for v in self.variables.values() if v.causality == causality]
-
-
-_MODEL_CACHE: dict[tuple, ModelInfo] = {}
 _EXTRACT_CACHE: dict[tuple, str] = {}
-
-
-def _file_key(path: Path) -> tuple:
-    stat = path.stat()
-    return (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
-
-
-def model_info(path: str | Path) -> ModelInfo:
-    """Read (once per file version) the modelDescription of the FMU at ``path``."""
-    path = Path(path)
-    key = _file_key(path)
-    if key not in _MODEL_CACHE:
-        md = read_model_description(str(path))
-        if md.coSimulation is None:
-            raise ValueError(f"{path}: not a co-simulation FMU")
-        variables = {}
-        for sv in md.modelVariables:
-            if sv.causality == "independent":   # FMI 3.0's time: the master's own clock
-                continue
-            variables[sv.name] = Variable(
-                sv.name, sv.valueReference, _FMI2_TYPE.get(sv.type, sv.type), sv.causality, sv.variability,
-                sv.unit or (sv.declaredType.unit if sv.declaredType is not None else None),
-                sv.start, _float_or_none(sv.min), _float_or_none(sv.max),
-                sv.description or "", None)
-        for unknown in md.outputs:
-            sv = unknown.variable
-            deps = (None if unknown.dependencies is None
-                    else tuple(d.name for d in unknown.dependencies))
-            v = variables[sv.name]
-            variables[sv.name] = Variable(**{**v.__dict__, "dependencies": deps})
-        for unknown in md.initialUnknowns:
-            sv = unknown.variable
-            if sv.name in variables and unknown.dependencies is not None:
-                v = variables[sv.name]
-                variables[sv.name] = Variable(**{**v.__dict__, "initial_dependencies": tuple(
-                    d.name for d in unknown.dependencies)})
-        _MODEL_CACHE[key] = ModelInfo(path, md.modelName, md.coSimulation.modelIdentifier,
-                                      md.guid, md.description or "", variables, md.fmiVersion)
-    return _MODEL_CACHE[key]
-
-
-# FMI 3.0 type names as the FMI 2.0 ones the master speaks (the same C types).
-_FMI2_TYPE = {"Float64": "Real", "Int32": "Integer"}
-# The calls that read an FMU's outputs after its step (cosim.master._step_counts).
-OUTPUT_READS = ("fmi2GetReal", "fmi3GetFloat64")
-
-
-def _float_or_none(value) -> Optional[float]:
-    return None if value is None else float(value)
 
 
 def _extracted(path: Path) -> str:
     """Unzip each FMU file version once per process (removed at exit)."""
-    key = _file_key(path)
+    key = file_key(path)
     if key not in _EXTRACT_CACHE:
         folder = tempfile.mkdtemp(prefix=f"cosim-{path.stem}-")
         atexit.register(shutil.rmtree, folder, True)
@@ -367,8 +246,8 @@ class FmuInstance:
         As :meth:`reader`, one FMI call per type into pre-built buffers, but
         called as :class:`FastPath` calls (the function pointer without ctypes
         argument conversion) and stored with one NumPy assignment per type,
-        not value by value (issue 11; Integer and Boolean values, few, one
-        by one).  The stored values are those
+        not value by value (Integer and Boolean values, few, one by one).
+        The stored values are those
         :meth:`reader` returns: ``float`` of each buffer element, exactly.
         """
         import numpy as np
@@ -387,7 +266,7 @@ class FmuInstance:
                          np.ctypeslib.as_array(buffer), ())
             else:
                 store = (None, None, tuple((positions[i], j) for j, i in enumerate(idx)))
-            groups.append((_unconverted(self._functions[getter]), vrs,
+            groups.append((unconverted(self._functions[getter]), vrs,
                            ctypes.c_size_t(len(idx)), buffer, *store, getter))
         component = ctypes.c_void_p(self.component)
         check, warning = self.check, FMI2_WARNING
@@ -460,120 +339,6 @@ class FmuInstance:
         freeLibrary(slave.dll._handle)
         slave.dll = None
         self._functions = {}
-
-
-def _unconverted(function):
-    """``function`` (a ctypes function of a loaded library) without ``argtypes``:
-    returns the C ``int`` status; the caller passes ctypes objects only."""
-    return ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(function, ctypes.c_void_p).value)
-
-
-def _bind_buffers(path, instance, inputs: Sequence[str], outputs: Sequence[str]):
-    """Set a fast path's instance, names and value buffers (:class:`FastPath`,
-    :class:`FastPath3`); return the input and output value-reference arrays."""
-    path.instance = instance
-    path.input_names, path.output_names = list(inputs), list(outputs)
-    in_vrs, path.inputs = instance.real_buffers(path.input_names)
-    out_vrs, path.outputs = instance.real_buffers(path.output_names)
-    return in_vrs, out_vrs
-
-
-class FastPath:
-    """``fmi2SetReal`` / ``fmi2DoStep`` / ``fmi2GetReal`` of one instance with pre-built buffers.
-
-    Attributes
-    ----------
-    inputs : ctypes array of fmi2Real
-        Values :meth:`set_inputs` sends, one per name of ``input_names``: the
-        master writes them, then calls ``set_inputs``.
-    outputs : ctypes array of fmi2Real
-        Values :meth:`get_outputs` fills, one per name of ``output_names``.
-    set_inputs(t), do_step(t, h), get_outputs(t) : callables
-        One FMI call each; a status above ``fmi2Warning`` raises
-        :class:`FmuCallError` at time ``t`` [s] through
-        :meth:`FmuInstance.fail`.  With no inputs (outputs) ``set_inputs``
-        (``get_outputs``) does nothing.
-    set_call, get_call : ``(function, arguments)``
-        The same calls as ``function(*arguments)`` (the inputs and outputs
-        buffers among the arguments), for a caller that makes them in its
-        own closure (the master's step: one Python frame per step); a
-        timing tool may replace ``function`` by a wrapper.
-    names : ``(set, step, get)``
-        The FMI functions' names, for :meth:`FmuInstance.fail`.
-    native : tuple or None
-        ``(component, fmi2SetReal, fmi2DoStep, fmi2GetReal, input
-        references, inputs, input count, output references, outputs,
-        output count)`` as addresses and counts: what the master's C loop
-        (``cosim/native/ticks.c``) calls; valid while this object and its
-        instance live.  None for FMI 3.0.
-
-    The functions are the library's function pointers called without
-    ctypes argument conversion: no ``argtypes``, every argument an object
-    of the C type already (the instance, the counts as size_t, the times as
-    doubles updated in place).  Still CFUNCTYPE, as fmpy's: the GIL is
-    released around the call (the binary takes it back), so other Python
-    threads run as before.
-    """
-
-    __slots__ = ("instance", "input_names", "output_names", "inputs", "outputs",
-                 "set_inputs", "do_step", "get_outputs", "set_call", "get_call", "names",
-                 "native", "_do_step", "_component")
-
-    def __init__(self, instance: FmuInstance, inputs: Sequence[str], outputs: Sequence[str]):
-        in_vrs, out_vrs = _bind_buffers(self, instance, inputs, outputs)
-        functions = (instance._set_real, instance._do_step, instance._get_real)
-        set_real, do_step_f, get_real = (_unconverted(f) for f in functions)
-        component = self._component = ctypes.c_void_p(instance.component)
-        n_in, n_out = len(self.inputs), len(self.outputs)
-        n_in_c, n_out_c = ctypes.c_size_t(n_in), ctypes.c_size_t(n_out)
-        self.set_call = (set_real, (component, in_vrs, n_in_c, self.inputs))
-        self.get_call = (get_real, (component, out_vrs, n_out_c, self.outputs))
-        self._do_step = do_step_f
-        self.names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
-        self.native = (instance.component,
-                       *(ctypes.cast(f, ctypes.c_void_p).value for f in functions),
-                       ctypes.addressof(in_vrs), ctypes.addressof(self.inputs), n_in,
-                       ctypes.addressof(out_vrs), ctypes.addressof(self.outputs), n_out)
-        _closures(self, n_in, n_out, instance.fail)
-
-    def step_call(self, h: float) -> tuple:
-        """``(function, arguments, t)``: ``fmi2DoStep`` of step ``h`` [s] as
-        ``function(*arguments)`` after ``t.value`` is set to the step's start."""
-        t_c = ctypes.c_double()
-        return self._do_step, (self._component, t_c, ctypes.c_double(h), ctypes.c_int(1)), t_c
-
-
-def _closures(path, n_in: int, n_out: int, fail) -> None:
-    """``set_inputs``, ``do_step`` and ``get_outputs`` of a fast path, from its
-    ``set_call``, ``step_call`` and ``get_call`` (:class:`FastPath`)."""
-    set_real, set_args = path.set_call
-    get_real, get_args = path.get_call
-    set_name, step_name, get_name = path.names
-    warning = FMI2_WARNING
-    steps: dict[float, tuple] = {}
-
-    def set_inputs(t: float) -> None:
-        if n_in:
-            s = set_real(*set_args)
-            if s > warning:
-                fail(set_name, s, t)
-
-    def do_step(t: float, h: float) -> None:
-        if h not in steps:
-            steps[h] = path.step_call(h)
-        do_step_f, args, t_c = steps[h]
-        t_c.value = t
-        s = do_step_f(*args)
-        if s > warning:
-            fail(step_name, s, t)
-
-    def get_outputs(t: float) -> None:
-        if n_out:
-            s = get_real(*get_args)
-            if s > warning:
-                fail(get_name, s, t)
-
-    path.set_inputs, path.do_step, path.get_outputs = set_inputs, do_step, get_outputs
 
 
 def open_instance(name: str, path: str | Path, log: Callable | None = None) -> FmuInstance:
@@ -715,32 +480,3 @@ class Fmu3Instance(FmuInstance):
         finally:
             self.component = None
             self._unload()
-
-
-class FastPath3:
-    """:class:`FastPath` for a :class:`Fmu3Instance`: ``fmi3SetFloat64`` /
-    ``fmi3DoStep`` / ``fmi3GetFloat64`` over pre-built buffers (``native``
-    None: the master's Python loop steps FMI 3.0 FMUs)."""
-
-    __slots__ = FastPath.__slots__ + ("_flags",)
-
-    def __init__(self, instance: Fmu3Instance, inputs: Sequence[str], outputs: Sequence[str]):
-        from fmpy.fmi3 import fmi3Boolean, fmi3Float64
-
-        in_vrs, out_vrs = _bind_buffers(self, instance, inputs, outputs)
-        n_in, n_out = len(self.inputs), len(self.outputs)
-        component = self._component = instance.component
-        self.set_call = (instance._set_real, (component, in_vrs, n_in, self.inputs, n_in))
-        self.get_call = (instance._get_real, (component, out_vrs, n_out, self.outputs, n_out))
-        self._do_step = instance._do_step
-        event, terminate, early, last = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
-        self._flags = (ctypes.byref(event), ctypes.byref(terminate), ctypes.byref(early),
-                       ctypes.byref(last))
-        self.names = ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
-        self.native = None
-        _closures(self, n_in, n_out, instance.fail)
-
-    def step_call(self, h: float) -> tuple:
-        """As :meth:`FastPath.step_call`: ``fmi3DoStep(instance, t, h, True, flags...)``."""
-        t_c = ctypes.c_double()
-        return self._do_step, (self._component, t_c, ctypes.c_double(h), True, *self._flags), t_c

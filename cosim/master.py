@@ -39,31 +39,37 @@ Algorithm (``docs/cosimulation.md`` has the reasoning and the measurements):
   FMU's own logged messages.
 
 The hot loop calls the shared libraries' ``fmi2SetReal`` / ``fmi2DoStep`` /
-``fmi2GetReal`` on pre-built buffers (:mod:`cosim.instance`): in C
-(``cosim/native/ticks.c``, :class:`_Run`) when the extension builds and
-every FMU is FMI 2.0, else in Python through ctypes; the results are the
-same bit for bit.
+``fmi2GetReal`` on pre-built buffers (:mod:`cosim.fast_path`): in C
+(``cosim/native/ticks.c``, :class:`cosim.execution.Run`) when the extension
+builds and every FMU is FMI 2.0, else in Python through ctypes; the results
+are the same bit for bit.
+
+This module holds the set-up (validation, initialization order,
+initialization) and :func:`simulate`; the stepping is :mod:`cosim.execution`'s,
+the recording :mod:`cosim.recorder`'s (:class:`Recorder` importable from here too).
 """
 
 from __future__ import annotations
 
-import math
 import time as _time
 from dataclasses import dataclass, field
-from fractions import Fraction
 from pathlib import Path
 from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from cosim.instance import (FMI2_WARNING, OUTPUT_READS, READ_GETTERS, FastPath, FmuCallError, FmuInstance, ModelInfo,
-                            model_info, open_instance)
+from cosim.execution import Clock, Progress, Run, Simulator, step_counts, tick_loop
+from cosim.fmi_status import FmuCallError
+from cosim.instance import FmuInstance, open_instance
+from cosim.model_info import ModelInfo, model_info
+from cosim.recorder import Recorder
 from cosim.system import Connection
 from cosim.timing import ConfigurationError, check_run, event_ticks
 
 GAUSS_SEIDEL = "gauss-seidel"
 JACOBI = "jacobi"
 ALGORITHMS = (GAUSS_SEIDEL, JACOBI)
+
 
 @dataclass(frozen=True)
 class ComponentSetup:
@@ -273,288 +279,10 @@ def initialization_order(order: Sequence[str], links: Sequence[Connection],
     return done, notes
 
 
-# ---------------------------------------------------------------------------
-# The run in parts, as libcosim splits it: set-up (validation, the per-FMU
-# records, initialization), a schedule, one step, a recorder.
-
-
-@dataclass
-class _Simulator:
-    """One FMU as the master steps it (libcosim's per-simulator record).
-
-    ``gather`` lists, per connected input, ``(source outputs, index, input
-    index)``: the hand-over copies ``source outputs[index]`` into
-    ``fast.inputs[input index]``.  ``hand_over`` lists ``(input index,
-    action)`` for the inputs an event acts on (:mod:`cosim.events`); empty
-    without events, and then the step is the plain one.
-    """
-
-    name: str
-    instance: FmuInstance
-    ratio: int                 # communication step / base step
-    step: float                # communication step [s]
-    fast: FastPath
-    inputs_from: list[Connection]
-    gather: tuple = ()
-    hand_over: tuple = ()
-
-    def connect(self, simulators: Mapping[str, "_Simulator"]) -> None:
-        """Point each connected input at its source's output buffer."""
-        self.gather = tuple(
-            (simulators[c.source].fast.outputs,
-             simulators[c.source].fast.output_names.index(c.source_variable), j)
-            for j, c in enumerate(self.inputs_from))
-
-    def set_inputs(self, t: float) -> None:
-        """Hand the sources' current outputs over (no event applied): before the first step."""
-        inputs = self.fast.inputs
-        for src, i, j in self.gather:
-            inputs[j] = src[i]
-        self.fast.set_inputs(t)
-
-    def copies(self) -> tuple:
-        """``gather`` as runs ``(source outputs, i0, i1, j0, j1)``: inputs
-        ``[j0, j1)`` take the source's outputs ``[i0, i1)``, one slice
-        assignment per run of consecutive values (the same doubles, bit for
-        bit, as element by element; a slice of 5 values costs about half)."""
-        runs: list[list] = []
-        for src, i, j in self.gather:
-            last = runs[-1] if runs else None
-            if last is not None and last[0] is src and last[2] == i and last[4] == j:
-                last[2], last[4] = i + 1, j + 1
-            else:
-                runs.append([src, i, i + 1, j, j + 1])
-        return tuple(tuple(r) for r in runs)
-
-    def stepper(self, exchange_outputs: bool) -> Callable[[int, float], None]:
-        """One communication step at base tick ``k``, time ``t``: hand-over, set, doStep, outputs.
-
-        The one step of the Python loop: a closure over the FMI calls of
-        :class:`cosim.instance.FastPath` (``set_call``, ``step_call``,
-        ``get_call``), one Python frame per step.  ``exchange_outputs``
-        False (Jacobi): the outputs are read after every FMU due has
-        stepped (:func:`_schedule`).
-        """
-        fast, hand_over = self.fast, self.hand_over
-        inputs = fast.inputs
-        set_real, set_args = fast.set_call
-        get_real, get_args = fast.get_call
-        do_step, step_args, t_c = fast.step_call(self.step)
-        set_name, step_name, get_name = fast.names
-        fail, warning = self.instance.fail, FMI2_WARNING
-        runs = tuple(r for r in self.copies() if r[2] - r[1] > 1)
-        singles = tuple((r[0], r[1], r[3]) for r in self.copies() if r[2] - r[1] == 1)
-        sets = len(self.gather) > 0
-        reads = exchange_outputs and len(fast.outputs) > 0
-
-        def step(k: int, t: float) -> None:
-            for src, i0, i1, j0, j1 in runs:
-                inputs[j0:j1] = src[i0:i1]
-            for src, i, j in singles:
-                inputs[j] = src[i]
-            for j, action in hand_over:          # events on connections (empty: none)
-                inputs[j] = action(k, inputs[j])
-            if sets:
-                s = set_real(*set_args)
-                if s > warning:
-                    fail(set_name, s, t)
-            t_c.value = t
-            s = do_step(*step_args)
-            if s > warning:
-                fail(step_name, s, t)
-            if reads:
-                s = get_real(*get_args)
-                if s > warning:
-                    fail(get_name, s, t)
-        return step
-
-
-def _schedule(simulators: Sequence[_Simulator], jacobi: bool, n_ticks: int):
-    """What happens at each base tick: ``(steps, output reads)`` for tick ``k % period``.
-
-    Gauss-Seidel: each FMU due steps and publishes its outputs at once, in
-    ``simulators`` order.  Jacobi: all FMUs due step, then their outputs are
-    read.  The pattern repeats with the least common multiple of the ratios;
-    beyond 10,000 base steps it is computed at each tick instead.
-    """
-    steppers = {s.name: s.stepper(not jacobi) for s in simulators}
-
-    def due(k: int):
-        now = [s for s in simulators if k % s.ratio == 0]
-        return (tuple(steppers[s.name] for s in now),
-                tuple(s.fast.get_outputs for s in now) if jacobi else ())
-
-    period = math.lcm(*(s.ratio for s in simulators))
-    if period <= 10_000:
-        return [due(k) for k in range(period)], period
-
-    class _Due:
-        def __getitem__(self, k):
-            return due(k)
-    return _Due(), n_ticks + 1
-
-
-class Recorder:
-    """Samples chosen variables into a NumPy table, growing in chunks (as FMPy's ``Recorder``).
-
-    Nothing is allocated for the whole run up front: a run of 10^6 s at a
-    0.05 s interval would need 2*10^7 rows; the table grows by
-    ``chunk_rows`` rows at a time and only what was sampled is kept.
-
-    Values the master already holds are taken, not read again (issue 11):
-    a column that is a connected output of its FMU is copied from that FMU's
-    :class:`cosim.instance.FastPath` output buffer, filled by the
-    ``fmi2GetReal`` after its last step; only the other columns cost FMI
-    calls (one per FMU and type).  The copy is the value a fresh read would
-    return, because between an FMU's output read and a sample the master
-    makes no call on that FMU (a step is set inputs, doStep, get outputs),
-    with two exceptions, both read through FMI instead: the first row
-    (after initialization the master sets every FMU's inputs after reading
-    its outputs; :meth:`sample` with ``through_fmi``) and, for the rest of
-    the run, an FMU whose parameters an event set between steps
-    (:meth:`read_through_fmi`).
-
-    Parameters
-    ----------
-    instances : mapping of component name to FmuInstance
-    columns : sequence of str
-        ``component.variable`` names; the result adds a ``time`` column first.
-    chunk_rows : int
-    held : mapping of component name to FastPath, optional
-        The buffers of the outputs the master reads at each step.
-    """
-
-    def __init__(self, instances: Mapping[str, FmuInstance], columns: Sequence[str],
-                 chunk_rows: int = 4096, held: Optional[Mapping[str, FastPath]] = None):
-        self.columns = list(columns)
-        self.chunk_rows = int(chunk_rows)
-        self._chunks: list[np.ndarray] = []
-        self._chunk = np.empty((0, len(self.columns) + 1))
-        self._row = 0
-        self._held = dict(held or {})
-        self._instances = dict(instances)
-        self._through_fmi: set[str] = set()
-        # every column through FMI: (read, row indices) per instance
-        self._readers = [self._reader(name, self._names(name)) for name in instances
-                         if self._names(name)]
-        self._build()
-
-    def _names(self, name: str) -> list[str]:
-        return [c.partition(".")[2] for c in self.columns if c.partition(".")[0] == name]
-
-    def _reader(self, name: str, names: Sequence[str]):
-        positions = [self.columns.index(f"{name}.{n}") + 1 for n in names]
-        return self._instances[name].row_reader(names, positions)
-
-    def _build(self) -> None:
-        """The per-row work: copies from the held buffers, FMI reads for the rest."""
-        self._copies = []           # (row indices, buffer view, indices in the buffer)
-        self._held_readers = []
-        self._held_copies = []      # (column, component, index in its outputs), for the C loop
-        for name in self._instances:
-            names = self._names(name)
-            fast = self._held.get(name) if name not in self._through_fmi else None
-            held = [n for n in names if fast is not None and n in fast.output_names]
-            self._held_copies += [(self.columns.index(f"{name}.{n}") + 1, name,
-                                   fast.output_names.index(n)) for n in held]
-            if held:
-                # one NumPy assignment per FMU: row[rows] = outputs[indices]
-                self._copies.append((
-                    np.array([self.columns.index(f"{name}.{n}") + 1 for n in held], dtype=np.intp),
-                    np.ctypeslib.as_array(fast.outputs),
-                    np.array([fast.output_names.index(n) for n in held], dtype=np.intp)))
-            rest = [n for n in names if n not in held]
-            if rest:
-                self._held_readers.append(self._reader(name, rest))
-                self._held_readers[-1].component = name
-        self._copies = tuple(self._copies)
-        self._held_readers = tuple(self._held_readers)
-
-    def native(self) -> Optional[tuple]:
-        """What :meth:`sample` does (without ``through_fmi``) for the C loop:
-        ``(copies, reads, origins)`` with ``copies`` as ``(column, component,
-        output index)``, ``reads`` as ``cosim/native/ticks.c`` takes them and
-        ``origins`` ``(component, getter)`` per read; None when a read has no
-        C form (FMI 3.0).  Valid until :meth:`read_through_fmi`."""
-        reads, origins = [], []
-        for reader in self._held_readers:
-            if getattr(reader, "native", None) is None:      # a reader without a C form
-                return None
-            reads += reader.native
-            origins += [(reader.component, READ_GETTERS[r[0]]) for r in reader.native]
-        return tuple(self._held_copies), tuple(reads), tuple(origins)
-
-    def instance(self, name: str) -> FmuInstance:
-        return self._instances[name]
-
-    def buffer(self) -> tuple[np.ndarray, int]:
-        """``(chunk, row)``: the chunk :meth:`sample` fills and its next row
-        (a full or empty chunk when :meth:`sample` would start a new one)."""
-        return self._chunk, self._row
-
-    def filled(self, row: int) -> None:
-        """Rows of the current chunk up to ``row`` were written (by the C loop)."""
-        self._row = row
-
-    def read_through_fmi(self, name: str) -> None:
-        """From now on read ``name``'s columns through FMI (its held outputs may be stale)."""
-        if name in self._held and name not in self._through_fmi:
-            self._through_fmi.add(name)
-            self._build()
-
-    def sample(self, t: float, through_fmi: bool = False) -> None:
-        """Store the row at time ``t`` [s]: held values and the other columns read now
-        (``through_fmi``: every column read now)."""
-        if self._row == len(self._chunk):
-            self._chunk = np.full((self.chunk_rows, len(self.columns) + 1), np.nan)
-            self._chunks.append(self._chunk)
-            self._row = 0
-        row = self._chunk[self._row]
-        row[0] = t
-        if through_fmi:
-            readers = self._readers
-        else:
-            readers = self._held_readers
-            for where, buffer, index in self._copies:
-                row[where] = buffer[index]
-        for read_into in readers:
-            read_into(row)
-        self._row += 1
-
-    @property
-    def rows(self) -> int:
-        return (len(self._chunks) - 1) * self.chunk_rows + self._row if self._chunks else 0
-
-    def result(self, release: bool = False) -> np.ndarray:
-        """The rows sampled so far as a structured array (``time`` then the columns).
-
-        ``release``: free each chunk as soon as it is copied, and leave the
-        recorder empty (the master, once at the end of a run): the table is
-        then held about once at the moment of the copy, not twice (issue 11:
-        peak memory of a long run).
-        """
-        dtype = np.dtype([("time", np.float64)] + [(c, np.float64) for c in self.columns])
-        # chunk by chunk into the result: no concatenated copy of the whole
-        # table (a third less peak memory for a long run, issue 11)
-        data = np.empty(self.rows, dtype=dtype)
-        chunks, last, last_rows = self._chunks, self._chunk, self._row
-        if release:
-            self._chunks, self._chunk, self._row = [], np.empty((0, len(self.columns) + 1)), 0
-        start = 0
-        for n in range(len(chunks)):
-            rows = chunks[n][:last_rows] if chunks[n] is last else chunks[n]
-            for i, name in enumerate(dtype.names):
-                data[name][start:start + len(rows)] = rows[:, i]
-            start += len(rows)
-            if release:
-                chunks[n] = rows = None     # the chunk's memory goes back now
-        return data
-
-
 def _initialize(components: Sequence[ComponentSetup], links: Sequence[Connection],
                 order: Sequence[str], init_order: Sequence[str], ratios: Mapping[str, int],
                 base_f: float, start_f: float, stop_f: float, log,
-                instances: dict[str, FmuInstance]) -> list[_Simulator]:
+                instances: dict[str, FmuInstance]) -> list[Simulator]:
     """Instantiate, set parameters, initialize in ``init_order``; the simulators in ``order``.
 
     ``instances`` is filled as the FMUs are instantiated, so the caller can
@@ -574,7 +302,7 @@ def _initialize(components: Sequence[ComponentSetup], links: Sequence[Connection
         outputs = list(dict.fromkeys(l.source_variable for l in links if l.source == name))
         inputs_from = [l for l in links if l.target == name]
         fast = instances[name].fast_path([l.target_variable for l in inputs_from], outputs)
-        simulators[name] = _Simulator(name, instances[name], ratios[name], ratios[name] * base_f,
+        simulators[name] = Simulator(name, instances[name], ratios[name], ratios[name] * base_f,
                                       fast, inputs_from)
     for s in simulators.values():
         s.connect(simulators)
@@ -668,13 +396,13 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
         units[column] = v.unit or "1"
         descriptions[column] = v.description
     instances: dict[str, FmuInstance] = {}
-    run: Optional[_Run] = None
+    run: Optional[Run] = None
     error: Optional[str] = None
     init_order, notes = initialization_order(
         order, links, infos, [c.name for c in components if c.initial_outputs_from_state])
-    native, why_not = _tick_loop(loop)
+    native, why_not = tick_loop(loop)
     wall0 = _time.perf_counter()
-    clock = _Clock(start_f)
+    clock = Clock(start_f)
     failed: Optional[FmuCallError] = None
     try:
         simulators = _initialize(components, links, order, init_order, ratios, base_f,
@@ -687,8 +415,8 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
         recorder = Recorder(instances, columns, chunk_rows,
                             held={s.name: s.fast for s in simulators})
         recorder.sample(start_f, through_fmi=True)
-        run = _Run(simulators, algorithm == JACOBI, n_ticks, start_f, base_f, record_every,
-                   recorder, _Progress(progress, progress_every, stop_f, wall0), native)
+        run = Run(simulators, algorithm == JACOBI, n_ticks, start_f, base_f, record_every,
+                   recorder, Progress(progress, progress_every, stop_f, wall0), native)
         clock = run.clock
         changes = plan.changes if plan is not None else {}
         k = 0
@@ -719,205 +447,9 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
                      "(the same results, slower)")
     return SimulationResult(data=data, complete=error is None, error=error, units=units,
                             descriptions=descriptions,
-                            steps=_step_counts(order, ratios, clock, failed,
+                            steps=step_counts(order, ratios, clock, failed,
                                                algorithm == JACOBI),
                             base_step=base_f, ratios=dict(ratios), algorithm=algorithm,
                             init_order=init_order, wall_time=wall, start_time=start_f,
                             stop_time=stop_f, notes=notes,
                             events=[e.mark() for e in events])
-
-
-LOOPS = ("auto", "c", "python")
-
-
-def _tick_loop(loop: str):
-    """``(the C loop's module or None, why not or None)`` for ``loop`` (:data:`LOOPS`)."""
-    if loop not in LOOPS:
-        raise ConfigurationError(f"loop {loop!r}: expected one of {LOOPS}")
-    if loop == "python":
-        return None, None
-    from cosim.native import stepper_module
-
-    module, why_not = stepper_module()
-    if module is None and loop == "c":
-        raise ConfigurationError(f"loop 'c': the master's C loop is not available ({why_not})")
-    return module, why_not
-
-
-class _Clock:
-    """Where the run is: the time reached and the base ticks completed."""
-
-    def __init__(self, t: float):
-        self.t = t
-        self.ticks_done = 0
-        self.mid_tick = False      # stopped while the FMUs of a tick were stepping
-
-
-def _step_counts(order: Sequence[str], ratios: Mapping[str, int], clock: _Clock,
-                 failed: Optional[FmuCallError], jacobi: bool) -> dict[str, int]:
-    """``fmi2DoStep`` calls that returned, per FMU, after ``clock.ticks_done`` whole base ticks.
-
-    In a tick that failed, the FMUs due before the failing one (stepping
-    order) stepped, and the failing one too if what failed was reading its
-    outputs (Jacobi: then every FMU due had stepped).  Counted afterwards, so
-    the hot loop counts nothing.
-    """
-    ticks = clock.ticks_done
-    steps = {name: -(-ticks // ratios[name]) for name in order}
-    if failed is not None and clock.mid_tick and failed.component in steps:
-        due = [name for name in order if ticks % ratios[name] == 0]
-        if jacobi and failed.function in OUTPUT_READS:
-            stepped = due
-        else:
-            stepped = due[:due.index(failed.component)] if failed.component in due else []
-            if failed.function in OUTPUT_READS:
-                stepped.append(failed.component)
-        for name in stepped:
-            steps[name] += 1
-    return steps
-
-
-class _Progress:
-    """The progress report: ``report(t, stop_time, wall seconds)`` about every ``every`` wall seconds."""
-
-    def __init__(self, report, every: float, stop: float, wall0: float):
-        self.report, self.every, self.stop, self.wall0 = report, every, stop, wall0
-        self.next = _time.perf_counter() + every
-
-    def __call__(self, t: float) -> None:
-        """At a sample at time ``t`` [s]."""
-        if self.report is not None and _time.perf_counter() >= self.next:
-            self.report(t, self.stop, _time.perf_counter() - self.wall0)
-            self.next = _time.perf_counter() + self.every
-
-
-# Rows the C loop records per call: it returns to Python about every
-# ROWS_PER_CALL output intervals, for the progress report (every interval
-# when a report is asked for at every sample, progress_every <= 0).
-ROWS_PER_CALL = 256
-
-
-class _Run:
-    """One run being stepped (libcosim's execution): the simulators, the
-    schedule, the clock, the recorder and the progress report.
-
-    :meth:`advance` steps base ticks through the C loop
-    (``cosim/native/ticks.c``) when ``native`` is its module and every FMU
-    is FMI 2.0, else through the Python loop (:meth:`_python_ticks`, the
-    oracle the C loop is tested against).  The C loop hands the ticks at
-    which an FMU with event actions on its inputs is due back to the Python
-    loop, lets Python sample one row every :data:`ROWS_PER_CALL` (a new
-    chunk, the progress report), and reports a refused call for Python to
-    raise through :meth:`FmuInstance.fail` as the Python loop does.
-    """
-
-    def __init__(self, simulators: Sequence[_Simulator], jacobi: bool, n_ticks: int,
-                 start: float, base: float, record_every: int, recorder: "Recorder",
-                 progress: _Progress, native=None):
-        self.simulators, self.jacobi = list(simulators), jacobi
-        self.start, self.base, self.record_every = start, base, record_every
-        self.recorder, self.progress, self.native = recorder, progress, native
-        self.clock = _Clock(start)
-        self.schedule, self.period = _schedule(simulators, jacobi, n_ticks)
-        self.native_ran = False
-
-    def advance(self, k_from: int, k_to: int) -> None:
-        """Base ticks ``k_from`` .. ``k_to - 1``: the FMUs due step, rows recorded."""
-        stepper = self._stepper()
-        if stepper is None:
-            self._python_ticks(k_from, k_to)
-        else:
-            self._native_ticks(stepper, k_from, k_to)
-
-    def _python_ticks(self, k_from: int, k_to: int) -> None:
-        """The Python loop: per tick one schedule lookup, the due FMUs' steps (each a
-        closure over ctypes objects, :meth:`_Simulator.stepper`) and, for Jacobi,
-        their output reads."""
-        schedule, period, start, base = self.schedule, self.period, self.start, self.base
-        record_every, sample = self.record_every, self.recorder.sample
-        progress = self.progress if self.progress.report is not None else None
-        k, t = k_from, start + k_from * base
-        try:
-            for k in range(k_from, k_to):
-                t = start + k * base
-                steps, reads = schedule[k % period]
-                for step in steps:
-                    step(k, t)
-                for read in reads:
-                    read(t)
-                if (k + 1) % record_every == 0:
-                    t = start + (k + 1) * base
-                    sample(t)
-                    if progress is not None:
-                        progress(t)
-        except BaseException:
-            self._stopped(k, t)
-            raise
-        self.clock.t, self.clock.ticks_done = start + k_to * base, k_to
-
-    def _stopped(self, k: int, t: float) -> None:
-        """Where the run stopped, at tick ``k``: ``t`` is the tick's time, or its
-        end once the tick's row is being recorded."""
-        clock = self.clock
-        clock.t = t
-        clock.mid_tick = t == self.start + k * self.base
-        clock.ticks_done = k + (not clock.mid_tick)
-
-    def _stepper(self):
-        """The C loop's ``Stepper`` for the recorder as it is now, or None (Python loop)."""
-        if self.native is None or any(s.fast.native is None for s in self.simulators):
-            return None
-        spec = self.recorder.native()
-        if spec is None:
-            return None
-        row_copies, reads, self._read_origins = spec
-        index = {s.name: i for i, s in enumerate(self.simulators)}
-        fmus = tuple((*s.fast.native, s.step, s.ratio, bool(s.hand_over),
-                      tuple((index[c.source], i, j) for (_, i, j), c in zip(s.gather, s.inputs_from)))
-                     for s in self.simulators)
-        return self.native.Stepper(
-            fmus, tuple((col, index[name], i) for col, name, i in row_copies), reads,
-            self.jacobi, self.start, self.base, self.record_every,
-            len(self.recorder.columns) + 1, (self.simulators, self.recorder))
-
-    def _native_ticks(self, stepper, k_from: int, k_to: int) -> None:
-        """The C loop over ``k_from`` .. ``k_to - 1`` (:class:`_Run`)."""
-        native, recorder, start, base = self.native, self.recorder, self.start, self.base
-        # a report asked for at every sample: every row in Python
-        per_call = 0 if self.progress.report is not None and self.progress.every <= 0 else ROWS_PER_CALL
-        self.native_ran = True
-        k = k_from
-        while k < k_to:
-            chunk, row = recorder.buffer()
-            try:
-                reason, k, row, which, call, status = stepper.run(
-                    k, k_to, chunk, row, min(len(chunk), row + per_call))
-            except BaseException:         # a signal (KeyboardInterrupt) at a tick's start
-                recorder.filled(stepper.row)
-                self._stopped(stepper.k, start + stepper.k * base)
-                raise
-            recorder.filled(row)
-            if reason == native.DONE:
-                break
-            if reason == native.PYTHON_TICK:
-                self._python_ticks(k, k + 1)
-            elif reason == native.SAMPLE:
-                t = start + (k + 1) * base
-                try:
-                    recorder.sample(t)
-                    self.progress(t)
-                except BaseException:
-                    self._stopped(k, t)
-                    raise
-            elif reason == native.STEP_FAILED:
-                s, t = self.simulators[which], start + k * base
-                self._stopped(k, t)
-                s.instance.fail(s.fast.names[call], status, t)
-            else:                             # READ_FAILED in the sample after tick k
-                name, getter = self._read_origins[which]
-                self._stopped(k, start + (k + 1) * base)
-                recorder.instance(name).check(getter, status)
-            k += 1
-        self.clock.t, self.clock.ticks_done = start + k_to * base, k_to
-
-

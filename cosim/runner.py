@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from cosim import system
-from cosim.instance import ModelInfo, model_info
+from cosim.model_info import ModelInfo, model_info
 from cosim.master import ComponentSetup, SimulationResult, simulate
 from cosim.signals import FIGURE_SIGNALS, OPTIONAL_SIGNALS
 from cosim.system import Connection

@@ -47,16 +47,26 @@ def test_the_checker_sees_deferred_imports(tmp_path):
 # Inside a package, the modules split by subject import only modules of a lower
 # rank: the scenario file's sections import the reader, never the scenario; the
 # event kinds import none of what reads, checks, applies or draws them; the host
-# checks gather up to check.py.  Modules not listed here are not ranked.
+# checks gather up to check.py; the plant's equations import its state and
+# parameters, and plant.model gathers them all.  Modules not listed here are not ranked.
 MODULE_LAYERS = {
-    "cosim": (("timing", "system", "signals", "reader", "instance"),
-              ("event_types", "commands"),
-              ("event_actions", "event_checks", "event_marks"),
+    "cosim": (("timing", "system", "signals", "reader", "fmi_status", "model_info"),
+              ("fast_path",),
+              ("instance",),
+              ("recorder", "event_types", "commands"),
+              ("execution", "event_actions", "event_checks", "event_marks"),
               ("events", "master"),
               ("criteria", "scenario_steps", "scenario_parameters", "plots"),
               ("scenario",),
               ("runner",),
               ("results", "direct")),
+    "plant": (("state", "parameters"),
+              ("equations",),
+              ("linearization", "integration"),
+              ("trim",),
+              ("model",),
+              ("fmu_interface",),
+              ("hsv_plant_fmu",)),
     "interop": (("fmu_archive",),
                 ("fmu_runs", "closed_loop"),
                 ("omsimulator",),

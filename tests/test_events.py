@@ -218,12 +218,12 @@ def test_events_cost_nothing_when_there_are_none(ticker, plain):  # noqa: F811
     from cosim import master
 
     built = []
-    original = master._Simulator.stepper
+    original = master.Simulator.stepper
 
     def spy(self, exchange):
         built.append(self.hand_over)
         return original(self, exchange)
-    master._Simulator.stepper = spy
+    master.Simulator.stepper = spy
     try:
         run_pair(ticker)
         assert built and all(h == () for h in built)
@@ -231,7 +231,7 @@ def test_events_cost_nothing_when_there_are_none(ticker, plain):  # noqa: F811
         run_pair(ticker, pair_events({"time": 2.5, "connection": INTO_B, "gain": 2.0}))
         assert [len(h) for h in built] == [0, 1]
     finally:
-        master._Simulator.stepper = original
+        master.Simulator.stepper = original
 
 
 # ---------------------------------------------------------------------------
