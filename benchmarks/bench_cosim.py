@@ -26,11 +26,11 @@ exactly what the interpreted one does: 0).
 For the paper scenario it also prints where the time goes
 (``benchmarks/cosim_breakdown.py``: mathematics, adapters, the Python side
 of get/set, the crossing, recording, the master loop; the mathematics and
-the loop of the direct run) and checks the targets of issue 11: at most
-1.0 s through the FMUs for the 200 s, FMI/direct at most 1.3, the direct
-loop at most 0.6 s.  ``--memory`` runs the paper scenario for 2000 s in a
-child process and prints its peak resident memory (``ru_maxrss``; issue 11:
-no more than before the speed work).
+the loop of the direct run) and checks the targets: at most 1.0 s through
+the FMUs for the 200 s, FMI/direct at most 1.3, the direct loop at most
+0.6 s (:data:`TARGET_S`, :data:`TARGET_RATIO`, :data:`TARGET_DIRECT_S`).
+``--memory`` runs the paper scenario for 2000 s in a child process and
+prints its peak resident memory (``ru_maxrss``).
 
     python benchmarks/bench_cosim.py [SCENARIO ...] [--repeat 3] [--call-cost] [--memory]
     [--algorithm jacobi] [--runtime python] [--loop python]
@@ -54,7 +54,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-TARGET_S = 1.0          # s through the FMUs for the paper scenario (issue 11)
+TARGET_S = 1.0          # s through the FMUs for the paper scenario
 TARGET_RATIO = 1.3      # FMI / direct
 TARGET_DIRECT_S = 0.6   # s, the direct loop
 
@@ -202,7 +202,7 @@ def call_costs(n: int = 20000) -> None:
 
 def report_paper(setup, scenario, params, wall_fmi: float, wall_direct: float,
                  sim: float, wall_pure: float) -> int:
-    """Print the breakdown and the targets of issue 11; 1 if a target is missed."""
+    """Print the breakdown and the targets; 1 if a target is missed."""
     from cosim_breakdown import breakdown     # next to this file
 
     b = breakdown(setup, scenario, params)

@@ -7,10 +7,10 @@ events (0.999, for 0.01 s: one plant step each) on ``inner.delta_e ->
 plant.delta_e``, spread evenly from 0.5 s to 199.5 s (names
 ``elevator_glitch_number_NNNNN``), into a temporary folder, runs it
 through the FMUs and times :func:`cosim.plots.plot_all` on the result.
-``--before`` draws with the marking this project had before issue 23 (one
-line, one span and one legend entry per event; taken from git revision
-5d91354) instead of :func:`cosim.events.mark_events`.  The machine is
-shared: compare figures measured in one sitting.
+``--before`` draws with the marking of git revision 5d91354 (one line, one
+span and one legend entry per event) instead of
+:func:`cosim.events.mark_events`.  The machine is shared: compare figures
+measured in one sitting.
 """
 
 from __future__ import annotations

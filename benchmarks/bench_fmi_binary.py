@@ -15,8 +15,8 @@ best of ``--repeat``:
 
 Prints us per call and the crossing cost = call - Python work (the target:
 at most 0.5 us from a C host for doStep and get/setReal of up to 12
-values).  The comparison with pythonfmu 0.7.0's binary, measured with an
-earlier version of this script, is in ``docs/fmi-notes.md``.
+values).  The comparison with pythonfmu 0.7.0's binary is in
+``docs/fmi-notes.md``.
 
 Then the binary's stepping fast path on the built
 ``HypersonicVehicle`` FMU, after a doStep: fmi2SetReal of its 2 inputs

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Size and start-up of the default FMUs against the self-contained ones (issue 18).
+"""Size and start-up of the default FMUs against the self-contained ones.
 
 For each FMU of ``fmus/`` and ``fmus/self-contained/`` (``python build.py
 build --self-contained`` first): the archive's size, and the wall time of

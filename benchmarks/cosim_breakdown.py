@@ -1,4 +1,4 @@
-"""Where the wall time of a co-simulation goes (issue 11), measured by timers.
+"""Where the wall time of a co-simulation goes, measured by timers.
 
 One extra run of the scenario through the FMUs with calibrated timers
 (``time.perf_counter``) around each layer, in this process (a Python host
@@ -31,9 +31,9 @@ Python calls, the C loop, ``cosim/native/ticks.c``, would not call them);
 :func:`layer_alone` times the loop a run uses by default (the C loop where
 it builds) and, with ``--loop python``, the Python loop.
 
-Each timer costs about 0.1-0.2 us; that cost is measured on a no-op
-(:func:`_calibrate`) and subtracted per call, from the layer it is counted
-in and from the layer around it.
+Each timer's own cost is measured on a no-op (:func:`_calibrate`) and
+subtracted per call, from the layer it is counted in and from the layer
+around it.
 
 Run as a script it prints that breakdown and :func:`layer_alone`: the FMI
 run and the direct loop with the mathematics replayed from recorded answers,
@@ -177,7 +177,7 @@ def breakdown(setup, scenario, params) -> dict:
 # ---------------------------------------------------------------------- the layer alone
 def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None, loop="auto") -> dict:
     """Wall seconds of the FMI run and of the direct loop with the mathematics
-    replaced by its recorded answers (issue 11: what the FMI layer costs alone).
+    replaced by its recorded answers: what the FMI layer costs alone.
 
     One run of each records, in call order, what every function of
     :data:`MATH` returns; the timed runs (best of ``repeat``, alternately)

@@ -1,18 +1,16 @@
 #!/usr/bin/env python3
-"""Instructions executed per simulated second: the FMI run and the direct loop (issue 11).
+"""Instructions executed per simulated second: the FMI run and the direct loop.
 
 Wall and CPU times on this shared 2-core machine move by 30 % or more from
 one run to the next when other work runs. The number of machine instructions
 a run executes moves much less: ``valgrind --tool=callgrind`` counts them
 whatever else the machine is doing. With ``PYTHONHASHSEED=0`` in the
-children, repeated runs of this script on the same code gave, per simulated
-second: interpreted runtime, 59.8 and 60.8 M through the FMUs, 35.5 and 36.1
-M for the direct loop (2 %); compiled runtime, 23.3-24.2 M through the FMUs
-and 8.4-12.7 M for the direct loop (memory addresses and the garbage
-collector's timing still vary, and the compiled direct loop's count is
-small, so the same absolute scatter is a larger share). Compare differences
-larger than that scatter only. An instruction count is not a time (cache
-misses and branch mispredictions cost cycles that it does not see), so this
+children, repeated runs on the same code still scatter (memory addresses
+and the garbage collector's timing vary), by a few per cent through the
+FMUs and by a larger share for the compiled direct loop, whose count is
+small. Compare differences larger than the scatter of repeated runs only.
+An instruction count is not a time (cache misses and branch mispredictions
+cost cycles that it does not see), so this
 complements ``benchmarks/bench_cosim.py``'s wall and CPU times; it does not
 replace them.
 

@@ -14,9 +14,9 @@ from interop.closed_loop import COMPARED, master_run, max_differences, read_back
 OMSIMULATOR = "OMSimulator"
 """The executable looked for on the PATH."""
 # OMSimulator steps every FMU at the base step (oms:FixedStepMaster) and hands
-# values on as our Jacobi mode does; its CSV rounds.  Measured (issue 23, by
-# hand, OMSimulator's CLI on the 200 s paper scenario): |h - master Jacobi at
-# equal steps| <= 5e-7 ft.
+# values on as our Jacobi mode does; its CSV rounds.  Measured by hand with
+# OMSimulator's CLI on the 200 s paper scenario: |h - master Jacobi at equal
+# steps| <= 5e-7 ft.
 OMSIMULATOR_TOLERANCE = 1e-5
 
 

@@ -92,7 +92,7 @@ FMU_SOURCES: tuple[FmuSource, ...] = (
 
 
 # What the FMUs import at run time beyond the standard library and what they
-# bundle (measured: interop.check.import_problems): nothing (issue 18).  Each
+# bundle (measured: interop.check.import_problems): nothing.  Each
 # FMU carries these lines of the project's requirements.txt as
 # resources/requirements.txt, for `pythonfmu deploy` on a target machine.
 RUNTIME_PACKAGES: tuple[str, ...] = ()
