@@ -311,7 +311,7 @@ def test_shipped_sensitivity_campaigns(infos):
 
 
 @pytest.fixture(scope="module", params=("morris", "sobol"))
-def two_workers(request, tmp_path_factory, built_fmus):
+def sensitivity_studies(request, tmp_path_factory, built_fmus):
     """A small study through the FMUs on 2 workers: ``(folder, file, method)``."""
     method = request.param
     folder = tmp_path_factory.mktemp("sensitivity")
@@ -325,8 +325,8 @@ def _indices(folder: Path) -> tuple[dict, str]:
     return s["sensitivity"], (folder / "indices.csv").read_text()
 
 
-def test_morris_campaign_through_the_fmus(two_workers, capsys):
-    folder, _, method = two_workers
+def test_morris_campaign_through_the_fmus(sensitivity_studies, capsys):
+    folder, _, method = sensitivity_studies
     if method != "morris":
         pytest.skip("the Morris study's own figures")
     analysis, text = _indices(folder / "two" / "morris")
@@ -345,8 +345,8 @@ def test_morris_campaign_through_the_fmus(two_workers, capsys):
     assert (folder / "two" / "morris" / "figure_envelope.png").exists()
 
 
-def test_sobol_campaign_through_the_fmus(two_workers):
-    folder, _, method = two_workers
+def test_sobol_campaign_through_the_fmus(sensitivity_studies):
+    folder, _, method = sensitivity_studies
     if method != "sobol":
         pytest.skip("the Sobol study's own figures")
     analysis, text = _indices(folder / "two" / "sobol")
@@ -360,13 +360,13 @@ def test_sobol_campaign_through_the_fmus(two_workers):
     assert len(text.splitlines()) == 1 + 2 * 3
 
 
-def test_indices_identical_on_one_worker_and_after_resume(two_workers, tmp_path, monkeypatch,
+def test_indices_identical_on_one_worker_and_after_resume(sensitivity_studies, tmp_path, monkeypatch,
                                                           capsys):
     """Morris and Sobol: the indices, value for value, on 1 worker and on 2, and
     after Ctrl-C at 7 runs and ``--resume``."""
     from tooling import campaign as driver
 
-    folder, path, method = two_workers
+    folder, path, method = sensitivity_studies
     expected = _indices(folder / "two" / method)
     assert cli(path, "--workers", 1, "--results", tmp_path / "one", "--no-figures") == 0
     assert _indices(tmp_path / "one" / method) == expected
