@@ -63,7 +63,8 @@ ERROR_CLASS = "fmu_common.base:FmuError"
 
 
 # The one compiler and header look-up of the project (the master's C loop builds with it too).
-from cosim.native import NativeBuildError, compiler, fmi2_include, python_include  # noqa: E402,F401
+from cosim.native import (NativeBuildError, compile_to, compiler, fmi2_include,  # noqa: E402,F401
+                          python_include)
 
 
 def fingerprint() -> str:
@@ -91,15 +92,9 @@ def dl_stub(dest_dir: Path) -> Path:
     source, script = folder / "stub.c", folder / "stub.map"
     source.write_text("".join(f"void {name}(void) {{}}\n" for name in DL_FUNCTIONS))
     script.write_text(f"{DL_STUB_VERSION} {{ global: {'; '.join(DL_FUNCTIONS)}; local: *; }};\n")
-    tmp = folder / f".libdl.so.2.{os.getpid()}"
-    done = subprocess.run([compiler(), "-shared", "-fPIC", "-nostdlib", "-Wl,-soname,libdl.so.2",
-                           f"-Wl,--version-script={script}", str(source), "-o", str(tmp)],
-                          capture_output=True, text=True)
-    if done.returncode != 0:
-        tmp.unlink(missing_ok=True)
-        first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
-        raise NativeBuildError(f"building the libdl link stub failed: {first}")
-    os.replace(tmp, target)
+    compile_to(target, [compiler(), "-shared", "-fPIC", "-nostdlib", "-Wl,-soname,libdl.so.2",
+                        f"-Wl,--version-script={script}", str(source)],
+               "building the libdl link stub")
     return folder
 
 
@@ -140,7 +135,6 @@ def compile_binary(dest_dir: Path = BUILD_DIR, fmi_version: int = 2) -> Path:
         return target
     dest_dir.mkdir(parents=True, exist_ok=True)
     stub = dl_stub(dest_dir)
-    tmp = dest_dir / f".{target.name}.{os.getpid()}"
     sources, link = [str(path) for path in SOURCES], []
     if fmi_version == 3:
         if not (fmi / "fmi3Functions.h").is_file():
@@ -151,22 +145,17 @@ def compile_binary(dest_dir: Path = BUILD_DIR, fmi_version: int = 2) -> Path:
         sources += [str(path) for path in SOURCES3]
         link.append(f"-Wl,--version-script={script}")
     # the build hash goes into every serialized FMU state (refused by another build)
-    command = [cc, *CFLAGS, f'-DFMI2_PYTHON_BUILD="{build}"', f"-I{fmi}", f"-I{include}", *sources,
-               "-o", str(tmp), *link, f"-L{stub}", *LIBS]
-    done = subprocess.run(command, capture_output=True, text=True)
-    if done.returncode != 0:
-        tmp.unlink(missing_ok=True)
-        first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
-        raise NativeBuildError(f"compiling {NATIVE.relative_to(ROOT).as_posix()}/"
-                               f"{{{','.join(Path(f).name for f in sources)}}} failed: {first}")
-    if shutil.which("objdump"):
-        floor = glibc_floor(tmp)
+    def floor_check(binary: Path) -> None:
+        floor = glibc_floor(binary)
         if floor > GLIBC_FLOOR:
-            tmp.unlink(missing_ok=True)
             raise NativeBuildError(f"the binary needs glibc {floor[0]}.{floor[1]}, newer than the "
                                    f"{GLIBC_FLOOR[0]}.{GLIBC_FLOOR[1]} it must load on (objdump -T)")
-    os.replace(tmp, target)
-    return target
+
+    command = [cc, *CFLAGS, f'-DFMI2_PYTHON_BUILD="{build}"', f"-I{fmi}", f"-I{include}", *sources]
+    what = (f"compiling {NATIVE.relative_to(ROOT).as_posix()}/"
+            f"{{{','.join(Path(f).name for f in sources)}}}")
+    return compile_to(target, command, what, after=[*link, f"-L{stub}", *LIBS],
+                      check=floor_check if shutil.which("objdump") else None)
 
 
 def record_text(module: str, class_name: str, guid: str, error_class: str | None = ERROR_CLASS,

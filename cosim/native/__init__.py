@@ -28,7 +28,7 @@ import subprocess
 import sys
 import sysconfig
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional, Sequence
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 SOURCE = Path(__file__).resolve().parent / "ticks.c"
@@ -99,13 +99,32 @@ def compile_ticks(dest_dir: Path = BUILD_DIR) -> Path:
         return target
     cc, include, fmi = compiler(), python_include(), fmi2_include()
     target.parent.mkdir(parents=True, exist_ok=True)
+    return compile_to(target, [cc, *CFLAGS, f"-I{fmi}", f"-I{include}", str(SOURCE)],
+                      "compiling cosim/native/ticks.c")
+
+
+def compile_to(target: Path, command: Sequence[str], what: str, after: Sequence[str] = (),
+               check: Optional[Callable[[Path], None]] = None) -> Path:
+    """Run ``command -o TMP after`` and move TMP to ``target`` (atomic: a
+    concurrent build never sees half a file); ``check(TMP)`` may refuse it.
+
+    Raises
+    ------
+    NativeBuildError
+        ``"{what} failed: "`` and the compiler's first line, or what ``check`` raised.
+    """
     tmp = target.parent / f".{target.name}.{os.getpid()}"
-    done = subprocess.run([cc, *CFLAGS, f"-I{fmi}", f"-I{include}", str(SOURCE), "-o", str(tmp)],
-                          capture_output=True, text=True)
+    done = subprocess.run([*command, "-o", str(tmp), *after], capture_output=True, text=True)
     if done.returncode != 0:
         tmp.unlink(missing_ok=True)
         first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
-        raise NativeBuildError(f"compiling cosim/native/ticks.c failed: {first}")
+        raise NativeBuildError(f"{what} failed: {first}")
+    if check is not None:
+        try:
+            check(tmp)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
     os.replace(tmp, target)
     return target
 
