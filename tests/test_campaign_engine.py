@@ -1,4 +1,4 @@
-"""The campaign engine around the runs (issue 21): the runtime the workers run,
+"""The campaign engine around the runs: the runtime the workers run,
 Dask's housekeeping, one upload per build, results fetched in batches, --runtime.
 
 The Dask tests use 10 s runs of the paper scenario (``stop_time``), as
@@ -14,30 +14,7 @@ import pytest
 from cosim import campaign as cmp
 from cosim import campaign_report as report
 
-SMALL = """\
-name = "{name}"
-description = "4 runs of 10 s, plant mass and (both models') density dispersed"
-scenario = "paper_square_wave"
-stop_time = 10.0
-trajectory_interval = 0.5
-
-[monte_carlo]
-runs = 4
-seed = 11
-
-[[monte_carlo.dispersions]]
-target = "plant.m"
-distribution = "uniform"
-kind = "relative"
-half_width = 0.03
-
-[[monte_carlo.dispersions]]
-target = "vehicle.rho0"
-distribution = "normal"
-sigma = 0.02
-truncate = 3.0
-apply_to = "both"
-"""
+from test_campaign import SMALL  # the 4-run campaign file those tests use
 
 
 def cli(*args) -> int:
