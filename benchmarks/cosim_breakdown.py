@@ -8,7 +8,7 @@ around the mathematics:
 
 * **mathematics**: the pure functions each FMU's ``step`` calls
   (:data:`MATH`), summed;
-* **adapters**: ``FmuBase._fmi2_step`` (the project's binary's one Python
+* **adapters**: ``FmuBase.binary_step`` (the project's binary's one Python
   call per communication step: the inputs it buffered stored, the state and
   argument checks, the adapter's ``step``, the output finiteness check) or
   ``FmuBase.do_step`` (pythonfmu's binary) minus the mathematics inside it;
@@ -128,7 +128,7 @@ def breakdown(setup, scenario, params) -> dict:
         direct_math, direct_calls = timers.total["math"], timers.calls["math"]
         timers.total.clear()
         timers.calls.clear()
-        for name, layer in (("do_step", "python_step"), ("_fmi2_step", "python_step"),
+        for name, layer in (("do_step", "python_step"), ("binary_step", "python_step"),
                             ("get_real", "python_get_set"), ("set_real", "python_get_set")):
             _patch(base.FmuBase, name, timers.wrap(layer, getattr(base.FmuBase, name)), undo)
         _patch(master.Recorder, "sample",

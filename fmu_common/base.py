@@ -164,7 +164,7 @@ class FmuBase(Variables, FmuState, SteppingProtocol, FmiStates, Fmi2Slave):
         self.phase = PHASE_STEPPING
 
     def do_step(self, current_time, step_size):
-        self._fmi2_step(current_time, step_size, None, None)
+        self.binary_step(current_time, step_size, None, None)
         return True
 
     def terminate(self):

@@ -150,7 +150,7 @@ FMI_CALLBACKS = ("setup_experiment", "enter_initialization_mode", "exit_initiali
 # The callbacks of the hot loop handle their errors in their own body
 # (try/except ... callback_failed), which costs nothing until something is
 # raised, instead of through the wrapper of guard_callbacks, whose extra
-# Python frame costs on every call.  (_fmi2_step is self-guarded too.)
+# Python frame costs on every call.  (binary_step is self-guarded too.)
 SELF_GUARDED = ("do_step", "get_real", "set_real")
 
 

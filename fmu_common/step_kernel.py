@@ -1,6 +1,6 @@
 """The per-step work of the stepping protocol on plain values, compiled with mypyc.
 
-:meth:`fmu_common.stepping.SteppingProtocol._fmi2_step` runs once per
+:meth:`fmu_common.stepping.SteppingProtocol.binary_step` runs once per
 communication step of every FMU.  What it does there besides calling the
 FMU's ``step`` is plain data work: store the inputs the binary buffered,
 check the call's times, check the held outputs finite.  These functions

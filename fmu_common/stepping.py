@@ -4,9 +4,9 @@
 ``fmu_common/native/fmi2_python.c`` answers the master's hot loop with one
 Python call per communication step (``docs/fmi-notes.md``, "The stepping
 fast path"): while stepping it checks and buffers an fmi2SetReal of a tuple
-of inputs that :meth:`SteppingProtocol._fmi2_inputs` accepted, hands the
-values to :meth:`SteppingProtocol._fmi2_step` with the doStep, and keeps the
-held outputs ``_fmi2_step`` returns (:meth:`SteppingProtocol._fmi2_held_outputs`),
+of inputs that :meth:`SteppingProtocol.binary_inputs` accepted, hands the
+values to :meth:`SteppingProtocol.binary_step` with the doStep, and keeps the
+held outputs ``binary_step`` returns (:meth:`SteppingProtocol.binary_held_outputs`),
 so an fmi2GetReal or fmi2GetBoolean of held outputs is answered from C
 memory.  What the binary does in C is only what these methods accept; every
 refusal, any other variable, any other state reaches the FMI methods.
@@ -41,12 +41,12 @@ class SteppingProtocol:
     _held_names: tuple[str, ...] | None
     fail: Callable[[str], NoReturn]
 
-    def _fmi2_step(self, current_time, step_size, names, values) -> tuple:
+    def binary_step(self, current_time, step_size, names, values) -> tuple:
         """fmi2DoStep: store the inputs the binary buffered (``names`` from
-        :meth:`_fmi2_inputs`; ``values`` checked by the binary against the
+        :meth:`binary_inputs`; ``values`` checked by the binary against the
         same bounds while stepping; None: none), check the call, step, check
         the outputs.  Returns the held outputs' values
-        (:meth:`_fmi2_held_outputs` order, then the time).  ``do_step``
+        (:meth:`binary_held_outputs` order, then the time).  ``do_step``
         (a direct call) is this without inputs."""
         try:
             if names is not None:
@@ -54,7 +54,7 @@ class SteppingProtocol:
                     by_name = {v.name: vr for vr, v in self.vars.items()}
                     self.set_real(tuple(by_name[n] for n in names), values)
                 else:
-                    # plain instance attributes (_fmi2_inputs checked): the
+                    # plain instance attributes (binary_inputs checked): the
                     # setattr of each
                     store(self.__dict__, names, values)
                     self._initial_outputs_stale = True
@@ -120,15 +120,15 @@ class SteppingProtocol:
         bound = self.max_communication_step()
         self._step_bound = math.inf if bound is None else float(bound)
 
-    def _fmi2_held_outputs(self) -> tuple[tuple, tuple]:
+    def binary_held_outputs(self) -> tuple[tuple, tuple]:
         """Value references of the held Real and Boolean outputs, in the order of
-        the values :meth:`_fmi2_step` returns; ((), ()) when the class changes how
+        the values :meth:`binary_step` returns; ((), ()) when the class changes how
         values are read, set or stepped (then the binary calls the FMI methods only)."""
         from fmu_common.base import FmuBase     # the class assembling this one
 
         cls = type(self)
         if any(getattr(cls, name) is not getattr(FmuBase, name)
-               for name in ("get_real", "set_real", "get_boolean", "do_step", "_fmi2_step",
+               for name in ("get_real", "set_real", "get_boolean", "do_step", "binary_step",
                             "_check_outputs")):
             return (), ()
         names = self._held_output_getter()
@@ -136,19 +136,19 @@ class SteppingProtocol:
         return (tuple(by_name[n] for n in names),
                 tuple(by_name[n] for n in self._held_booleans))
 
-    def _fmi2_inputs(self, vrs) -> tuple | None:
+    def binary_inputs(self, vrs) -> tuple | None:
         """``(names, minima, maxima)`` of the Real inputs ``vrs`` when an
         fmi2SetReal of them while stepping needs nothing but the finite,
         [minimum, maximum] check and the store (no tunable parameter, no
         fixed one, no other type); else None (the binary calls set_real)."""
-        if not any(self._fmi2_held_outputs()):
+        if not any(self.binary_held_outputs()):
             return None
         table = self._real_writers.get(vrs) or self._real_writer(vrs)
         if not table or any(tunable for _, _, _, tunable, _ in table):
             return None
         cls = type(self)
         if any(hasattr(cls, name) or name not in self.__dict__ for name, *_ in table):
-            return None     # not a plain instance attribute (_fmi2_step stores into __dict__)
+            return None     # not a plain instance attribute (binary_step stores into __dict__)
         return (tuple(row[0] for row in table), tuple(row[1] for row in table),
                 tuple(row[2] for row in table))
 
@@ -165,7 +165,7 @@ class SteppingProtocol:
             if info.type == "Boolean" and info.causality == "output"
             and n not in self._computed_on_read and not n.count("."))
         self._output_values = operator.attrgetter(*names, *self._held_booleans, "time")
-        # _fmi2_step reads and checks them itself unless a class changes the
+        # binary_step reads and checks them itself unless a class changes the
         # check: from the attribute dictionary when each is a plain instance
         # attribute (no class attribute, no property: what the getter reads)
         cls = type(self)

@@ -182,11 +182,11 @@ def test_after_terminate_and_reset_the_values_are_pythons(plant):
 
 
 def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
-    """The master's set/step/get of a step enters Python once (_fmi2_step)."""
+    """The master's set/step/get of a step enters Python once (binary_step)."""
     from fmu_common import base
 
     calls = []
-    for name in ("get_real", "set_real", "_fmi2_step", "do_step"):
+    for name in ("get_real", "set_real", "binary_step", "do_step"):
         original = getattr(base.FmuBase, name)
 
         def counted(self, *args, _original=original, _name=name):
@@ -204,7 +204,7 @@ def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
     # set_real: the first step's inputs (not known to be stepping yet) and the
     # second's (the tuple is learnt); then every set is buffered, every read
     # of the held outputs answered from C
-    assert calls == ["set_real", "_fmi2_step", "set_real"] + ["_fmi2_step"] * 9
+    assert calls == ["set_real", "binary_step", "set_real"] + ["binary_step"] * 9
 
 
 def test_the_masters_step_with_wrapped_fmi_functions_equals_its_own_calls(built_fmus, monkeypatch):
@@ -252,12 +252,12 @@ def test_a_class_that_changes_how_values_are_read_gets_no_fast_path():
             return super().get_real(vrs)
 
     plain, reading = _python_plant(), Reading(instance_name="r")
-    real, boolean = plain._fmi2_held_outputs()
+    real, boolean = plain.binary_held_outputs()
     assert [plain.vars[vr].name for vr in real][:8] == ["V", "h", "gamma", "alpha", "q", "beta",
                                                         "beta_dot", "theta"]
     assert boolean == ()              # the plant's flags are computed on read
-    assert reading._fmi2_held_outputs() == ((), ())
+    assert reading.binary_held_outputs() == ((), ())
     inputs = _vrs(plain, PLANT_INPUTS)
-    assert plain._fmi2_inputs(inputs)[0] == ("delta_e", "beta_c")
-    assert plain._fmi2_inputs(_vrs(plain, ("delta_e", "ce"))) is None     # a tunable parameter
-    assert reading._fmi2_inputs(inputs) is None
+    assert plain.binary_inputs(inputs)[0] == ("delta_e", "beta_c")
+    assert plain.binary_inputs(_vrs(plain, ("delta_e", "ce"))) is None     # a tunable parameter
+    assert reading.binary_inputs(inputs) is None

@@ -143,7 +143,7 @@ def test_held_values_reads_what_the_getter_reads_when_all_are_finite():
 
 
 def test_every_fmu_reads_its_held_outputs_from_the_attribute_dictionary():
-    """The held outputs are plain instance attributes, so _fmi2_step reads and
+    """The held outputs are plain instance attributes, so binary_step reads and
     checks them in one compiled loop (step_kernel.held_values), not through
     operator.attrgetter and a second pass."""
     from controllers.hsv_command_fmu import CommandGenerator
@@ -161,7 +161,7 @@ def test_every_fmu_reads_its_held_outputs_from_the_attribute_dictionary():
             fmu.V, fmu.h, fmu.V_d, fmu.h_d = 15060.0, 110000.0, 15060.0, 110000.0
         fmu.exit_initialization_mode()
         assert fmu._held_names == fmu._checked_outputs + fmu._held_booleans + ("time",), cls
-        held = fmu._fmi2_step(0.0, 0.01 if cls is not OuterLoop else 0.02, None, None)
+        held = fmu.binary_step(0.0, 0.01 if cls is not OuterLoop else 0.02, None, None)
         assert held[:-1] == fmu._output_values(fmu)[:-1]
 
 

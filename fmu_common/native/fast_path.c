@@ -1,11 +1,11 @@
 /*
  * fast_path.c -- the stepping fast path (docs/fmi-notes.md).
  *
- * A slave that is an FmuBase names its held outputs (_fmi2_held_outputs) and
- * steps through one Python call, _fmi2_step, which returns them.  Its
+ * A slave that is an FmuBase names its held outputs (binary_held_outputs) and
+ * steps through one Python call, binary_step, which returns them.  Its
  * state, in->stepping (fmi2_python.h):
  *
- *     NOT_STEPPING --doStep through _fmi2_step, held outputs returned--> STEPPING
+ *     NOT_STEPPING --doStep through binary_step, held outputs returned--> STEPPING
  *     STEPPING --any Python call that may change the outputs or the state
  *                (begin_call with CALL_CHANGES_STATE), a refusal or an
  *                exception (python_failed), the next doStep--> NOT_STEPPING
@@ -13,7 +13,7 @@
  * While STEPPING an fmi2GetReal of held outputs only is answered
  * from cache[], and an fmi2SetReal of an accepted tuple of inputs whose values
  * are all finite and inside the variables' [min, max] is buffered; the buffer
- * goes to Python with the next doStep (_fmi2_step), or through set_real before
+ * goes to Python with the next doStep (binary_step), or through set_real before
  * any other Python call (flush_inputs), so the slave sees every value in the
  * host's order.  Anything else (a value it would refuse, another variable,
  * another state) is a Python call exactly as without the fast path, so the
@@ -64,12 +64,12 @@ void release_fast_path(Instance *in) {
     in->m_fast_step = in->m_fast_inputs = NULL;
 }
 
-/* After the slave was created: its held outputs (slave._fmi2_held_outputs():
+/* After the slave was created: its held outputs (slave.binary_held_outputs():
  * the value references of the Real ones, then of the Boolean ones).  A slave
  * without the method (not an FmuBase) or with no held output gets no fast
  * path.  GIL held; 0 on an error (logged or a Python exception set). */
 int setup_fast_path(Instance *in) {
-    PyObject *method = p_PyObject_GetAttrString(in->slave, "_fmi2_held_outputs");
+    PyObject *method = p_PyObject_GetAttrString(in->slave, "binary_held_outputs");
     PyObject *answer, *pair = NULL, *groups[2] = {NULL, NULL};
     Py_ssize_t i, n = 0;
     int ok = 0, g;
@@ -80,11 +80,11 @@ int setup_fast_path(Instance *in) {
     }
     answer = call(method, NULL, 0);
     p_Py_DecRef(method);
-    pair = answer ? p_PySequence_Fast(answer, "_fmi2_held_outputs() must return (Real, Boolean) references") : NULL;
+    pair = answer ? p_PySequence_Fast(answer, "binary_held_outputs() must return (Real, Boolean) references") : NULL;
     if (answer) p_Py_DecRef(answer);
     if (!pair) return 0;
     if (PySequence_Fast_GET_SIZE(pair) != 2) {
-        log_text(in, fmi2Error, "logStatusError", "fmi2Instantiate: _fmi2_held_outputs() must return two sequences");
+        log_text(in, fmi2Error, "logStatusError", "fmi2Instantiate: binary_held_outputs() must return two sequences");
         goto done;
     }
     for (g = 0; g < 2; ++g) {
@@ -109,7 +109,7 @@ int setup_fast_path(Instance *in) {
             if (p_PyErr_Occurred()) goto done;
             if (vr < 0 || (size_t)vr >= in->n_vars || in->types[vr] != (g == 0 ? TYPE_REAL : TYPE_BOOLEAN)) {
                 log_message(in, fmi2Error, "logStatusError",
-                            "fmi2Instantiate: _fmi2_held_outputs() names value reference %ld, not a %s variable",
+                            "fmi2Instantiate: binary_held_outputs() names value reference %ld, not a %s variable",
                             vr, g == 0 ? "Real" : "Boolean");
                 goto done;
             }
@@ -117,8 +117,8 @@ int setup_fast_path(Instance *in) {
             in->held[vr] = 1;
         }
     }
-    in->m_fast_step = p_PyObject_GetAttrString(in->slave, "_fmi2_step");
-    in->m_fast_inputs = in->m_fast_step ? p_PyObject_GetAttrString(in->slave, "_fmi2_inputs") : NULL;
+    in->m_fast_step = p_PyObject_GetAttrString(in->slave, "binary_step");
+    in->m_fast_inputs = in->m_fast_step ? p_PyObject_GetAttrString(in->slave, "binary_inputs") : NULL;
     ok = in->m_fast_step && in->m_fast_inputs;
 done:
     for (g = 0; g < 2; ++g)
@@ -129,7 +129,7 @@ done:
 }
 
 /* After set_real accepted the tuple `refs` (= vr) while stepping: ask the
- * slave once whether later calls may be buffered (_fmi2_inputs: names and
+ * slave once whether later calls may be buffered (binary_inputs: names and
  * bounds, or None).  When MAX_INPUT_TUPLES are known, the one remembered
  * longest ago is replaced (never the pending one: none is pending here).
  * GIL held; 0 on a Python error. */
@@ -168,7 +168,7 @@ int remember_tuple(Instance *in, const fmi2ValueReference vr[], size_t nvr, PyOb
     answer = call(in->m_fast_inputs, &refs, 1);
     if (!answer) return 0;
     if (answer != py_none) {
-        fast = p_PySequence_Fast(answer, "_fmi2_inputs() must return None or (names, minima, maxima)");
+        fast = p_PySequence_Fast(answer, "binary_inputs() must return None or (names, minima, maxima)");
         if (fast && PySequence_Fast_GET_SIZE(fast) == 3) {
             lows = p_PySequence_Fast(PySequence_Fast_ITEMS(fast)[1], "minima must be a sequence");
             highs = lows ? p_PySequence_Fast(PySequence_Fast_ITEMS(fast)[2], "maxima must be a sequence") : NULL;
@@ -186,7 +186,7 @@ int remember_tuple(Instance *in, const fmi2ValueReference vr[], size_t nvr, PyOb
         ok = !p_PyErr_Occurred();
         if (ok && !t->names) /* a defect of the slave's: the tuple stays on the set_real path */
             log_text(in, fmi2Warning, "logStatusWarning",
-                     "fmi2SetReal: _fmi2_inputs() returned no (names, minima, maxima); the values are set "
+                     "fmi2SetReal: binary_inputs() returned no (names, minima, maxima); the values are set "
                      "through set_real");
     }
     if (lows) p_Py_DecRef(lows);
@@ -225,7 +225,7 @@ int flush_inputs(Instance *in) {
 
 /* ------------------------------------------------------------------ stepping
  * (reads and writes while stepping: fast_get, fast_set in fmi2_python.h) */
-/* doStep through the fast path: one Python call, _fmi2_step(t, h, names,
+/* doStep through the fast path: one Python call, binary_step(t, h, names,
  * values), with the buffered inputs (or None, None); it returns the held
  * outputs (then the time), kept in cache[], or None: declined (fmi2Discard). */
 void fast_step(Call *k, fmi2Real t, fmi2Real h) {
@@ -259,7 +259,7 @@ void fast_step(Call *k, fmi2Real t, fmi2Real h) {
         k->status = fmi2Discard;
         return;
     }
-    fast = checked(k, p_PySequence_Fast(result, "_fmi2_step() must return the held outputs"));
+    fast = checked(k, p_PySequence_Fast(result, "binary_step() must return the held outputs"));
     p_Py_DecRef(result);
     if (!fast) return;
     if ((size_t)PySequence_Fast_GET_SIZE(fast) < in->n_held) {

@@ -100,9 +100,9 @@ static inline PyGILState_STATE enter_python(void) {
 typedef enum { TYPE_REAL = 'R', TYPE_INTEGER = 'I', TYPE_BOOLEAN = 'B', TYPE_STRING = 'S' } VarType;
 
 /* One tuple of Real value references an fmi2SetReal named (the stepping fast
- * path, issue 11).  names != NULL: the slave's _fmi2_inputs accepted it, so
+ * path, issue 11).  names != NULL: the slave's binary_inputs accepted it, so
  * while stepping a call whose values are all finite and inside [low, high]
- * is buffered here and handed to _fmi2_step with the next doStep; names ==
+ * is buffered here and handed to binary_step with the next doStep; names ==
  * NULL: refused, always set through set_real. */
 typedef struct {
     fmi2ValueReference *vrs;
@@ -113,7 +113,7 @@ typedef struct {
 } InputTuple;
 
 /* The stepping fast path's state (fast_path.c).  STEPPING: from a doStep
- * through _fmi2_step that returned the held outputs (in cache[]) until the
+ * through binary_step that returned the held outputs (in cache[]) until the
  * next Python call that may change them or the slave's state
  * (stop_stepping); meanwhile reads of held outputs and accepted inputs need
  * no Python call.  NOT_STEPPING: every call is a Python call. */
@@ -149,8 +149,8 @@ typedef struct {
     size_t n_vars;
     /* The stepping fast path (issue 11; docs/fmi-notes.md).  m_fast_step NULL: none
      * (a slave that is not an FmuBase, or one that changes how values are read). */
-    PyObject *m_fast_step, *m_fast_inputs;   /* slave._fmi2_step, slave._fmi2_inputs */
-    fmi2ValueReference *held_vrs;    /* the held Real outputs, in _fmi2_step's order */
+    PyObject *m_fast_step, *m_fast_inputs;   /* slave.binary_step, slave.binary_inputs */
+    fmi2ValueReference *held_vrs;    /* the held Real outputs, in binary_step's order */
     size_t n_held;
     unsigned char *held;             /* per value reference: 1 for a held Real output */
     fmi2Real *cache;                 /* per value reference: its value after the last doStep */
@@ -398,7 +398,7 @@ static inline int fast_set(Instance *in, const fmi2ValueReference vr[], size_t n
 
 /* After set_real accepted the tuple `refs` (= vr) while stepping: learn it.  GIL held; 0 on a Python error. */
 int remember_tuple(Instance *in, const fmi2ValueReference vr[], size_t nvr, PyObject *refs);
-/* doStep through _fmi2_step (k begun with CALL_PLAIN); STEPPING after an accepted step. */
+/* doStep through binary_step (k begun with CALL_PLAIN); STEPPING after an accepted step. */
 void fast_step(Call *k, fmi2Real t, fmi2Real h);
 
 #endif /* FMI2_PYTHON_H */
