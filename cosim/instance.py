@@ -205,9 +205,7 @@ class FmuInstance:
         """``(getter, C type, value references, indices into names)`` per FMI type of
         ``names`` that occurs (Real, Integer with Enumeration, Boolean)."""
         groups = []
-        for type_name, getter, ctype in (("Real", "fmi2GetReal", fmi2Real),
-                                         ("Integer", "fmi2GetInteger", fmi2Integer),
-                                         ("Boolean", "fmi2GetBoolean", fmi2Boolean)):
+        for type_name, getter, ctype in self._getters():
             idx = [i for i, n in enumerate(names)
                    if self.info.variables[n].type == type_name
                    or (type_name == "Integer" and self.info.variables[n].type == "Enumeration")]
@@ -216,21 +214,33 @@ class FmuInstance:
                     *[self.info.variables[names[i]].value_reference for i in idx]), idx))
         return groups
 
+    def _getters(self) -> tuple:
+        """``(variable type, get function, C type)`` per type :meth:`reader` reads."""
+        return (("Real", "fmi2GetReal", fmi2Real), ("Integer", "fmi2GetInteger", fmi2Integer),
+                ("Boolean", "fmi2GetBoolean", fmi2Boolean))
+
+    def _get_arguments(self, vrs, n: int, buffer) -> tuple:
+        """The arguments of a get function reading ``n`` values of ``vrs`` into ``buffer``."""
+        return (self.component, vrs, n, buffer)
+
     def reader(self, names: Sequence[str]) -> Callable[[], list[float]]:
         """A function that reads ``names`` (any numeric type) as a list of floats.
 
-        Real variables are read with one ``fmi2GetReal`` into a pre-built
-        buffer, Integer and Boolean ones with one call each per type.
+        Real variables are read with one get call (``fmi2GetReal``,
+        ``fmi3GetFloat64``) into a pre-built buffer, Integer and Boolean ones
+        with one call each per type.
         """
-        groups = [(self._functions[getter], vrs, len(idx), (ctype * len(idx))(), idx, getter)
-                  for getter, ctype, vrs, idx in self._typed_groups(names)]
+        groups = []
+        for getter, ctype, vrs, idx in self._typed_groups(names):
+            buffer = (ctype * len(idx))()
+            groups.append((self._functions[getter], self._get_arguments(vrs, len(idx), buffer),
+                           buffer, idx, getter))
         out = [0.0] * len(names)
-        component = self.component
         check = self.check
 
         def read() -> list[float]:
-            for function, vrs, n, buffer, idx, getter in groups:
-                status = function(component, vrs, n, buffer)
+            for function, arguments, buffer, idx, getter in groups:
+                status = function(*arguments)
                 if status:
                     check(getter, status)
                 for j, i in enumerate(idx):
@@ -421,34 +431,13 @@ class Fmu3Instance(FmuInstance):
             vr = (fmi2ValueReference * 1)(v.value_reference)
             self.call(function, vr, 1, (self._ctypes[v.type] * 1)(convert(value)), 1)
 
-    def _typed_groups(self, names: Sequence[str]) -> list[tuple]:
-        groups = []
-        for type_name, getter in (("Real", "fmi3GetFloat64"), ("Integer", "fmi3GetInt32"),
-                                  ("Boolean", "fmi3GetBoolean")):
-            idx = [i for i, n in enumerate(names)
-                   if self.info.variables[n].type == type_name
-                   or (type_name == "Integer" and self.info.variables[n].type == "Enumeration")]
-            if idx:
-                groups.append((getter, self._ctypes[type_name], (fmi2ValueReference * len(idx))(
-                    *[self.info.variables[names[i]].value_reference for i in idx]), idx))
-        return groups
+    def _getters(self) -> tuple:
+        return tuple((type_name, getter, self._ctypes[type_name]) for type_name, getter in
+                     (("Real", "fmi3GetFloat64"), ("Integer", "fmi3GetInt32"),
+                      ("Boolean", "fmi3GetBoolean")))
 
-    def reader(self, names: Sequence[str]) -> Callable[[], list[float]]:
-        """As :meth:`FmuInstance.reader`, through the fmi3Get functions."""
-        groups = [(self._functions[getter], vrs, len(idx), (ctype * len(idx))(), idx, getter)
-                  for getter, ctype, vrs, idx in self._typed_groups(names)]
-        out = [0.0] * len(names)
-        component, check = self.component, self.check
-
-        def read() -> list[float]:
-            for function, vrs, n, buffer, idx, getter in groups:
-                status = function(component, vrs, n, buffer, n)
-                if status:
-                    check(getter, status)
-                for j, i in enumerate(idx):
-                    out[i] = float(buffer[j])
-            return out
-        return read
+    def _get_arguments(self, vrs, n: int, buffer) -> tuple:
+        return (self.component, vrs, n, buffer, n)      # fmi3Get*: nValues too
 
     def row_reader(self, names: Sequence[str], positions: Sequence[int]):
         """As :meth:`FmuInstance.row_reader` (the same floats), through :meth:`reader`."""
