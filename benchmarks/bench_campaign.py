@@ -56,8 +56,9 @@ import json, sys, tempfile, time
 root, n_runs, workers, direct = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
 sys.path.insert(0, root)
 from pathlib import Path
-from cosim import campaign as cmp, system
-from cosim.runner import FMU_DIR, prepare
+import campaigns as cmp
+from study import system
+from study.runner import FMU_DIR, prepare
 from tooling import campaign as driver
 
 def worker_cpu(client):
@@ -112,8 +113,9 @@ import json, sys, tempfile, time
 root, n = sys.argv[1], int(sys.argv[2])
 sys.path.insert(0, root)
 from pathlib import Path
-from cosim import campaign as cmp, system
-from cosim.runner import FMU_DIR, prepare
+import campaigns as cmp
+from study import system
+from study.runner import FMU_DIR, prepare
 from tooling import campaign as driver
 TEXT = "\n".join(['name = "tasks"', 'description = "1 s runs"',
                   'scenario = "paper_square_wave"', 'stop_time = 1.0',
@@ -159,8 +161,8 @@ if direct:
     from tooling import build, compiled
     if all(build.runtime_kind(s.fmu_path) == "compiled" for s in build.FMU_SOURCES):
         sys.path.insert(0, str(compiled.compiled_tree(log=lambda *_: None)))
-from cosim import campaign as cmp
-from cosim.runner import prepare
+import campaigns as cmp
+from study.runner import prepare
 campaign = cmp.load_campaign("xu_uncertainty")
 if direct:
     campaign = cmp.for_direct_loop(campaign)

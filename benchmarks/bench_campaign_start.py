@@ -3,7 +3,7 @@
     python benchmarks/bench_campaign_start.py [--runs N] [--workers W]
 
 Starts ``python build.py campaign xu_uncertainty --runs N`` (default N = 1e6,
-the limit ``cosim.campaign.MAX_RUNS``) in its own session, as a terminal
+the limit ``campaigns.MAX_RUNS``) in its own session, as a terminal
 would, into a temporary results folder; prints the wall time until its first
 progress line (the cluster is up, the runs are being submitted) and the
 client process's peak resident memory then (``VmHWM`` of

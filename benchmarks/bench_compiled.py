@@ -8,7 +8,7 @@ current sources (``tooling/compiled.py``, built if needed, cached), first on
 best of ``--repeat`` each) and time, at the cruise trim with default
 parameters, each function as often as one 200 s paper run calls it
 (command 0.02 s, outer 0.02 s, inner 0.01 s, plant 0.01 s steps), then the
-direct loop itself (``cosim.direct.run_direct``, paper scenario), whose
+direct loop itself (``study.direct.run_direct``, paper scenario), whose
 results must be bit-identical (their SHA-256 is compared).
 
     python benchmarks/bench_compiled.py [--repeat 3] [--tree DIR]
@@ -36,8 +36,8 @@ if sys.argv[2]:
 from plant import model
 from controllers import command as cmd, inner_loop, outer_loop
 from controllers.outer_loop import Integrators, Measurement, OuterLoopGains, Reference
-from cosim.direct import run_direct
-from cosim.scenario import load_scenario
+from study.direct import run_direct
+from study.scenario import load_scenario
 
 p = model.VehicleParameters()
 trim = model.cruise_trim(p)

@@ -3,10 +3,10 @@
 
 For every scenario (or those named):
 
-* **FMI**: ``cosim.runner.run`` on the built FMUs (fmpy ``FMU2Slave``, raw
+* **FMI**: ``study.runner.run`` on the built FMUs (fmpy ``FMU2Slave``, raw
   ``fmi2SetReal``/``fmi2DoStep``/``fmi2GetReal`` calls), initialization,
   stepping and recording, without writing results or figures;
-* **direct**: :func:`cosim.direct.run_direct`, the same Gauss-Seidel schedule
+* **direct**: :func:`study.direct.run_direct`, the same Gauss-Seidel schedule
   calling the same pure functions of ``plant/`` and ``controllers/`` in this
   process, on the same mathematics as the FMUs: with compiled FMUs
   (``python build.py build``, ``docs/compiled-runtime.md``) this process
@@ -61,8 +61,8 @@ TARGET_DIRECT_S = 0.6   # s, the direct loop
 MEMORY_CHILD = r"""
 import dataclasses, resource, sys
 sys.path.insert(0, sys.argv[1])
-from cosim.runner import prepare, run
-from cosim.scenario import load_scenario
+from study.runner import prepare, run
+from study.scenario import load_scenario
 s = dataclasses.replace(load_scenario("paper_square_wave"), stop_time=float(sys.argv[2]))
 r = run(prepare(s))
 assert r.complete, r.error
@@ -78,8 +78,8 @@ import json, sys
 sys.path.insert(0, sys.argv[1])
 import numpy as np
 import plant.model
-from cosim.direct import run_direct
-from cosim.scenario import load_scenario
+from study.direct import run_direct
+from study.scenario import load_scenario
 runtime = "compiled" if plant.model.__file__.endswith(".so") else "python"
 for line in sys.stdin:
     request = json.loads(line)
@@ -166,7 +166,7 @@ def call_costs(n: int = 20000) -> None:
     import time
 
     from cosim.instance import FmuInstance
-    from cosim.runner import FMU_DIR
+    from study.runner import FMU_DIR
 
     inst = FmuInstance("plant", FMU_DIR / "HypersonicVehicle.fmu")
     inst.setup_experiment(0.0)
@@ -252,9 +252,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     runtime_line = choose_runtime(args.runtime)
-    from cosim.direct import COLUMNS, max_difference, run_direct
-    from cosim.runner import prepare, run
-    from cosim.scenario import ScenarioError, list_scenarios, load_scenario
+    from study.direct import COLUMNS, max_difference, run_direct
+    from study.runner import prepare, run
+    from study.scenario import ScenarioError, list_scenarios, load_scenario
 
     names = args.scenarios or [p.stem for p in list_scenarios()]
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start; "

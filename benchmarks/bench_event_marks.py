@@ -6,10 +6,10 @@ Writes a scenario (the paper's square wave, 200 s, no criteria) with N gain
 events (0.999, for 0.01 s: one plant step each) on ``inner.delta_e ->
 plant.delta_e``, spread evenly from 0.5 s to 199.5 s (names
 ``elevator_glitch_number_NNNNN``), into a temporary folder, runs it
-through the FMUs and times :func:`cosim.plots.plot_all` on the result.
+through the FMUs and times :func:`study.plots.plot_all` on the result.
 ``--before`` draws with the marking of git revision 5d91354 (one line, one
 span and one legend entry per event) instead of
-:func:`cosim.events.mark_events`.  The machine is shared: compare figures
+:func:`study.events.mark_events`.  The machine is shared: compare figures
 measured in one sitting.
 """
 
@@ -41,7 +41,7 @@ def scenario_text(name: str, n: int) -> str:
 
 
 def old_mark_events():
-    source = subprocess.run(["git", "show", "5d91354:cosim/events.py"], cwd=ROOT,
+    source = subprocess.run(["git", "show", "5d91354:study/events.py"], cwd=ROOT,
                             capture_output=True, text=True, check=True).stdout
     namespace = {"Sequence": Sequence}
     exec(source[source.index("def mark_events"):], namespace)
@@ -53,9 +53,9 @@ def main() -> int:
     parser.add_argument("--events", type=int, nargs="+", default=[1000])
     parser.add_argument("--before", action="store_true")
     args = parser.parse_args()
-    from cosim import events, plots
-    from cosim.runner import prepare, run
-    from cosim.scenario import load_scenario
+    from study import events, plots
+    from study.runner import prepare, run
+    from study.scenario import load_scenario
 
     if args.before:
         events.mark_events = old_mark_events()

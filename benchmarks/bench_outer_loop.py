@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Wall time of the CommandGenerator and OuterLoop: FMUs in an fmpy host, and the pure functions.
 
-Both at their default communication step (0.05 s, ``cosim/system.py``), over
+Both at their default communication step (0.05 s, ``study/system.py``), over
 the paper's 200 s horizon (4000 steps each), with the default parameters
 (2000 ft square wave, period 100 s; the paper's gains).
 

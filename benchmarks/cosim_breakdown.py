@@ -109,8 +109,9 @@ def _patch(obj, name, replacement, undo):
 
 def breakdown(setup, scenario, params) -> dict:
     """Seconds per layer (see the module docstring) for one run of ``setup``."""
-    from cosim import direct, instance, master
-    from cosim.runner import run
+    from study import direct
+    from cosim import instance, master
+    from study.runner import run
 
     added, inside = _calibrate()
     # the FMUs' modules: the first copy loaded in this process serves all FMUs
@@ -188,8 +189,8 @@ def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None, loop="
     of this process (``fmi_cpu``, ``direct_cpu``: steadier when other work
     loads the machine).
     """
-    from cosim import direct
-    from cosim.runner import run
+    from study import direct
+    from study.runner import run
 
     def run_fmi():
         result = run(setup, algorithm=algorithm, loop=loop)
@@ -268,8 +269,8 @@ def main(argv=None) -> int:
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-    from cosim.runner import prepare
-    from cosim.scenario import load_scenario
+    from study.runner import prepare
+    from study.scenario import load_scenario
     from tooling.build import build_all
 
     parser = argparse.ArgumentParser(description=main.__doc__.split("\n")[0])

@@ -16,9 +16,9 @@ replace them.
 
 For the paper scenario shortened to ``--seconds`` (default 5 s simulated)
 and to twice that, each side runs in a child Python under callgrind: the
-co-simulation through the built FMUs (``cosim.runner.run``, the master, fmpy's
+co-simulation through the built FMUs (``study.runner.run``, the master, fmpy's
 loading, the project's FMI binary and the FMUs' Python in this interpreter)
-and the direct loop (``cosim.direct.run_direct``: the same mathematics, no
+and the direct loop (``study.direct.run_direct``: the same mathematics, no
 FMI; on the compiled runtime tree when the FMUs are compiled, as in
 ``bench_cosim.py``). The difference of the two counts is the work of
 ``--seconds`` simulated seconds alone (from ``--seconds`` to twice it):
@@ -50,14 +50,14 @@ import dataclasses, sys
 sys.path.insert(0, sys.argv[1])
 if sys.argv[4]:                  # the compiled runtime tree first, as bench_cosim.py does
     sys.path.insert(0, sys.argv[4])
-from cosim.scenario import load_scenario
+from study.scenario import load_scenario
 scenario = dataclasses.replace(load_scenario("paper_square_wave"), stop_time=float(sys.argv[3]))
 if sys.argv[2] == "fmi":
-    from cosim.runner import prepare, run
+    from study.runner import prepare, run
     result = run(prepare(scenario))
     assert result.complete, result.error
 else:
-    from cosim.direct import run_direct
+    from study.direct import run_direct
     run_direct(scenario)
 """
 

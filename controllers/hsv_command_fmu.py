@@ -44,7 +44,7 @@ class CommandGenerator(FmuBase):
     description = ("Altitude command (square wave or step) through the third-order filter "
                    "1/((s+1)^2 (3s+1)), discretized exactly, and the velocity command; "
                    "units ft, s")
-    # stepSize: the measured default of cosim/system.py (docs/cosimulation.md)
+    # stepSize: the measured default of study/system.py (docs/cosimulation.md)
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=200.0, step_size=0.02)
 
     def __init__(self, **kwargs):

@@ -80,7 +80,7 @@ class OuterLoop(FmuBase):
     description = ("Slow dynamics of the hypersonic vehicle: dynamic inversion with PI, "
                    "throttle command eq. (7) and flight-path angle command eq. (8) with its "
                    "derivatives; sampled-data; units ft, s, rad, slug")
-    # stepSize: the measured default of cosim/system.py (docs/cosimulation.md)
+    # stepSize: the measured default of study/system.py (docs/cosimulation.md)
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=200.0, step_size=0.02)
 
     def __init__(self, **kwargs):

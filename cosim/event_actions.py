@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from cosim.event_types import ConnectionEvent, Event, EventError, check_overlaps, connection_text, target_value
-from cosim.system import Connection
+from cosim.connection import Connection
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 A parameter event names a Real parameter its FMU declares tunable, and sets
 it inside its declared range (:func:`check_against_models`); the checks of
-the file alone are :func:`cosim.events.parse`'s.
+the file alone are :func:`study.events.parse`'s.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 :class:`ConnectionEvent` acts on the value a connection hands over,
 :class:`ParameterEvent` sets a tunable parameter between steps (the format
-of ``[[events]]`` and the meaning of every action: :mod:`cosim.events`).
+of ``[[events]]`` and the meaning of every action: :mod:`study.events`).
 :func:`check_overlaps` refuses two parameter events holding one parameter at
 once; :mod:`cosim.event_actions` turns checked events into what the master
 applies.
@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
-from cosim.system import Connection
+from cosim.connection import Connection
 
 CONNECTION_ACTIONS = ("gain", "bias", "stuck", "delay", "noise", "override")
 

@@ -18,7 +18,7 @@ from cosim.fast_path import FastPath
 from cosim.fmi_status import FMI2_WARNING, OUTPUT_READS, FmuCallError
 from cosim.instance import FmuInstance
 from cosim.recorder import Recorder
-from cosim.system import Connection
+from cosim.connection import Connection
 from cosim.timing import ConfigurationError
 
 
@@ -29,7 +29,7 @@ class Simulator:
     ``gather`` lists, per connected input, ``(source outputs, index, input
     index)``: the hand-over copies ``source outputs[index]`` into
     ``fast.inputs[input index]``.  ``hand_over`` lists ``(input index,
-    action)`` for the inputs an event acts on (:mod:`cosim.events`); empty
+    action)`` for the inputs an event acts on (:mod:`study.events`); empty
     without events, and then the step is the plain one.
     """
 

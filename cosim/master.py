@@ -63,7 +63,7 @@ from cosim.fmi_status import FmuCallError
 from cosim.instance import FmuInstance, open_instance
 from cosim.model_info import ModelInfo, model_info
 from cosim.recorder import Recorder
-from cosim.system import Connection
+from cosim.connection import Connection
 from cosim.timing import ConfigurationError, check_run, event_ticks
 
 GAUSS_SEIDEL = "gauss-seidel"
@@ -76,10 +76,10 @@ class ComponentSetup:
     """One FMU instance as the master runs it: the FMU file, the step and the
     parameter values of one run.
 
-    Not a second name for :class:`cosim.system.Component` (the system
+    Not a second name for :class:`study.system.Component` (the system
     description's default for a component: model name, default step): a
     scenario resolves each ``Component`` into one ``ComponentSetup``
-    (:func:`cosim.runner.prepare`), and the master also runs FMUs that are no
+    (:func:`study.runner.prepare`), and the master also runs FMUs that are no
     part of the system (the tests' Ticker FMUs).
     """
 
@@ -123,7 +123,7 @@ class SimulationResult:
         not be broken by declared dependencies).
     events : list of dict
         The scenario's events (``name``, ``time``, ``until`` [s], ``what``),
-        for marking results and figures (:mod:`cosim.events`).
+        for marking results and figures (:mod:`study.events`).
     """
 
     data: np.ndarray
@@ -349,8 +349,8 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
         Called about every ``progress_every`` wall seconds.
     log : callable(instance, status, message), optional
         Receives every message the FMUs log.
-    events : sequence of cosim.events.ConnectionEvent / ParameterEvent
-        Checked timed actions (:mod:`cosim.events`): applied on the
+    events : sequence of study.events.ConnectionEvent / ParameterEvent
+        Checked timed actions (:mod:`study.events`): applied on the
         connections when the master hands values over, and to tunable
         parameters (``fmi2SetReal``) between steps.
     chunk_rows : int

@@ -83,7 +83,7 @@ def base_step(steps: Mapping[str, float]) -> tuple[Fraction, dict[str, int]]:
 def ticks(duration: Fraction, base: Fraction, what: str, unit: str = "the base step") -> int:
     """``duration / base`` as an integer: the one definition of "a step divides the run".
 
-    Used by :func:`check_run` and by the scenario checks (``cosim.scenario``),
+    Used by :func:`check_run` and by the scenario checks (``study.scenario``),
     which name the scenario key; ``what`` and ``unit`` word the message.
 
     Raises

@@ -195,7 +195,7 @@ def main_check(fmus: list[Path], ssp: Path | None, ecos_runs: int = 3, horizon: 
         report.problems += bundle_problems(fmus).get(report.name, [])
     if ssp is None:
         missing = FmuReport("system SSP")
-        missing.problems.append("not written: not every FMU of cosim/system.py is built yet")
+        missing.problems.append("not written: not every FMU of study/system.py is built yet")
         reports.append(missing)
     else:
         reports.append(check_ssp(ssp, horizon=horizon, ecos_runs=ecos_runs))

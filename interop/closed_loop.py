@@ -4,7 +4,7 @@ libcosim runs the SSP and matches our master given libcosim's hand-over
 convention (:func:`libcosim_hand_over`) to round-off
 (:data:`EQUAL_STEP_TOLERANCE`); ecos matches our plain Jacobi mode to its
 CSV's rounding (:data:`ECOS_TOLERANCE`); fmpy.ssp reads the SSP back
-(:func:`read_back_problems`).  Compared on :data:`cosim.signals.PLANT_STATE`.
+(:func:`read_back_problems`).  Compared on :data:`study.signals.PLANT_STATE`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.signals import PLANT_STATE
+from study.signals import PLANT_STATE
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -50,7 +50,7 @@ def libcosim_hand_over(steps: dict[str, float], horizon: float, connections=None
     multiple of the target's ``H_t`` (slow to fast: the outer loop's
     ``gamma_d``, its derivatives and ``beta_c``), libcosim's target steps
     therefore see each sample ``H_s - H_t`` later: exactly a ``delay`` of
-    ``H_s - H_t`` on that connection (:mod:`cosim.events`: the receiver gets
+    ``H_s - H_t`` on that connection (:mod:`study.events`: the receiver gets
     what it got ``(H_s - H_t) / H_t`` of its steps before; before the first
     hand-over, that one).  Fast to slow and equal steps: the two conventions
     agree (the slow FMU reads the fast one's newest output), no event.
@@ -61,12 +61,12 @@ def libcosim_hand_over(steps: dict[str, float], horizon: float, connections=None
         Communication step [s] per component.
     horizon : float
         [s] The run's stop time (start 0).
-    connections : sequence of cosim.system.Connection, optional
+    connections : sequence of study.system.Connection, optional
         Default: the system's.
 
     Returns
     -------
-    tuple of cosim.events.ConnectionEvent
+    tuple of study.events.ConnectionEvent
 
     Raises
     ------
@@ -75,7 +75,7 @@ def libcosim_hand_over(steps: dict[str, float], horizon: float, connections=None
         (e.g. 0.02 s and 0.03 s): libcosim's hand-over is then not a fixed
         delay.
     """
-    from cosim import events, system
+    from study import events, system
     from cosim.timing import to_fraction
 
     connections = tuple(system.CONNECTIONS if connections is None else connections)
@@ -97,7 +97,7 @@ def libcosim_hand_over(steps: dict[str, float], horizon: float, connections=None
 def master_run(horizon: float, step_sizes: dict[str, float] | None = None,
                algorithm: str = "jacobi", record=COMPARED, fmu_dir: Path | None = None,
                parameters: dict[str, dict[str, object]] | None = None, events=()):
-    """The closed loop of :mod:`cosim.system` in our master, as ``python build.py run`` sets it up.
+    """The closed loop of :mod:`study.system` in our master, as ``python build.py run`` sets it up.
 
     Parameters
     ----------
@@ -109,7 +109,7 @@ def master_run(horizon: float, step_sizes: dict[str, float] | None = None,
         ``{instance: {parameter: value}}``; default: the paper scenario's
         (``interop.ssp.SYSTEM_SCENARIO``, what the build's SSP carries).
     events : sequence, optional
-        :mod:`cosim.events` events (e.g. :func:`libcosim_hand_over`).
+        :mod:`study.events` events (e.g. :func:`libcosim_hand_over`).
 
     The components carry the system's ``initial_outputs_from_state`` (the
     plant), so the FMUs leave initialization in the order ``build.py run``
@@ -126,9 +126,9 @@ def master_run(horizon: float, step_sizes: dict[str, float] | None = None,
     RuntimeError
         The run stopped, or its initialization loop was broken by a fallback.
     """
-    from cosim import system
+    from study import system
     from cosim.master import ComponentSetup, simulate
-    from cosim.runner import system_links
+    from study.runner import system_links
     from interop import ssp as ssp_mod
 
     fmu_dir = Path(fmu_dir or ROOT / "fmus")
@@ -218,10 +218,10 @@ def ecos_vs_master(ssp: Path, horizon: float) -> tuple[list[str], dict[str, floa
 
 def read_back_problems(ssp: Path) -> list[str]:
     """fmpy.ssp reads the SSP (SSP 1.0 schema validation on) and finds the
-    system of :mod:`cosim.system` in it."""
+    system of :mod:`study.system` in it."""
     from fmpy.ssp.ssd import read_ssd
 
-    from cosim import system
+    from study import system
 
     try:
         ssd = read_ssd(str(ssp))
@@ -238,7 +238,7 @@ def read_back_problems(ssp: Path) -> list[str]:
              for k in ssd.system.connections}
     expected = {(k.source, k.source_variable, k.target, k.target_variable) for k in system.CONNECTIONS}
     if links != expected:
-        problems.append(f"connections differ from cosim/system.py: missing "
+        problems.append(f"connections differ from study/system.py: missing "
                         f"{sorted(expected - links)}, extra {sorted(links - expected)}")
     return problems
 

@@ -14,7 +14,7 @@ Its actions are ``override`` (a fixed value), ``bias`` (added) and
 FMU is given) or an output (the value every connection reads).  Times are
 seconds after the scenario is loaded, here before the first step.
 
-Our events (:mod:`cosim.events`) map as follows:
+Our events (:mod:`study.events`) map as follows:
 
 * ``bias`` and ``override`` on a connection: the same action on the
   receiving FMU's input (an input modifier acts on this one connection, as
@@ -34,7 +34,7 @@ import json
 from pathlib import Path
 from typing import Callable, Sequence
 
-from cosim.events import ConnectionEvent, Event, target_value
+from study.events import ConnectionEvent, Event, target_value
 
 MAPPED = ("bias", "override")
 
@@ -45,7 +45,7 @@ def osp_scenario(events: Sequence[Event], stop_time: float, description: str,
 
     Parameters
     ----------
-    events : sequence of cosim.events events
+    events : sequence of study.events events
     stop_time : float
         [s] the scenario's ``end``.
     description : str
@@ -105,13 +105,13 @@ def scenario_path(ssp: Path, scenario_name: str) -> Path:
 
 
 def for_scenario(scenario, infos, ssp: Path) -> tuple[Path, list[str]]:
-    """Write the OSP scenario file of a checked :class:`cosim.scenario.Scenario` beside ``ssp``.
+    """Write the OSP scenario file of a checked :class:`study.scenario.Scenario` beside ``ssp``.
 
     ``infos``: the components' :class:`cosim.instance.ModelInfo` (starting
     values of parameters).  Returns the file and the events left out.
     """
-    from cosim.events import start_value
-    from cosim.scenario import resolve_vehicle
+    from study.events import start_value
+    from study.scenario import resolve_vehicle
 
     parameters = resolve_vehicle(scenario, infos)
     path = scenario_path(ssp, scenario.name)

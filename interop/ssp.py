@@ -1,8 +1,8 @@
-"""The closed loop as an SSP 1.0 archive, generated from :mod:`cosim.system`.
+"""The closed loop as an SSP 1.0 archive, generated from :mod:`study.system`.
 
 ``fmus/HypersonicClosedLoop.ssp`` holds ``SystemStructure.ssd`` and the four
 FMUs under ``resources/``.  The SSD has, from the same description the
-master uses (``cosim.system.COMPONENTS`` and ``CONNECTIONS``):
+master uses (``study.system.COMPONENTS`` and ``CONNECTIONS``):
 
 * one ``ssd:Component`` per FMU instance, with a connector for each of its
   connected outputs and inputs only (``fmpy.ssp.simulation`` wires a
@@ -199,7 +199,7 @@ def build_ssd(components, connections, model_descriptions: dict, plan: StepPlan,
     Parameters
     ----------
     components, connections
-        As in :mod:`cosim.system`.
+        As in :mod:`study.system`.
     model_descriptions : dict
         ``{instance: (fmu path, fmpy ModelDescription)}``.
     plan : StepPlan
@@ -324,7 +324,7 @@ def write_ssp(dest: Path, fmu_dir: Path, components=None, connections=None,
               parameters: dict[str, dict[str, object]] | None = None,
               stop_time: float = DEFAULT_STOP_TIME, start_time: float = 0.0,
               name: str = SYSTEM_NAME, tool: str = "libcosim") -> Path:
-    """Write the system (default: :mod:`cosim.system`) as an SSP 1.0 archive.
+    """Write the system (default: :mod:`study.system`) as an SSP 1.0 archive.
 
     Parameters
     ----------
@@ -346,7 +346,7 @@ def write_ssp(dest: Path, fmu_dir: Path, components=None, connections=None,
     Path
         ``dest``.
     """
-    from cosim import system
+    from study import system
 
     components = tuple(system.COMPONENTS if components is None else components)
     connections = tuple(system.CONNECTIONS if connections is None else connections)
@@ -370,7 +370,7 @@ def scenario_settings(scenario="paper_square_wave", fmu_dir: Path | None = None)
 
     Parameters
     ----------
-    scenario : str, Path or cosim.scenario.Scenario
+    scenario : str, Path or study.scenario.Scenario
         A scenario name, file or loaded scenario; checked against the FMUs in
         ``fmu_dir`` exactly as ``python build.py run`` checks it.
 
@@ -387,10 +387,10 @@ def scenario_settings(scenario="paper_square_wave", fmu_dir: Path | None = None)
 
     Raises
     ------
-    cosim.scenario.ScenarioError
+    study.scenario.ScenarioError
     """
-    from cosim.runner import FMU_DIR, prepare
-    from cosim.scenario import Scenario, load_scenario
+    from study.runner import FMU_DIR, prepare
+    from study.scenario import Scenario, load_scenario
 
     loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     setup = prepare(loaded, Path(fmu_dir) if fmu_dir is not None else FMU_DIR)
@@ -411,7 +411,7 @@ def write_scenario_ssp(dest: Path, fmu_dir: Path, scenario=SYSTEM_SCENARIO,
     (not the FMUs' start values), at the scenario's steps (for OMSimulator:
     every FMU at the base step) and time span.
     """
-    from cosim.scenario import Scenario, load_scenario
+    from study.scenario import Scenario, load_scenario
 
     loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     parameters, steps, start, stop = scenario_settings(loaded, fmu_dir)

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-LAYERS = (("fmu_common", "plant", "controllers"), ("cosim",), ("interop",), ("tooling",))
+LAYERS = (("fmu_common", "plant", "controllers"), ("cosim",), ("study",), ("campaigns", "interop"),
+          ("tooling",))
 RANK = {package: i for i, layer in enumerate(LAYERS) for package in layer}
 
 
@@ -50,20 +51,24 @@ def test_the_checker_sees_deferred_imports(tmp_path):
 # checks gather up to check.py; the plant's equations import its state and
 # parameters, and plant.model gathers them all.  Modules not listed here are not ranked.
 MODULE_LAYERS = {
-    "cosim": (("timing", "system", "signals", "reader", "fmi_status", "model_info"),
+    "cosim": (("timing", "connection", "fmi_status", "model_info"),
               ("fast_path",),
               ("instance",),
-              ("recorder", "event_types", "commands"),
-              ("execution", "event_actions", "event_checks", "event_marks"),
-              ("events", "master"),
+              ("recorder", "event_types"),
+              ("execution", "event_actions", "event_checks"),
+              ("master",)),
+    "study": (("system", "signals", "reader"),
+              ("commands", "event_marks"),
+              ("events",),
               ("criteria", "scenario_steps", "scenario_parameters", "plots"),
               ("scenario",),
               ("runner",),
               ("results", "direct"),
-              ("campaign_format",),
-              ("campaign_plan", "campaign_figures"),
-              ("campaign_run", "campaign_report"),
-              ("campaign",)),
+              ("convergence",)),
+    "campaigns": (("format", "sensitivity"),
+                  ("plan", "figures"),
+                  ("run", "report"),
+                  ("cluster", "driver")),
     "plant": (("state", "parameters"),
               ("equations",),
               ("linearization", "integration"),
@@ -79,8 +84,8 @@ MODULE_LAYERS = {
 
 
 def imported_modules(path: Path, package: str) -> set[str]:
-    """The modules of ``package`` that ``path`` imports (``from cosim import events``
-    and ``from cosim.events import parse`` both name ``events``), deferred ones too."""
+    """The modules of ``package`` that ``path`` imports (``from study import events``
+    and ``from study.events import parse`` both name ``events``), deferred ones too."""
     tree = ast.parse(path.read_text(), str(path))
     found = set()
     for node in ast.walk(tree):
@@ -110,7 +115,7 @@ def test_no_import_from_a_higher_module(package):
 
 def test_the_module_checker_sees_every_form_of_import(tmp_path):
     sample = tmp_path / "sample.py"
-    sample.write_text("from cosim import events, system as s\nimport cosim.reader\n"
-                      "def f():\n    from cosim.scenario import load_scenario\n"
-                      "    from cosim import not_a_module\n")
-    assert imported_modules(sample, "cosim") == {"events", "system", "reader", "scenario"}
+    sample.write_text("from study import events, system as s\nimport study.reader\n"
+                      "def f():\n    from study.scenario import load_scenario\n"
+                      "    from study import not_a_module\n")
+    assert imported_modules(sample, "study") == {"events", "system", "reader", "scenario"}

@@ -215,8 +215,8 @@ def test_the_masters_step_with_wrapped_fmi_functions_equals_its_own_calls(built_
     import numpy as np
 
     from cosim import instance
-    from cosim.runner import prepare, run
-    from cosim.scenario import load_scenario
+    from study.runner import prepare, run
+    from study.scenario import load_scenario
 
     setup = prepare(dataclasses.replace(load_scenario("stuck_elevator"), stop_time=20.0))
     own = run(setup, loop="python")

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import campaign as cmp
-from cosim import campaign_report as report
-from cosim.scenario import ScenarioError
+import campaigns as cmp
+from campaigns import report as report
+from study.scenario import ScenarioError
 
 SMALL = """\
 name = "{name}"
@@ -83,8 +83,8 @@ def cli(*args) -> int:
 
 @pytest.fixture(scope="module")
 def infos(built_fmus):
-    from cosim.runner import prepare
-    from cosim.scenario import load_scenario
+    from study.runner import prepare
+    from study.scenario import load_scenario
     return prepare(load_scenario("paper_square_wave")).infos
 
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim import campaign as cmp
-from cosim import campaign_report as report
+import campaigns as cmp
+from campaigns import report as report
 
 from test_campaign import SMALL  # the 4-run campaign file those tests use
 
@@ -90,8 +90,8 @@ def test_results_are_fetched_in_batches(direct_campaign):
 
 @pytest.fixture(scope="module")
 def infos(built_fmus):
-    from cosim.runner import prepare
-    from cosim.scenario import load_scenario
+    from study.runner import prepare
+    from study.scenario import load_scenario
     return prepare(load_scenario("paper_square_wave")).infos
 
 
@@ -119,8 +119,8 @@ def test_housekeeping_of_the_local_cluster_and_the_driver(built_fmus):
 
 def test_campaign_takes_runtime_and_says_when_it_rebuilds_another(tmp_path, built_fmus,
                                                                   monkeypatch, capsys):
-    from cosim.runner import FMU_DIR
-    from cosim.scenario import ScenarioError
+    from study.runner import FMU_DIR
+    from study.scenario import ScenarioError
     from tooling import build, campaign as driver
 
     path = tmp_path / "small.toml"
@@ -142,7 +142,7 @@ def test_campaign_takes_runtime_and_says_when_it_rebuilds_another(tmp_path, buil
     def stop(*a, **k):
         raise ScenarioError(path, "scenario", "stopped here by the test")
 
-    monkeypatch.setattr("cosim.runner.prepare", stop)
+    monkeypatch.setattr("study.runner.prepare", stop)
     assert cli(path, "--runtime", found, "--results", tmp_path) == 2
     assert asked == [found]
     err = capsys.readouterr().err

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import campaign as cmp
-from cosim import events as ev
-from cosim.scenario import SCENARIO_DIR, ScenarioError, list_scenarios, load_scenario
+import campaigns as cmp
+from study import events as ev
+from study.scenario import SCENARIO_DIR, ScenarioError, list_scenarios, load_scenario
 
 SWEEP = """\
 name = "ev"
@@ -56,12 +56,12 @@ def scenario_copy(tmp_path: Path, name: str, *replacements) -> str:
 
 @pytest.fixture(scope="module")
 def infos(built_fmus):
-    from cosim.runner import prepare
+    from study.runner import prepare
     return prepare(load_scenario("density_step")).infos
 
 
 # ---------------------------------------------------------------------------
-# cosim.events: the changed event goes through parse's own rules
+# study.events: the changed event goes through parse's own rules
 
 
 def test_every_shipped_event_reads_back_unchanged():
@@ -248,8 +248,8 @@ def test_shipped_event_campaign_is_valid(infos):
 
 
 def test_event_campaign_runs_equal_hand_written_scenarios(tmp_path, built_fmus):
-    from cosim import results as res
-    from cosim.runner import prepare, run
+    from study import results as res
+    from study.runner import prepare, run
 
     # the elevator loss of elevator_effectiveness_loss early and short: 6 s runs
     shorter = [("stop_time = 100.0", "stop_time = 6.0"), ("time = 60.0", "time = 2.0"),
@@ -285,7 +285,7 @@ def test_event_campaign_runs_equal_hand_written_scenarios(tmp_path, built_fmus):
 
 @pytest.mark.dask
 def test_event_time_dispersion_same_runs_csv_on_1_and_2_workers(tmp_path, built_fmus):
-    from cosim import campaign_report as report
+    from campaigns import report as report
     from tooling.cli import main
 
     base = scenario_copy(tmp_path, "early_loss", ("stop_time = 100.0", "stop_time = 6.0"),

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_hex
 
-from cosim import campaign as cmp
-from cosim import campaign_report as report
+import campaigns as cmp
+from campaigns import report as report
 
 AMPLITUDES = [500.0, 1000.0, 1500.0, 2000.0, 2250.0, 2500.0, 3000.0, 3500.0, 4000.0]
 STOPPED = {2500.0, 3000.0, 3500.0, 4000.0}

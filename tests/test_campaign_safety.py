@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import campaign as cmp
-from cosim import campaign_report as report
-from cosim.scenario import ScenarioError
+import campaigns as cmp
+from campaigns import report as report
+from study.scenario import ScenarioError
 from tests.test_results_safety import disk_fills, one_error_line, read_only
 from tooling import campaign as driver
 
@@ -79,8 +79,8 @@ def must_not_start(*args, **kwargs):
 
 @pytest.fixture(scope="module")
 def infos(built_fmus):
-    from cosim.runner import prepare
-    from cosim.scenario import load_scenario
+    from study.runner import prepare
+    from study.scenario import load_scenario
     return prepare(load_scenario("paper_square_wave")).infos
 
 

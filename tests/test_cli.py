@@ -131,10 +131,10 @@ def test_convergence_reports_the_runs_own_metric_on_the_same_samples(built_fmus)
     """One definition: at factor 1 the study's max |h - h_d| is the run's metrics.json value."""
     import dataclasses
 
-    from cosim import convergence
-    from cosim.results import summary
-    from cosim.runner import prepare, run
-    from cosim.scenario import load_scenario
+    from study import convergence
+    from study.results import summary
+    from study.runner import prepare, run
+    from study.scenario import load_scenario
 
     grid, rows = convergence.study("paper_square_wave", [1.0], None, stop=4.0)
     scenario = load_scenario("paper_square_wave")
@@ -148,8 +148,8 @@ def test_convergence_reports_the_runs_own_metric_on_the_same_samples(built_fmus)
 def test_convergence_grid_is_common_to_every_factor():
     from fractions import Fraction
 
-    from cosim import convergence
-    from cosim.scenario import load_scenario
+    from study import convergence
+    from study.scenario import load_scenario
 
     s = load_scenario("paper_square_wave")
     assert convergence.common_grid(s, [1.0, 0.5, 0.25], None) == Fraction(1, 20)

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.direct import COLUMNS, run_direct
-from cosim.scenario import load_scenario
+from study.direct import COLUMNS, run_direct
+from study.scenario import load_scenario
 from tooling import build, compiled
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -70,8 +70,8 @@ sys.path.insert(0, sys.argv[1])
 for package in filter(None, sys.argv[5].split(",")):   # imported from the source tree first
     importlib.import_module(package)
 import numpy as np
-from cosim.runner import prepare, run
-from cosim.scenario import load_scenario
+from study.runner import prepare, run
+from study.scenario import load_scenario
 RUNTIME = ("fmu_common", "plant", "controllers")
 preloaded = sorted(m for m in sys.modules if m.split(".")[0] in RUNTIME)
 scenario = dataclasses.replace(load_scenario(sys.argv[2]), stop_time=float(sys.argv[3]))
@@ -189,8 +189,8 @@ sys.path.insert(0, sys.argv[2])            # plant from the compiled tree ...
 import plant
 sys.path[0] = sys.argv[1]                  # ... controllers from the source tree
 import controllers
-from cosim.runner import prepare, run
-from cosim.scenario import load_scenario
+from study.runner import prepare, run
+from study.scenario import load_scenario
 result = run(prepare(dataclasses.replace(load_scenario("paper_square_wave"), stop_time=1.0)))
 print(json.dumps({"complete": result.complete, "error": str(result.error),
                   "files": [sys.modules[m].__file__ for m in ("plant.model", "controllers.smc")]}))
@@ -217,8 +217,8 @@ build.FMU_DIR, build.HASH_FILE = fmus, fmus / ".build-hashes.json"
 path_before = list(sys.path)
 build.build_all(log=lambda *_: None)          # imports the adapters and the sources
 left = sorted(m for m in sys.modules if m.split(".")[0] in ("plant", "controllers"))
-from cosim.runner import prepare, run
-from cosim.scenario import load_scenario
+from study.runner import prepare, run
+from study.scenario import load_scenario
 result = run(prepare(dataclasses.replace(load_scenario("paper_square_wave"), stop_time=1.0), fmus))
 print(json.dumps({"left": left, "path_restored": sys.path == path_before,
                   "complete": result.complete,
@@ -241,8 +241,8 @@ sys.path.insert(0, sys.argv[1])
 sys.path.insert(0, sys.argv[2])            # the compiled tree first
 import numpy as np
 import controllers, plant
-from cosim.direct import run_direct
-from cosim.scenario import load_scenario
+from study.direct import run_direct
+from study.scenario import load_scenario
 scenario = load_scenario(sys.argv[3])
 scenario = dataclasses.replace(scenario, stop_time=float(sys.argv[4]))
 data, _ = run_direct(scenario)
@@ -472,8 +472,8 @@ import dataclasses, json, sys
 sys.path.insert(0, sys.argv[1])
 from tooling.build import build_all
 build_all(log=lambda *_: None)                 # what `python build.py run` does first
-from cosim.runner import prepare, run
-from cosim.scenario import load_scenario
+from study.runner import prepare, run
+from study.scenario import load_scenario
 result = run(prepare(dataclasses.replace(load_scenario("paper_square_wave"), stop_time=0.5)))
 print(json.dumps({"complete": result.complete,
                   "files": [sys.modules[m].__file__ for m in ("fmu_common.step_kernel",

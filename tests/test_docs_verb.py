@@ -49,7 +49,7 @@ def test_a_paper_run_that_stops_writes_nothing_and_is_one_line(monkeypatch, caps
     """An FMU error mid-run (as item 7 of issue 23 caused): exit 1, one line naming the
     run and the first line of its error; README.md, docs/fmus.md, docs/plant.md and the
     figures keep their bytes (they were overwritten with INCOMPLETE figures, then a traceback)."""
-    import cosim.runner
+    import study.runner
     import tooling.build
 
     before = {path: path.read_bytes() for path in WRITTEN}
@@ -57,7 +57,7 @@ def test_a_paper_run_that_stops_writes_nothing_and_is_one_line(monkeypatch, caps
     stopped = types.SimpleNamespace(complete=False, simulated_time=12.5,
                                     error="FMU 'plant': fmi2DoStep returned fmi2Fatal\n"
                                           "Traceback (most recent call last): ...")
-    monkeypatch.setattr(cosim.runner, "run", lambda *a, **k: stopped)
+    monkeypatch.setattr(study.runner, "run", lambda *a, **k: stopped)
     monkeypatch.setattr(doc_tables, "render", lambda text: text + "changed\n")
     assert cli.main(["docs"]) == cli.EXIT_FAILED
     err = capsys.readouterr().err.strip().splitlines()

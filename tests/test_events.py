@@ -1,4 +1,4 @@
-"""Timed events (cosim/events.py): each action changes exactly what it should, from its time on.
+"""Timed events (study/events.py): each action changes exactly what it should, from its time on.
 
 Two levels:
 
@@ -8,7 +8,7 @@ Two levels:
   without the event, bit for bit;
 * the closed loop: events in scenario files, checked like every other key,
   applied by the master exactly as the direct loop applies them
-  (cosim/direct.py uses the same action objects at its explicit hand-overs).
+  (study/direct.py uses the same action objects at its explicit hand-overs).
 """
 
 import dataclasses
@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import events as ev
+from study import events as ev
 from cosim.master import ComponentSetup, simulate
-from cosim.scenario import ScenarioError, load_scenario
+from study.scenario import ScenarioError, load_scenario
 
 from test_master import LINKS, RECORD, ticker  # noqa: F401  (the Ticker fixture)
 
@@ -378,8 +378,8 @@ at_most = 1.0
 def test_fixed_parameter_of_the_system_is_refused_at_check_time(tmp_path, built_fmus,
                                                                 parameter):
     from cosim.instance import model_info
-    from cosim.runner import FMU_DIR, prepare
-    from cosim import system
+    from study.runner import FMU_DIR, prepare
+    from study import system
 
     comp, _, name = parameter.partition(".")
     info = model_info(FMU_DIR / f"{system.component(comp).model}.fmu")
@@ -424,7 +424,7 @@ def test_huge_delay_exits_2_with_one_line(tmp_path, built_fmus):
 
 
 def closed_loop(path, events=None):
-    from cosim.runner import prepare, run
+    from study.runner import prepare, run
 
     scenario = load_scenario(path)
     if events is not None:
@@ -460,7 +460,7 @@ def test_elevator_gain_on_the_closed_loop(tmp_path, built_fmus):
 
 
 def test_master_applies_events_as_the_direct_loop_does(tmp_path, built_fmus):
-    from cosim.direct import COLUMNS, run_direct
+    from study.direct import COLUMNS, run_direct
 
     path = write(tmp_path, BASE.replace("stop_time = 2.0", "stop_time = 1.3") + """
 [[events]]
@@ -514,7 +514,7 @@ def test_air_density_change_acts_from_the_next_plant_step(tmp_path, built_fmus):
     value at that state), and not the step with the old one.
     """
     from cosim.instance import model_info
-    from cosim.runner import FMU_DIR
+    from study.runner import FMU_DIR
     from plant import model
 
     info = model_info(FMU_DIR / "HypersonicVehicle.fmu")
@@ -530,7 +530,7 @@ relative = true
 """)
     scenario, setup, r = closed_loop(path)
     _, _, r0 = closed_loop(path, events=())
-    from cosim.direct import parameters
+    from study.direct import parameters
     vehicle = parameters(scenario, {c.name: dict(c.parameters) for c in setup.components})[1]
     t = r.data["time"]
     i = int(np.argmin(np.abs(t - 1.0)))

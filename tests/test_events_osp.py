@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim import events as ev
-from cosim import system
+from study import events as ev
+from study import system
 from interop import check, libcosim, osp_scenario, ssp
 
 ROOT = Path(__file__).resolve().parent.parent

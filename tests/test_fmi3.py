@@ -122,8 +122,8 @@ def test_simulate_fmu_runs_each_fmi3_fmu_alone_as_its_fmi2_version(built_fmus, f
                                                 ("stuck_elevator", None),
                                                 ("density_step", "jacobi")])
 def test_master_runs_the_fmi3_fmus_bit_identical_to_fmi2(built_fmus, fmi3_fmus, scenario, algorithm):
-    from cosim.runner import FMU_DIR, prepare, run
-    from cosim.scenario import load_scenario
+    from study.runner import FMU_DIR, prepare, run
+    from study.scenario import load_scenario
 
     from cosim.instance import model_info
 
@@ -286,7 +286,7 @@ def test_c_host_runs_each_fmi3_fmu_with_a_clean_exit_and_no_environment(host3, f
 def test_ssp_of_the_fmi3_fmus_is_the_fmi2_system_with_the_fmi3_fmus_inside(built_fmus, fmi3_fmus, tmp_path):
     import re
 
-    from cosim.runner import FMU_DIR
+    from study.runner import FMU_DIR
     from interop.ssp import write_scenario_ssp
     from tooling.cli import main
 

@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import system
+from study import system
 from cosim.master import ComponentSetup, simulate
-from cosim.runner import system_links
+from study.runner import system_links
 from interop import check, libcosim, ssp
 
 ROOT = Path(__file__).resolve().parent.parent

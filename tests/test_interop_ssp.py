@@ -1,6 +1,6 @@
 """Issue 6: the closed loop as SSP 1.0, read by fmpy.ssp, run by libcosim and ecos.
 
-The SSP is generated from cosim/system.py and carries the paper scenario's
+The SSP is generated from study/system.py and carries the paper scenario's
 parameter values; every comparison runs those values on both sides.  At
 equal steps libcosim and our master's Jacobi mode are the same algorithm
 (agreement to round-off).  At the default steps libcosim hands a slow FMU's
@@ -24,8 +24,8 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
-from cosim import system
-from cosim.system import Component, Connection
+from study import system
+from study.system import Component, Connection
 from interop import check, hosts, libcosim, ssp
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -13,7 +13,7 @@ import pytest
 
 from cosim.master import ComponentSetup, initialization_order, simulate
 from cosim.timing import ConfigurationError, base_step
-from cosim.system import Connection
+from study.system import Connection
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -168,8 +168,8 @@ def test_error_mid_run_keeps_partial_results_marked_incomplete(ticker):
 
 def test_results_written_for_an_incomplete_run(ticker, tmp_path):
     from fmpy.util import read_csv
-    from cosim import results
-    from cosim.scenario import Criterion, Scenario
+    from study import results
+    from study.scenario import Criterion, Scenario
 
     r = run_pair(ticker, b_params={"fail_at": 2.5})
     crit = Criterion("B steps", "max", "B.n_steps", None, 2.0, None, None, 1.0)
@@ -341,8 +341,8 @@ def _same(python, c):
 def test_the_c_loop_gives_the_python_loops_table_bit_for_bit(built_fmus, name, algorithm, stop):
     import dataclasses
 
-    from cosim.runner import prepare, run
-    from cosim.scenario import load_scenario
+    from study.runner import prepare, run
+    from study.scenario import load_scenario
 
     scenario = load_scenario(name)
     if stop is not None:

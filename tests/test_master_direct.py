@@ -1,6 +1,6 @@
 """The master computes exactly what the same loop computes without FMI.
 
-:func:`cosim.direct.run_direct` calls the pure functions of ``plant/`` and
+:func:`study.direct.run_direct` calls the pure functions of ``plant/`` and
 ``controllers/`` in the master's Gauss-Seidel multi-rate schedule; the FMU
 co-simulation must reproduce it bit for bit (the FMUs are thin adapters and
 the master exchanges doubles unchanged).
@@ -11,9 +11,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cosim.direct import COLUMNS, run_direct
-from cosim.runner import prepare, run
-from cosim.scenario import load_scenario
+from study.direct import COLUMNS, run_direct
+from study.runner import prepare, run
+from study.scenario import load_scenario
 
 
 @pytest.mark.parametrize("name, stop, steps", [

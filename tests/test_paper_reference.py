@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from cosim.direct import run_direct
-from cosim.runner import prepare, run
-from cosim.scenario import load_scenario
+from study.direct import run_direct
+from study.runner import prepare, run
+from study.scenario import load_scenario
 
 REFERENCE = Path(__file__).resolve().parent / "reference" / "paper_square_wave.csv"
 _spec = importlib.util.spec_from_file_location("paper_reference_generate",

@@ -259,8 +259,8 @@ def _trim_points():
     """(V, h, VehicleParameters) of the trims the scenarios, campaigns and tests use."""
     from dataclasses import fields
 
-    from cosim import campaign as cmp
-    from cosim.scenario import list_scenarios, load_scenario
+    import campaigns as cmp
+    from study.scenario import list_scenarios, load_scenario
 
     names = {f.name for f in fields(VehicleParameters)}
     points = [(V_CRUISE, H_CRUISE, VehicleParameters()),
@@ -279,7 +279,7 @@ def _trim_points():
             plant["atmosphere"] = "exponential"
         changes = {**s.vehicle, **{k: v for k, v in plant.items() if k in names}}
         points.append((V0, h0, VehicleParameters(**changes)))
-    # the Monte Carlo campaigns' plant dispersions, drawn as cosim.campaign.plan draws them
+    # the Monte Carlo campaigns' plant dispersions, drawn as campaigns.plan draws them
     nominal = VehicleParameters()
     for path in cmp.list_campaigns():
         c = cmp.load_campaign(path)

@@ -370,8 +370,8 @@ def test_a_missing_module_is_one_line_naming_it(host, unzipped, tmp_path):
 
 # ---------------------------------------------------------------- the self-contained system in the master
 def test_self_contained_ssp_runs_in_the_master_equal_to_the_default_build(built_fmus, contained, tmp_path):
-    from cosim.runner import prepare, run
-    from cosim.scenario import load_scenario
+    from study.runner import prepare, run
+    from study.scenario import load_scenario
     from interop import ssp
 
     with zipfile.ZipFile(ssp.ssp_path(Path(contained[MODELS[0]]).parent)) as zf:

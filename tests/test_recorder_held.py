@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from cosim import master
-from cosim.runner import prepare, run
-from cosim.scenario import load_scenario
+from study.runner import prepare, run
+from study.scenario import load_scenario
 
 
 def _run_reading_everything_through_fmi(setup, monkeypatch, algorithm=None):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim import results as res
+from study import results as res
 from tooling.cli import main
 
 WRITE_MODES = set("wax+")
@@ -148,14 +148,14 @@ def test_check_writable_names_the_folder_and_the_reason(tmp_path, monkeypatch):
 
 def test_run_into_a_read_only_folder_is_refused_before_anything_runs(tmp_path, monkeypatch,
                                                                       capsys, built_fmus):
-    import cosim.runner
+    import study.runner
 
     def must_not_run(*args, **kwargs):
         raise AssertionError("a run started")
 
     ro = tmp_path / "ro"
     ro.mkdir()
-    monkeypatch.setattr(cosim.runner, "run", must_not_run)
+    monkeypatch.setattr(study.runner, "run", must_not_run)
     read_only(monkeypatch, ro)
     assert main(["run", "--no-build", "--no-figures", "--quiet", "--results", str(ro)]) == 2
     line = one_error_line(capsys.readouterr().err)

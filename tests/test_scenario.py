@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.scenario import ScenarioError, list_scenarios, load_scenario
+from study.scenario import ScenarioError, list_scenarios, load_scenario
 
 GOOD = """\
 name = "{name}"
@@ -125,7 +125,7 @@ def test_missing_file_lists_the_scenarios(tmp_path):
 
 
 def check(tmp_path, text, fmu_dir=None):
-    from cosim.runner import FMU_DIR, prepare
+    from study.runner import FMU_DIR, prepare
     return prepare(load_scenario(write(tmp_path, text)), fmu_dir or FMU_DIR)
 
 
@@ -184,7 +184,7 @@ def test_metrics_on_a_known_signal():
     """Each metric on a signal whose values are known by hand, inside a window."""
     import numpy as np
 
-    from cosim.results import metric_value
+    from study.results import metric_value
 
     data = np.zeros(5, dtype=[("time", float), ("x", float), ("ref", float), ("flag", bool)])
     data["time"] = [0.0, 1.0, 2.0, 3.0, 4.0]
@@ -218,7 +218,7 @@ def test_unreadable_files_are_one_line_errors(tmp_path):
 
 
 def test_a_bare_file_name_is_found_under_scenarios(tmp_path, monkeypatch):
-    from cosim.scenario import SCENARIO_DIR, scenario_path
+    from study.scenario import SCENARIO_DIR, scenario_path
     monkeypatch.chdir(tmp_path)
     assert scenario_path("paper_square_wave.toml") == SCENARIO_DIR / "paper_square_wave.toml"
     assert load_scenario("paper_square_wave.toml").name == "paper_square_wave"
@@ -271,7 +271,7 @@ def test_a_limit_refusal_points_to_the_doc_that_documents_the_limit(tmp_path, ch
 
 
 def test_the_limits_let_the_shipped_scenarios_through():
-    from cosim.scenario import MAX_BASE_STEPS, MAX_RECORDED_ROWS
+    from study.scenario import MAX_BASE_STEPS, MAX_RECORDED_ROWS
     for path in list_scenarios():
         s = load_scenario(path)
         assert s.duration / 0.001 < MAX_BASE_STEPS

@@ -50,9 +50,9 @@ def test_every_toml_block_of_the_docs_is_a_file_the_checker_accepts(built_fmus, 
     checking stages must accept each as written."""
     import tomllib
 
-    from cosim.campaign import load_campaign, plan
-    from cosim.runner import prepare
-    from cosim.scenario import load_scenario
+    from campaigns import load_campaign, plan
+    from study.runner import prepare
+    from study.scenario import load_scenario
 
     for doc, kind in (("scenarios.md", "scenario"), ("campaigns.md", "campaign")):
         blocks = _toml_blocks((DOCS / doc).read_text())
@@ -73,7 +73,7 @@ def test_the_toml_block_finder_finds_a_refused_block(tmp_path):
     """The test above reads real blocks: one with step_time under a square wave is found and refused."""
     import pytest
 
-    from cosim.scenario import ScenarioError, load_scenario
+    from study.scenario import ScenarioError, load_scenario
 
     doc = ("x\n```toml\nname = \"bad\"\ndescription = \"d\"\nstop_time = 1.0\n"
            "output_interval = 0.1\n[altitude_command]\nshape = \"square\"\nstep_time = 1.0\n```\n")

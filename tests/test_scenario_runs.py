@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import results
-from cosim.runner import prepare, run
-from cosim.scenario import list_scenarios, load_scenario
+from study import results
+from study.runner import prepare, run
+from study.scenario import list_scenarios, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -42,10 +42,10 @@ def test_scenario_meets_its_criteria(path, built_fmus, tmp_path):
 
 def _skip_if_not_tunable(scenario):
     # density_step sets plant.rho0 between steps: runs once the plant declares it tunable
-    from cosim.events import not_tunable
+    from study.events import not_tunable
     from cosim.instance import model_info
-    from cosim.runner import FMU_DIR, fmu_path
-    from cosim import system
+    from study.runner import FMU_DIR, fmu_path
+    from study import system
     reason = not_tunable(scenario.events, {c.name: model_info(fmu_path(c, FMU_DIR))
                                            for c in system.COMPONENTS})
     if reason:
@@ -73,7 +73,7 @@ def test_controllers_initialize_from_valid_measurements(built_fmus):
 
 
 def test_jacobi_and_gauss_seidel_converge_to_the_same_trajectory(built_fmus):
-    from cosim.convergence import scaled
+    from study.convergence import scaled
 
     gaps = []
     for factor in (1.0, 0.5):

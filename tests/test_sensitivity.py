@@ -1,4 +1,4 @@
-"""Sensitivity campaigns (cosim.sensitivity): the file, SALib's estimators through the
+"""Sensitivity campaigns (campaigns.sensitivity): the file, SALib's estimators through the
 campaign's plan and report on functions with known indices, and a small Morris study
 through the FMUs on Dask, the same on 1 and 2 workers and after an interruption."""
 
@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import campaign as cmp
-from cosim import campaign_report as report
-from cosim import sensitivity as sens
-from cosim import sensitivity_report
-from cosim.scenario import ScenarioError
+import campaigns as cmp
+from campaigns import report as report
+from campaigns import sensitivity as sens
+from campaigns import sensitivity_report
+from study.scenario import ScenarioError
 
 MORRIS = """\
 name = "{name}"
@@ -97,14 +97,14 @@ def cli(*args) -> int:
 
 @pytest.fixture(scope="module")
 def infos(built_fmus):
-    from cosim.runner import prepare
-    from cosim.scenario import load_scenario
+    from study.runner import prepare
+    from study.scenario import load_scenario
     return prepare(load_scenario("paper_square_wave")).infos
 
 
 def stand_in(plan, f):
     """The records of every run of ``plan``, the output ``f(offsets)`` instead of a
-    co-simulation (the campaign's run record, as :func:`cosim.campaign.run_one` makes it)."""
+    co-simulation (the campaign's run record, as :func:`campaigns.run_one` makes it)."""
     names = [d.target.text for d in plan.campaign.dispersions]
     records = []
     for spec in plan:

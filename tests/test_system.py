@@ -1,4 +1,4 @@
-"""The system description (cosim/system.py) against the built FMUs."""
+"""The system description (study/system.py) against the built FMUs."""
 
 
 def test_default_steps_are_the_fmus_default_experiments(built_fmus):
@@ -6,7 +6,7 @@ def test_default_steps_are_the_fmus_default_experiments(built_fmus):
     stepSize, so a tool that reads only the FMU gets the step we measured."""
     from fmpy import read_model_description
 
-    from cosim import system
+    from study import system
 
     for c in system.COMPONENTS:
         md = read_model_description(str(built_fmus[c.model]))
@@ -14,11 +14,11 @@ def test_default_steps_are_the_fmus_default_experiments(built_fmus):
 
 
 def test_the_signals_exist_in_the_built_fmus_with_their_units(built_fmus):
-    """Every column of cosim/signals.py names a variable of its component's FMU,
+    """Every column of study/signals.py names a variable of its component's FMU,
     and the units written there are the FMUs' own."""
     from fmpy import read_model_description
 
-    from cosim import signals, system
+    from study import signals, system
 
     variables = {}
     for c in system.COMPONENTS:

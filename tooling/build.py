@@ -444,7 +444,7 @@ def _forget_build_imports(modules_before: set, path_before: list) -> None:
 def write_system_ssp(log=print) -> Path | None:
     """Write ``fmus/<system>.ssp`` (:mod:`interop.ssp`) once every FMU of the
     system is built; rewritten when an FMU or the system description is newer."""
-    from cosim import system
+    from study import system
     from interop import ssp
 
     target = ssp.ssp_path(FMU_DIR)
@@ -453,7 +453,7 @@ def write_system_ssp(log=print) -> Path | None:
     if missing:
         log(f"SSP: not written until every FMU of the system is built (missing {', '.join(missing)})")
         return None
-    from cosim.scenario import scenario_path
+    from study.scenario import scenario_path
     inputs = [*fmus, Path(system.__file__), Path(ssp.__file__),
               scenario_path(ssp.SYSTEM_SCENARIO)]
     if target.exists() and target.stat().st_mtime >= max(p.stat().st_mtime for p in inputs):

@@ -1,6 +1,6 @@
 """``python build.py campaign``: run a campaign's co-simulations on Dask distributed.
 
-The runs are :func:`cosim.campaign.run_one`, a plain function of its inputs;
+The runs are :func:`campaigns.run_one`, a plain function of its inputs;
 Dask only schedules them.  By default a local cluster with one worker
 process per core and one thread each (pythonfmu FMUs share their process's
 interpreter: never two simulations in one process at once); ``--scheduler
@@ -18,11 +18,11 @@ ADDRESS`` uses an existing cluster (the same code path).
 * **The runtime**: ``--runtime`` as for ``build`` (a rebuild over FMUs of
   the other runtime is said in one line); the FMU runs take the runtime
   their FMUs bundle, and so do ``--direct`` runs in the workers
-  (:func:`cosim.campaign.attach_direct_runtime`); each record says which ran,
+  (:func:`campaigns.attach_direct_runtime`); each record says which ran,
   ``summary.json`` counts them (``runtime``).
 * **Runs are submitted as workers free up** (a window of twice the
   workers' threads, :func:`run_campaign`), each built by the lazy plan
-  (:class:`cosim.campaign.Plan`) when it is submitted: the largest campaign
+  (:class:`campaigns.Plan`) when it is submitted: the largest campaign
   starts in seconds and holds a few runs in flight, whatever its size.
 * **Results stream back** in batches (``as_completed(with_results=True)``:
   fetched on the client's event loop as they finish, taken together) into
@@ -60,7 +60,7 @@ import time
 from pathlib import Path
 
 # The parts' names, re-exported: ``from tooling import campaign; campaign.X`` is the one import.
-from tooling.campaign_cluster import (  # noqa: F401
+from campaigns.cluster import (  # noqa: F401
     HOUSEKEEPING,
     PROJECT_PACKAGES,
     ROOT,
@@ -74,7 +74,7 @@ from tooling.campaign_cluster import (  # noqa: F401
     register_once,
     ship,
     start_cluster)
-from tooling.campaign_driver import (  # noqa: F401
+from campaigns.driver import (  # noqa: F401
     FolderLock,
     JournalError,
     LOCK,
@@ -126,7 +126,7 @@ def add_campaign_parser(sub) -> None:
                         "(without it, the folder's previous outputs are moved into "
                         "previous-<UTC time>/ inside it)")
     p.add_argument("--direct", action="store_true",
-                   help="run the closed loop without FMI (cosim.direct), on the same workers")
+                   help="run the closed loop without FMI (study.direct), on the same workers")
     p.add_argument("--results", type=Path, metavar="DIR",
                    help="write DIR/<campaign>/ (created if needed) instead of "
                         "results/<campaign>/ in the project folder, which is used whatever "
@@ -148,9 +148,9 @@ def _err(message: str) -> None:
 
 def cmd_campaign(args) -> int:
     # imported here: `build.py --help` and the other verbs do not pay for numpy and fmpy
-    from cosim import campaign as cmp
-    from cosim import results as res
-    from cosim.scenario import ScenarioError
+    import campaigns as cmp
+    from study import results as res
+    from study.scenario import ScenarioError
 
     try:
         campaign = cmp.load_campaign(args.campaign)
@@ -196,10 +196,10 @@ def cmd_campaign(args) -> int:
 
 def _campaign(args, campaign, folder: Path) -> int:
     """:func:`cmd_campaign` once the folder is checked and locked."""
-    from cosim import campaign as cmp
-    from cosim import results as res
-    from cosim.runner import FMU_DIR, prepare
-    from cosim.scenario import ScenarioError
+    import campaigns as cmp
+    from study import results as res
+    from study.runner import FMU_DIR, prepare
+    from study.scenario import ScenarioError
 
     from tooling import build as builder
 
@@ -346,8 +346,8 @@ def preload_figures():
 def fmus_runtime() -> str | None:
     """``compiled`` or ``python``: the runtime the FMUs in ``fmus/`` bundle
     (``mixed`` when they differ), None when some are missing."""
-    from cosim import system
-    from cosim.runner import FMU_DIR
+    from study import system
+    from study.runner import FMU_DIR
     from tooling.build import runtime_kind
 
     paths = [FMU_DIR / f"{c.model}.fmu" for c in system.COMPONENTS]
@@ -384,7 +384,7 @@ def _print_summary(s: dict, folder: Path) -> None:
                            for k, v in w["values"].items())
         print(f"  worst: run {w['run']} ({w['why']}); {values}")
     if s.get("sensitivity"):
-        from cosim.sensitivity_report import ranking_lines
+        from campaigns.sensitivity_report import ranking_lines
         for line in ranking_lines(s["sensitivity"]):
             print(f"  {line}")
     try:

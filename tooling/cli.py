@@ -144,7 +144,7 @@ def add_list_parser(sub) -> None:
 
 
 def cmd_list(args) -> int:
-    from cosim.scenario import ScenarioError, list_scenarios, load_scenario
+    from study.scenario import ScenarioError, list_scenarios, load_scenario
 
     paths = list_scenarios()
     if not paths:
@@ -199,9 +199,9 @@ class _Interrupt:
 
 def _results_root(args) -> Path:
     """The folder the results go under, created and checked writable
-    (:func:`cosim.results.check_writable`); a path that is not (and cannot be)
+    (:func:`study.results.check_writable`); a path that is not (and cannot be)
     a writable folder raises NotADirectoryError with one line."""
-    from cosim import results as res
+    from study import results as res
 
     root = args.results if args.results else res.RESULTS_DIR
     if root.exists() and not root.is_dir():
@@ -219,10 +219,10 @@ def _results_root(args) -> Path:
 
 
 def cmd_run(args) -> int:
-    from cosim import results as res
+    from study import results as res
     from cosim.timing import ConfigurationError
-    from cosim.runner import FMU_DIR, prepare, run
-    from cosim.scenario import ScenarioError, load_scenario
+    from study.runner import FMU_DIR, prepare, run
+    from study.scenario import ScenarioError, load_scenario
     from tooling.build import FMI3_DIR
 
     names = args.scenarios or [DEFAULT_SCENARIO]
@@ -396,7 +396,7 @@ def cmd_figures(args) -> int:
 
 
 def add_convergence_parser(sub) -> None:
-    from cosim.convergence import DESCRIPTION
+    from study.convergence import DESCRIPTION
 
     p = sub.add_parser("convergence", help="step-size study of a scenario: how the result "
                                            "moves as the communication steps change",
@@ -419,9 +419,9 @@ def add_convergence_parser(sub) -> None:
 
 
 def cmd_convergence(args) -> int:
-    from cosim import convergence
+    from study import convergence
     from cosim.timing import ConfigurationError
-    from cosim.scenario import ScenarioError
+    from study.scenario import ScenarioError
 
     try:
         if args.compare_algorithms:
@@ -463,8 +463,8 @@ def add_ssp_parser(sub) -> None:
 
 
 def cmd_ssp(args) -> int:
-    from cosim.runner import FMU_DIR
-    from cosim.scenario import ScenarioError, load_scenario
+    from study.runner import FMU_DIR
+    from study.scenario import ScenarioError, load_scenario
     from interop.ssp import write_scenario_ssp
     from tooling.build import FMI3_DIR
 
@@ -511,7 +511,7 @@ def add_plot_parser(sub) -> None:
 
 
 def cmd_plot(args) -> int:
-    from cosim.plots import PlotError, plot_csv
+    from study.plots import PlotError, plot_csv
 
     try:
         paths = plot_csv(args.csv, args.output, args.columns)
@@ -540,8 +540,8 @@ def add_osp_scenario_parser(sub) -> None:
 
 def cmd_osp_scenario(args) -> int:
     """Write each scenario's events beside the SSP (interop/osp_scenario.py); say what is left out."""
-    from cosim.runner import prepare
-    from cosim.scenario import ScenarioError, load_scenario
+    from study.runner import prepare
+    from study.scenario import ScenarioError, load_scenario
     from interop import osp_scenario
     from tooling.build import build_all, write_system_ssp
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cosim import system
+from study import system
 from cosim.instance import ModelInfo, model_info
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -80,7 +80,7 @@ def interface_table(info: ModelInfo, component: system.Component) -> str:
 
 
 def connections_table() -> str:
-    """Markdown table of the system's connections (cosim/system.py)."""
+    """Markdown table of the system's connections (study/system.py)."""
     lines = ["| from | to | variables (output -> input of the same name unless shown) |",
              "| --- | --- | --- |"]
     pairs: dict[tuple[str, str], list[str]] = {}
@@ -103,7 +103,7 @@ def interfaces_markdown(fmu_dir: Path = ROOT / "fmus") -> str:
         else:
             parts.append(f"### {comp.model} (`{comp.name}`)\n\nNot built yet "
                          f"(`fmus/{comp.model}.fmu` missing).")
-    parts.append("### Connections (`cosim/system.py`)\n\nGauss-Seidel order: "
+    parts.append("### Connections (`study/system.py`)\n\nGauss-Seidel order: "
                  + " -> ".join(system.SIGNAL_FLOW_ORDER) + ".\n\n" + connections_table())
     return "\n\n".join(parts)
 
@@ -164,10 +164,10 @@ def paper_figures(fmu_dir: Path = ROOT / "fmus") -> tuple[dict, dict[Path, bytes
     """
     import tempfile
 
-    from cosim import results
-    from cosim.plots import FIGURES
-    from cosim.runner import prepare, run
-    from cosim.scenario import load_scenario
+    from study import results
+    from study.plots import FIGURES
+    from study.runner import prepare, run
+    from study.scenario import load_scenario
 
     scenario = load_scenario(PAPER)
     result = run(prepare(scenario, fmu_dir))

@@ -38,8 +38,8 @@ def reference_rows(data, every: float = EVERY):
 
 
 def main() -> int:
-    from cosim.runner import prepare, run
-    from cosim.scenario import load_scenario
+    from study.runner import prepare, run
+    from study.scenario import load_scenario
     from tooling.build import build_all
 
     build_all(log=lambda *_: None)

@@ -1,8 +1,8 @@
 """The campaign's figures (matplotlib, imported when drawn): the envelope of the
 trajectories (percentile bands), the criteria's histograms, the sweep's
 criteria against the swept values and the sweep's trajectories coloured by
-value, on the FMUs' units (:mod:`cosim.campaign_report` describes each figure;
-its :func:`~cosim.campaign_report.write_all` writes them)."""
+value, on the FMUs' units (:mod:`campaigns.report` describes each figure;
+its :func:`~campaigns.report.write_all` writes them)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from cosim.campaign_format import Campaign
-from cosim.signals import TRAJECTORY_UNITS
+from campaigns.format import Campaign
+from study.signals import TRAJECTORY_UNITS
 
 
 def trajectories(records: Sequence[dict]) -> tuple[np.ndarray, dict[str, np.ndarray], list[int]]:
@@ -69,7 +69,7 @@ def _scaled(key, a):
 
 def shown(unit: Optional[str]) -> tuple[str, float]:
     """(unit shown, factor from the FMU's unit): angles in degrees, as the criteria's
-    names and the run figures (cosim/plots.py) give them; ``-`` for no unit."""
+    names and the run figures (study/plots.py) give them; ``-`` for no unit."""
     if not unit or unit == "1":
         return "-", 1.0
     return _SHOWN_IN.get(unit, (unit, 1.0))
@@ -78,9 +78,9 @@ def shown(unit: Optional[str]) -> tuple[str, float]:
 def _variable_unit(column: str) -> Optional[str]:
     """The unit of ``component.variable`` in the built FMU's modelDescription (None when
     the FMU or the variable cannot be read: the label then has no unit)."""
-    from cosim import system
+    from study import system
     from cosim.instance import model_info
-    from cosim.runner import FMU_DIR
+    from study.runner import FMU_DIR
 
     comp, _, var = column.partition(".")
     try:
@@ -93,7 +93,7 @@ def _variable_unit(column: str) -> Optional[str]:
 def target_unit(campaign: Campaign, text: str) -> Optional[str]:
     """The unit of a swept or dispersed target (``command.h_amplitude``: ft,
     ``step.outer``: s, ``event.loss.value`` of a gain: 1)."""
-    from cosim import events
+    from study import events
 
     t = next((t for a in campaign.axes for t in a.targets if t.text == text), None) or next(
         (d.target for d in campaign.dispersions if d.target.text == text), None)

@@ -4,7 +4,7 @@ An event has a ``name`` (criteria take their window from it with
 ``after_event``), a start ``time`` [s], an optional ``until`` [s] (the event
 ends there; without it, it lasts to the end of the run) and one action:
 
-* on a **connection** of :data:`cosim.system.CONNECTIONS`
+* on a **connection** of :data:`study.system.CONNECTIONS`
   (``connection = "inner.delta_e -> plant.delta_e"``), applied by the master
   when it hands the source's output to the receiving FMU, so it works with
   any FMU:
@@ -48,7 +48,7 @@ times, the connection, a delay's step multiple and bound, the windows,
 overlaps on a parameter), :func:`check_against_models`
 against the modelDescriptions (the parameter exists and is tunable, the
 resulting value inside its declared range).  Each problem is one
-:class:`EventError` naming the key, which :mod:`cosim.scenario` reports as a
+:class:`EventError` naming the key, which :mod:`study.scenario` reports as a
 ``ScenarioError`` (exit code 2).  The format and its refusals are documented
 in ``docs/scenarios.md``.
 
@@ -56,7 +56,7 @@ This module reads the file (:func:`parse`, and :func:`changed` for a
 campaign's changed event); the event kinds are in :mod:`cosim.event_types`,
 the checks against the modelDescriptions in :mod:`cosim.event_checks`, what
 the master applies in :mod:`cosim.event_actions`, the marks on figures in
-:mod:`cosim.event_marks`.  Their names are importable from here too.
+:mod:`study.event_marks`.  Their names are importable from here too.
 """
 
 from __future__ import annotations
@@ -65,14 +65,14 @@ import math
 from dataclasses import replace
 from typing import Mapping, Sequence
 
-from cosim import system
+from study import system
 from cosim.event_actions import EventPlan, plan_events
 from cosim.event_checks import check_against_models, not_tunable, start_value
-from cosim.event_marks import (MARK_LABEL_CHARS, MARK_LINES_UP_TO, event_kind, mark_events,
+from study.event_marks import (MARK_LABEL_CHARS, MARK_LINES_UP_TO, event_kind, mark_events,
                                mark_label)
 from cosim.event_types import (CONNECTION_ACTIONS, ConnectionEvent, Event, EventError,
                                ParameterEvent, check_overlaps, connection_text, target_value)
-from cosim.system import Connection
+from study.system import Connection
 from cosim.timing import to_fraction
 
 __all__ = [   # this module's names and those of the event modules, as the callers know them
@@ -229,7 +229,7 @@ def _connection_event(table, key, name, time, until, by_text, steps, seed,
         into = sorted(t for t in by_text if t.split(" -> ")[-1] == normalized.split(" -> ")[-1])
         hint = (f" (the input is fed by {into[0]})" if into else
                 f" (connections look like {next(iter(by_text))!r}; "
-                "see cosim/system.py)")
+                "see study/system.py)")
         raise EventError(f"{key}.connection", f"{text!r} is not a connection of the "
                                               f"system{hint}")
     actions = [a for a in CONNECTION_ACTIONS if a in table]
@@ -289,7 +289,7 @@ def _parameter_event(table, key, name, time, until, steps) -> ParameterEvent:
     return ParameterEvent(key, name, time, until, comp, pname, value, relative)
 
 
-# What a campaign may change in an event (``event.NAME.FIELD``, cosim.campaign):
+# What a campaign may change in an event (``event.NAME.FIELD``, campaigns):
 # the action's number (gain, bias [unit], delay [s], noise std [unit],
 # override, or a parameter event's value), the start time [s], the end [s].
 FIELDS = ("value", "time", "until")

@@ -45,7 +45,7 @@ def _line(ax, data, column, scale=1.0, **style):
 def _finish(plt, fig, axes, path: Path, note: str | None, events=()):
     import textwrap
 
-    from cosim.events import mark_events
+    from study.events import mark_events
 
     mark_events(axes, events)
     for ax in axes:

@@ -1,5 +1,5 @@
 """A campaign's outputs: ``runs.csv``, ``summary.json`` and the figures (drawn by
-:mod:`cosim.campaign_figures`, whose names this module re-exports).
+:mod:`campaigns.figures`, whose names this module re-exports).
 
 ``results/<campaign>/`` holds
 
@@ -8,14 +8,14 @@
   [s], one column per dispersed or swept target named as the target
   (``plant.m``, ``step.outer``), then per criterion of the base scenario its
   value (column named as the criterion) and ``<criterion> pass`` (1/0), then
-  the summary metrics of :func:`cosim.results.summary`, then ``wall_s`` (the
+  the summary metrics of :func:`study.results.summary`, then ``wall_s`` (the
   only column that changes from one execution to the next);
 * ``summary.json`` -- the targets' nominal values, pass rate of each criterion and of all, percentiles
   5/50/95 and the maximum of every metric and criterion value (completed runs),
   each criterion's use of its bound (value / bound), the worst run;
 * sensitivity campaigns: the ``sensitivity`` entry of ``summary.json``
-  (:func:`cosim.sensitivity.analyse`), ``indices.csv`` and
-  ``figure_indices_<k>.png`` (:mod:`cosim.sensitivity_report`);
+  (:func:`campaigns.sensitivity.analyse`), ``indices.csv`` and
+  ``figure_indices_<k>.png`` (:mod:`campaigns.sensitivity_report`);
 * ``figure_envelope.png`` (Monte Carlo and sensitivity: percentile bands of
   h - h_d, V - V_d and alpha over time), ``figure_histograms.png`` (Monte
   Carlo and sensitivity: the criterion values), ``figure_sweep.png`` (sweeps: each criterion against the swept
@@ -39,9 +39,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from cosim.campaign_format import Campaign
-from cosim.results import json_safe
-from cosim.campaign_figures import (  # noqa: F401  (re-exported)
+from campaigns.format import Campaign
+from study.results import json_safe
+from campaigns.figures import (  # noqa: F401  (re-exported)
     ENVELOPE_PERCENTILES,
     TITLE_CHARS,
     _LABELS,
@@ -211,8 +211,8 @@ def summary(campaign: Campaign, records: Sequence[dict], planned: int, extra: di
                      if r["status"] != "completed"][:50],
         **extra,
     }
-    if campaign.kind == "sensitivity":   # the indices (cosim.sensitivity)
-        from cosim import sensitivity as sens
+    if campaign.kind == "sensitivity":   # the indices (campaigns.sensitivity)
+        from campaigns import sensitivity as sens
         out["sensitivity"] = sens.analyse(campaign, records)
     return json_safe(out)
 
@@ -226,7 +226,7 @@ def write_all(campaign: Campaign, records: Sequence[dict], folder: Path, planned
     s = summary(campaign, records, planned, extra)
     (folder / "summary.json").write_text(json.dumps(s, indent=2, allow_nan=False) + "\n")
     if campaign.kind == "sensitivity":   # indices.csv, figure_indices_<k>.png
-        from cosim import sensitivity_report
+        from campaigns import sensitivity_report
         sensitivity_report.write(campaign, s["sensitivity"], folder,
                                  figures=bool(figures and records))
     if figures and records:

@@ -1,7 +1,7 @@
 """The plan of a campaign's runs: every run's values (dispersions drawn, sweep
 grid points, sensitivity design rows), steps and events, checked against the
 FMUs before anything runs, and each run's :class:`RunSpec` built when it is
-asked for (:mod:`cosim.campaign` describes the seeds)."""
+asked for (:mod:`campaigns` describes the seeds)."""
 
 from __future__ import annotations
 
@@ -12,13 +12,13 @@ from typing import Mapping, Optional
 
 import numpy as np
 
-from cosim import events as _events
+from study import events as _events
 from cosim.timing import ConfigurationError, base_step, to_fraction
-from cosim.criteria import criterion
-from cosim.reader import Reader
-from cosim.scenario import (Criterion, Scenario, ScenarioError, list_scenarios, read_toml_file,
+from study.criteria import criterion
+from study.reader import Reader
+from study.scenario import (Criterion, Scenario, ScenarioError, list_scenarios, read_toml_file,
                             resolve_vehicle)
-from cosim.campaign_format import Campaign, MAX_RUNS, Target, _scenario_limits
+from campaigns.format import Campaign, MAX_RUNS, Target, _scenario_limits
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ def _run_events(campaign: Campaign, values: Mapping[str, float], steps: Mapping[
                 run: str, raw_criteria: Optional[list]) -> tuple[tuple, tuple[Criterion, ...]]:
     """A run's events and criteria: the base scenario's, with the event targets' values set.
 
-    Each event a target changes is checked again by :func:`cosim.events.changed`
+    Each event a target changes is checked again by :func:`study.events.changed`
     (the scenario file's own rules: a time inside the run and before
     ``until``, a delay of whole steps of the receiver, a positive noise
     standard deviation...); so is every delay when the run's steps are not
@@ -255,7 +255,7 @@ def _check_value(campaign: Campaign, infos, t: Target, key: str, value: float, r
 
 def _check_event_values(campaign: Campaign, events, parameters, infos, values, run: str):
     """A parameter event a target changes must set a value inside the parameter's
-    declared range (:func:`cosim.events.check_against_models`), with the run's
+    declared range (:func:`study.events.check_against_models`), with the run's
     parameters (a relative event multiplies the run's starting value)."""
     targets = _targets(campaign)
     mine = {targets[text][0].name: targets[text][1] for text in values
@@ -311,9 +311,9 @@ class Plan(Sequence):
     def values(self, i: int, seed: Optional[int] = None) -> dict[str, float]:
         """Run ``i``'s target values (Monte Carlo: drawn from its own seed)."""
         c = self.campaign
-        if c.kind == "sensitivity":   # row i of the design (cosim.sensitivity.design)
+        if c.kind == "sensitivity":   # row i of the design (campaigns.sensitivity.design)
             if self._design is None:
-                from cosim import sensitivity as sens
+                from campaigns import sensitivity as sens
                 self._design = sens.design(c.sensitivity, c.dispersions)
             return {d.target.text: d.at(x, self.nominal[d.target.text])
                     for d, x in zip(c.dispersions, self._design[i])}
@@ -323,7 +323,7 @@ class Plan(Sequence):
         return {d.target.text: d.draw(rng, self.nominal[d.target.text]) for d in c.dispersions}
 
     def spec(self, i: int) -> RunSpec:
-        """Run ``i``, its values applied and checked (:class:`cosim.scenario.ScenarioError`
+        """Run ``i``, its values applied and checked (:class:`study.scenario.ScenarioError`
         naming the key, the run and the value)."""
         campaign, infos, targets = self.campaign, self.infos, self.targets
         seed = self.seed(i)
@@ -411,7 +411,7 @@ def plan(campaign: Campaign, infos: Mapping, runs: Optional[int] = None) -> Plan
     ----------
     campaign : Campaign
     infos : mapping of component name to :class:`cosim.instance.ModelInfo`
-        The built FMUs' modelDescriptions (:func:`cosim.runner.prepare` reads them).
+        The built FMUs' modelDescriptions (:func:`study.runner.prepare` reads them).
     runs : int, optional
         Monte Carlo only: the number of runs instead of the file's (runs 0..runs-1
         get the same values as in a campaign of any other size), at most
@@ -433,7 +433,7 @@ def plan(campaign: Campaign, infos: Mapping, runs: Optional[int] = None) -> Plan
                             f"--runs {runs}: expected an integer in [1, {MAX_RUNS}]")
     p = Plan(campaign, infos, campaign.runs if runs is None else runs)
     if campaign.kind == "sensitivity":
-        from cosim import sensitivity as sens
+        from campaigns import sensitivity as sens
         sens.check_outputs(campaign, infos)
     p.check()
     return p

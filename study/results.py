@@ -11,7 +11,7 @@ another coupling algorithm than the scenario's, :func:`results_folder`) holds
   verdict;
 * ``INCOMPLETE`` -- present only when an FMU error stopped the run; it holds
   the error message (the CSV then ends at the last recorded row);
-* the figures (:mod:`cosim.plots`).
+* the figures (:mod:`study.plots`).
 
 Every file is written under a temporary name in the same folder and renamed
 over the old one (:func:`write_atomic`): a disk that fills or a process that
@@ -36,7 +36,7 @@ from typing import Optional
 import numpy as np
 
 from cosim.master import SimulationResult
-from cosim.scenario import WINDOW_TOLERANCE, Criterion, Scenario
+from study.scenario import WINDOW_TOLERANCE, Criterion, Scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS_DIR = ROOT / "results"
@@ -170,7 +170,7 @@ class Verdict:
 
 def metric_value(data: np.ndarray, metric: str, signal: str, reference: Optional[str],
                  after: float, before: Optional[float]) -> Optional[float]:
-    """A metric (see :data:`cosim.scenario.METRICS`) over ``after <= t <= before``; None if no sample."""
+    """A metric (see :data:`study.scenario.METRICS`) over ``after <= t <= before``; None if no sample."""
     t = data["time"]
     window = (t >= after - WINDOW_TOLERANCE) & ((t <= before + WINDOW_TOLERANCE)
                                               if before is not None else True)
@@ -349,6 +349,6 @@ def write(scenario: Scenario, result: SimulationResult, verdicts: list[Verdict],
     if result.complete:
         marker.unlink(missing_ok=True)
     if figures:
-        from cosim.plots import plot_all
+        from study.plots import plot_all
         plot_all(result, folder, title=scenario.name)
     return folder

@@ -7,7 +7,7 @@ sets a value on every FMU that declares the name (:func:`resolve_vehicle`).
 :func:`check_parameter_values` checks names, types and ranges against the
 built FMUs' modelDescriptions; :func:`model_mismatches` reports a
 controller's model that differs from the plant.  ``scenario`` is a
-:class:`cosim.scenario.Scenario` (not imported: the scenario imports this module).
+:class:`study.scenario.Scenario` (not imported: the scenario imports this module).
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from __future__ import annotations
 import math
 from typing import Mapping, Optional
 
-from cosim import system
-from cosim.commands import command_key
-from cosim.reader import Reader, ScenarioError, type_name
+from study import system
+from study.commands import command_key
+from study.reader import Reader, ScenarioError, type_name
 
 # Scenario spellings of FMU parameters whose FMU names are easy to confuse:
 # the SMC's perturbation bounds rho_0, rho_1, rho_2 of eq. (16) (InnerLoop)

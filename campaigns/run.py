@@ -16,10 +16,10 @@ from typing import Mapping, Optional
 
 import numpy as np
 
-from cosim import system
+from study import system
 from cosim.timing import base_step
-from cosim.signals import TRAJECTORY_SIGNALS
-from cosim.campaign_plan import RunSpec
+from study.signals import TRAJECTORY_SIGNALS
+from campaigns.plan import RunSpec
 
 
 # The build (hash of the FMU files) whose Python code this process has loaded:
@@ -113,7 +113,7 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
     spec : RunSpec
     fmu_dir : Path, optional
         Where the FMUs are (default ``fmus/``; a Dask worker passes its own
-        copy).  ``direct`` runs the loop without FMI (:mod:`cosim.direct`);
+        copy).  ``direct`` runs the loop without FMI (:mod:`study.direct`);
         the FMUs still supply the parameter defaults.
     expected_build : mapping, optional
         {FMU file name: SHA-256} of the client's build (:func:`build_hashes`).
@@ -125,16 +125,16 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
         ``failed``: an FMU or the model stopped it, ``message`` says why and
         ``time_of_failure`` when; ``error``: the run could not be made),
         ``values``, ``criteria`` [(name, value, passed)], ``metrics``
-        (:func:`cosim.results.summary`), ``trajectory``, ``wall_s``, ``runtime``
+        (:func:`study.results.summary`), ``trajectory``, ``wall_s``, ``runtime``
         (:func:`runtime_of_process` after the run: which runtime ran it).
     """
     # The runtime (plant, controllers) is not imported here: the first FMU a
     # worker loads supplies it from its resources, compiled (docs/compiled-runtime.md),
     # and every later FMU of the same build joins it (fmu_common/native/bootstrap.py).
     # Importing the source tree first made every campaign run interpreted.
-    from cosim import results as res
+    from study import results as res
     from cosim.master import SimulationResult
-    from cosim.runner import FMU_DIR, prepare, run
+    from study.runner import FMU_DIR, prepare, run
 
     fmu_dir = Path(fmu_dir) if fmu_dir is not None else FMU_DIR
     s = spec.scenario
@@ -150,7 +150,7 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
         check_build(fmu_dir, expected_build)
         setup = prepare(s, fmu_dir)
         if direct:
-            from cosim import direct as direct_loop
+            from study import direct as direct_loop
             try:
                 data, _ = direct_loop.run_direct(
                     s, {c.name: dict(c.parameters) for c in setup.components})
@@ -209,7 +209,7 @@ _COMPILED_RECORD = "resources/compiled_runtime.json"   # tooling.build.COMPILED_
 
 def attach_direct_runtime(fmu_dir: Path) -> Optional[Path]:
     """Make ``plant`` and ``controllers`` importable from the runtime the FMUs in
-    ``fmu_dir`` bundle, before :mod:`cosim.direct` is first imported in this process.
+    ``fmu_dir`` bundle, before :mod:`study.direct` is first imported in this process.
 
     A Dask worker would otherwise import the source tree's packages, interpreted
     (1.1 s per paper run against 0.3 s compiled, issue 21).  The compiled
@@ -283,7 +283,7 @@ def journal_line(record: dict) -> bytes:
     """The record's line of ``journal.jsonl`` (JSON, NaN as null, one line)."""
     import json
 
-    from cosim.results import json_safe
+    from study.results import json_safe
 
     return (json.dumps(json_safe(record)) + "\n").encode()
 

@@ -13,7 +13,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from cosim.signals import PLANT_STATE, UNITS
+from study.signals import PLANT_STATE, UNITS
 from cosim.timing import to_fraction
 
 DESCRIPTION = """\
@@ -40,7 +40,7 @@ DEG = 180.0 / math.pi
 _SHOWN = {"rad": ("deg", DEG), "rad/s": ("deg/s", DEG)}   # the unit printed, the scale to it
 # The signals compared between the runs: (column, unit printed, scale from the FMU's unit).
 SIGNALS = tuple((c, *_SHOWN.get(UNITS[c], (UNITS[c], 1.0))) for c in PLANT_STATE)
-# The run's own metrics (cosim.results.summary keys), with their unit and scale.
+# The run's own metrics (study.results.summary keys), with their unit and scale.
 OWN = (("max_abs_alpha_rad", "peak alpha [deg]", DEG),
        ("max_abs_altitude_error_ft", "max|h-h_d| [ft]", 1.0),
        ("max_abs_velocity_error_ft_s", "max|V-V_d| [ft/s]", 1.0))
@@ -83,7 +83,7 @@ def scaled(scenario, factor: float, only: list[str] | None, plant_max_step: bool
 
 
 def _load(name: str, stop: float | None):
-    from cosim.scenario import load_scenario
+    from study.scenario import load_scenario
 
     base = load_scenario(name)
     if stop is not None:
@@ -103,7 +103,7 @@ def study(name: str, factors: list[float], only: list[str] | None, plant_max_ste
         ``diffs``: max |x - x(smallest factor)| per signal of :data:`SIGNALS`,
         in the unit printed (degrees for angles).
     """
-    from cosim.runner import prepare, run
+    from study.runner import prepare, run
 
     base = _load(name, stop)
     grid = float(common_grid(base, factors, only))
@@ -127,7 +127,7 @@ def study(name: str, factors: list[float], only: list[str] | None, plant_max_ste
 def report(name: str, factors: list[float], only, plant_max_step: bool = True,
            algorithm: str | None = None, stop: float | None = None) -> int:
     """Print :func:`study`'s table; 0, or 1 if a run was incomplete."""
-    from cosim.results import summary
+    from study.results import summary
 
     grid, rows = study(name, factors, only, plant_max_step, algorithm, stop)
     ref = min(factors)
@@ -152,7 +152,7 @@ def report(name: str, factors: list[float], only, plant_max_step: bool = True,
 def compare_algorithms(name: str, factors: list[float], only, plant_max_step: bool,
                        stop: float | None) -> int:
     """Print max |Gauss-Seidel - Jacobi| per signal at each step factor."""
-    from cosim.runner import prepare, run
+    from study.runner import prepare, run
 
     base = _load(name, stop)
     grid = float(common_grid(base, factors, only))

@@ -1,14 +1,20 @@
 """The closed loop, described once, in data.
 
-Used by the master (:mod:`cosim.master`), the documentation and the SSP
-export: components (FMUs, each with its default communication step) and
-connections (output -> input).  Step sizes here are defaults; a scenario may
-override them (each must be an integer multiple of the base step).
+Run by the master (:mod:`cosim.master`, through :mod:`study.runner`), and
+read by the documentation and the SSP export: components (FMUs, each with
+its default communication step) and connections (output -> input, the
+engine's :class:`cosim.connection.Connection`).  Step sizes here are
+defaults; a scenario may override them (each must be an integer multiple of
+the base step).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from cosim.connection import Connection
+
+__all__ = ["COMPONENTS", "CONNECTIONS", "SIGNAL_FLOW_ORDER", "Component", "Connection", "component"]
 
 
 @dataclass(frozen=True)
@@ -27,16 +33,6 @@ class Component:
     # inputs (FmuBase.initialize), which the modelDescription's output
     # dependencies (direct feedthrough while stepping) do not say.
     initial_outputs_from_state: bool = False
-
-
-@dataclass(frozen=True)
-class Connection:
-    """Output ``source.variable`` feeds input ``target.variable``."""
-
-    source: str
-    source_variable: str
-    target: str
-    target_variable: str
 
 
 COMPONENTS: tuple[Component, ...] = (

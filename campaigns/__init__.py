@@ -11,7 +11,7 @@ scenario and either
 * ``[sensitivity]``: uncertain parameters, each uniform over a range, a
   method (``sobol``: Saltelli's design and Sobol indices; ``morris``:
   elementary effects), a seed and the outputs to analyse; the table, the
-  design and the indices are :mod:`cosim.sensitivity`'s (the parameters
+  design and the indices are :mod:`campaigns.sensitivity`'s (the parameters
   are held as uniform :class:`Dispersion` s, so they are checked and
   applied as Monte Carlo dispersions are; run ``i`` is the design's row
   ``i``).
@@ -23,28 +23,28 @@ keep theirs -- model mismatch; ``apply_to = "both"`` gives every FMU that
 declares it the same value), ``step.component`` (a communication step,
 checked to stay commensurate with the others and with the run's duration)
 or ``event.NAME.FIELD``: a field of the base scenario's event named ``NAME``
-(:mod:`cosim.events`) -- ``value`` (a connection event's gain, bias, delay
+(:mod:`study.events`) -- ``value`` (a connection event's gain, bias, delay
 [s], noise standard deviation or override; a parameter event's value or
 factor), ``time`` [s] or ``until`` [s].  Each run's events are the base
 scenario's with the drawn fields set and checked again by
-:func:`cosim.events.changed` (the same rules as in a scenario file), and
+:func:`study.events.changed` (the same rules as in a scenario file), and
 criteria whose window starts at a moved event (``after_event``) move with
 it.
 
 This module reads the file (:func:`load_campaign`; every refusal is a one-line
-:class:`cosim.scenario.ScenarioError` naming the key, exit code 2 in the CLI;
+:class:`study.scenario.ScenarioError` naming the key, exit code 2 in the CLI;
 every run passes a scenario file's run limits, and a campaign holds at most
 :data:`MAX_RUNS` runs, refused before any value is built) and re-exports its
-siblings' names, so ``from cosim import campaign as cmp; cmp.X`` is the one
-import: :mod:`cosim.campaign_format` (the file's parts and the checks of their
-keys), :mod:`cosim.campaign_plan` (:class:`Plan`: every run's values checked
+modules' names, so ``import campaigns as cmp; cmp.X`` is the one
+import: :mod:`campaigns.format` (the file's parts and the checks of their
+keys), :mod:`campaigns.plan` (:class:`Plan`: every run's values checked
 before anything runs, each run built when it is asked for, so the plan's size
 costs no memory: run ``i``'s seed comes from ``numpy.random.SeedSequence(seed,
 spawn_key=(i,))``, the ``i``-th child of ``SeedSequence(seed).spawn``, so a
 run's values do not depend on how many runs there are or on which worker runs
-it) and :mod:`cosim.campaign_run` (:func:`run_one`, the plain function of one
+it) and :mod:`campaigns.run` (:func:`run_one`, the plain function of one
 run that the Dask driver (:mod:`tooling.campaign`) maps over the plan and that
-the tests call directly).  Metrics and criteria are :mod:`cosim.results`' (one
+the tests call directly).  Metrics and criteria are :mod:`study.results`' (one
 definition of each).
 """
 
@@ -56,12 +56,12 @@ from dataclasses import replace
 from pathlib import Path
 
 from cosim.timing import to_fraction
-from cosim.reader import Reader
-from cosim.scenario import (SCENARIO_DIR, ScenarioError, load_scenario, read_name_and_description,
+from study.reader import Reader
+from study.scenario import (SCENARIO_DIR, ScenarioError, load_scenario, read_name_and_description,
                             read_toml_file, scenario_path)
-from cosim.signals import TRAJECTORY_UNITS  # noqa: F401
+from study.signals import TRAJECTORY_UNITS  # noqa: F401
 # The parts' names, re-exported: ``from cosim import campaign as cmp; cmp.X`` is the one import.
-from cosim.campaign_format import (  # noqa: F401
+from campaigns.format import (  # noqa: F401
     APPLY_TO,
     Axis,
     CAMPAIGN_DIR,
@@ -85,7 +85,7 @@ from cosim.campaign_format import (  # noqa: F401
     _with_stop_time,
     campaign_path,
     list_campaigns)
-from cosim.campaign_plan import (  # noqa: F401
+from campaigns.plan import (  # noqa: F401
     Plan,
     RunSpec,
     _carriers,
@@ -101,7 +101,7 @@ from cosim.campaign_plan import (  # noqa: F401
     nominal_values,
     plan,
     run_seed)
-from cosim.campaign_run import (  # noqa: F401
+from campaigns.run import (  # noqa: F401
     RUNTIME_FMU,
     _COMPILED_RECORD,
     _HASH_CACHE,
@@ -158,8 +158,8 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
                                      "[sensitivity]")
     common = dict(path=path, name=name, description=description, scenario=scenario,
                   trajectory_interval=interval, dropped_criteria=tuple(dropped), text=text)
-    if r.has("sensitivity"):   # cosim.sensitivity: the table, the design, the indices
-        from cosim import sensitivity as sens
+    if r.has("sensitivity"):   # campaigns.sensitivity: the table, the design, the indices
+        from campaigns import sensitivity as sens
         s, parameters, runs = sens.read(r, scenario, MAX_RUNS)
         r.finish()
         return Campaign(kind="sensitivity", runs=runs, seed=s.seed, dispersions=parameters,
@@ -219,8 +219,8 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
 
 def for_direct_loop(campaign: Campaign) -> Campaign:
     """The campaign with the criteria the direct loop cannot evaluate dropped (and said so):
-    :mod:`cosim.direct` records :data:`cosim.direct.COLUMNS` only."""
-    from cosim.direct import COLUMNS
+    :mod:`study.direct` records :data:`study.direct.COLUMNS` only."""
+    from study.direct import COLUMNS
 
     s = campaign.scenario
     kept = tuple(c for c in s.criteria if all(x in COLUMNS for x in c.signals()))

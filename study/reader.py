@@ -4,8 +4,8 @@
 invalid one is one :class:`ScenarioError`); :class:`Reader` gives typed
 access to its tables, each mistake one :class:`ScenarioError` naming the
 file, the key (``criteria[2].after``) and the reason; :meth:`Reader.finish`
-refuses the keys nobody read.  :mod:`cosim.scenario`, :mod:`cosim.campaign`
-and :mod:`cosim.sensitivity` read their files with it.
+refuses the keys nobody read.  :mod:`study.scenario`, :mod:`campaigns`
+and :mod:`campaigns.sensitivity` read their files with it.
 """
 
 from __future__ import annotations

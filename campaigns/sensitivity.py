@@ -13,7 +13,7 @@ and how to sample them::
     trajectories = 20         # morris: r trajectories -> r (D + 1) runs
     levels = 4                # morris only: the grid's levels, even
     outputs = ["..."]         # criteria of the base scenario (their values) or
-                              # run metrics (cosim.results.summary); default:
+                              # run metrics (study.results.summary); default:
                               # every criterion
 
     [[sensitivity.parameters]]
@@ -42,8 +42,8 @@ stay in ``runs.csv``).  An output that takes one value over every run has
 no variance to attribute and is refused too.
 
 This module holds the ``[sensitivity]`` table's checks (one-line
-:class:`cosim.scenario.ScenarioError` naming the key, as every campaign
-file), the design and the analysis; :mod:`cosim.sensitivity_report` writes
+:class:`study.scenario.ScenarioError` naming the key, as every campaign
+file), the design and the analysis; :mod:`campaigns.sensitivity_report` writes
 ``indices.csv`` and the figures.
 """
 
@@ -55,8 +55,8 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from cosim.reader import Reader
-from cosim.scenario import ScenarioError
+from study.reader import Reader
+from study.scenario import ScenarioError
 
 METHODS = ("sobol", "morris")
 CONFIDENCE = 0.95
@@ -68,7 +68,7 @@ RESAMPLES = 1000
 @dataclass(frozen=True)
 class Sensitivity:
     """A checked ``[sensitivity]`` table; the parameters are the campaign's ``dispersions``
-    (uniform, :class:`cosim.campaign.Dispersion`)."""
+    (uniform, :class:`campaigns.Dispersion`)."""
 
     method: str
     seed: int
@@ -99,7 +99,7 @@ def _integer(r: Reader, name: str, least: int, default=None, required=True):
 
 
 def _parameter(r: Reader, events):
-    from cosim import campaign as cmp
+    import campaigns as cmp
 
     target = cmp._target(r, r.key("target"), r.string("target"), events)
     if target.kind == "step":
@@ -125,7 +125,7 @@ def read(r: Reader, scenario, max_runs: int):
     ScenarioError
         One line naming the key, the value and the reason.
     """
-    from cosim import campaign as cmp
+    import campaigns as cmp
 
     se = r.sub("sensitivity")
     method = se.string("method", choices=METHODS)
@@ -193,13 +193,13 @@ def read(r: Reader, scenario, max_runs: int):
 
 
 def _looks_like_metric(name: str) -> bool:
-    """A metric's name as :func:`cosim.results.summary` writes them (checked against
+    """A metric's name as :func:`study.results.summary` writes them (checked against
     the metrics the FMUs can give by :func:`check_outputs`)."""
     return bool(name) and all(ch.isalnum() or ch == "_" for ch in name)
 
 
 def check_outputs(campaign, infos: Mapping) -> None:
-    """Every output that is not a criterion is a metric :func:`cosim.results.summary`
+    """Every output that is not a criterion is a metric :func:`study.results.summary`
     gives for a run that records the FMUs' outputs.
 
     Raises
@@ -207,7 +207,7 @@ def check_outputs(campaign, infos: Mapping) -> None:
     ScenarioError
         At ``sensitivity.outputs``, naming the output and the metrics there are.
     """
-    from cosim import results as res
+    from study import results as res
     from cosim.master import SimulationResult
 
     criteria = {c.name for c in campaign.scenario.criteria}

@@ -1,4 +1,4 @@
-"""Run a scenario on the system of :mod:`cosim.system` with the built FMUs."""
+"""Run a scenario on the system of :mod:`study.system` with the built FMUs."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
-from cosim import system
+from study import system
 from cosim.model_info import ModelInfo, model_info
 from cosim.master import ComponentSetup, SimulationResult, simulate
-from cosim.signals import FIGURE_SIGNALS, OPTIONAL_SIGNALS
-from cosim.system import Connection
-from cosim.scenario import (Scenario, ScenarioError, check_against_models, model_mismatches,
+from study.signals import FIGURE_SIGNALS, OPTIONAL_SIGNALS
+from study.system import Connection
+from study.scenario import (Scenario, ScenarioError, check_against_models, model_mismatches,
                             resolve_vehicle)
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -1,7 +1,7 @@
-"""The campaign file's parts (:mod:`cosim.campaign` describes the format): the
+"""The campaign file's parts (:mod:`campaigns` describes the format): the
 limits, the :class:`Campaign` and its targets, dispersions and axes, the
 readers of each table's keys and the checks against the base scenario's run
-limits; every refusal is a one-line :class:`cosim.scenario.ScenarioError`
+limits; every refusal is a one-line :class:`study.scenario.ScenarioError`
 naming the key."""
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ from typing import Mapping, Optional
 
 import numpy as np
 
-from cosim import events as _events
-from cosim import system
+from study import events as _events
+from study import system
 from cosim.timing import to_fraction
-from cosim.reader import Reader
-from cosim.scenario import SCENARIO_DIR, Scenario, ScenarioError
-from cosim.scenario_steps import read_steps
+from study.reader import Reader
+from study.scenario import SCENARIO_DIR, Scenario, ScenarioError
+from study.scenario_steps import read_steps
 
 
 CAMPAIGN_DIR = SCENARIO_DIR / "campaigns"
@@ -51,7 +51,7 @@ class Target:
     ``kind`` is ``"parameter"`` (``component.name``), ``"vehicle"``
     (``vehicle.name``), ``"step"`` (``step.component``) or ``"event"``
     (``event.name.event_field``, ``name`` the event's, ``event_field`` one of
-    :data:`cosim.events.FIELDS`).
+    :data:`study.events.FIELDS`).
     """
 
     text: str
@@ -139,7 +139,7 @@ class Campaign:
     trajectory_interval: float = 1.0
     dropped_criteria: tuple[str, ...] = ()
     text: str = field(default="", repr=False)
-    sensitivity: Optional[object] = None   # cosim.sensitivity.Sensitivity; its parameters
+    sensitivity: Optional[object] = None   # campaigns.sensitivity.Sensitivity; its parameters
                                            # are the dispersions (uniform)
 
     @property
@@ -190,7 +190,7 @@ def _target(r: Reader, key: str, text, events=()) -> Target:
 
 def _event_target(r: Reader, key: str, text: str, events) -> Target:
     """``event.NAME.FIELD``: NAME an event of the base scenario (it may hold dots),
-    FIELD one it has (:func:`cosim.events.fields`)."""
+    FIELD one it has (:func:`study.events.fields`)."""
     name, dot, what = text[len("event."):].rpartition(".")
     fields = " or ".join(f"'event.NAME.{f}'" for f in _events.FIELDS)
     if not dot or not name or what not in _events.FIELDS:
@@ -335,8 +335,8 @@ def _unique_targets(path, keyed) -> None:
 def _scenario_limits(path, key: str, scenario: Scenario, steps: Mapping[str, float],
                      stop: float, told: str) -> None:
     """A run of ``scenario`` with ``steps`` up to ``stop`` passes the scenario file's
-    checks of its steps and of the work it asks for (:func:`cosim.scenario_steps.read_steps`:
-    :data:`cosim.scenario.MAX_BASE_STEPS`, :data:`cosim.scenario.MAX_RECORDED_ROWS`).
+    checks of its steps and of the work it asks for (:func:`study.scenario_steps.read_steps`:
+    :data:`study.scenario.MAX_BASE_STEPS`, :data:`study.scenario.MAX_RECORDED_ROWS`).
 
     Raises
     ------

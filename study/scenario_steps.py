@@ -1,7 +1,7 @@
 """The steps of a scenario and the work it asks for (``[steps]``, the limits).
 
 Every component's communication step (``[steps]`` over the defaults of
-:mod:`cosim.system`) must share a base step and divide the run, as the master
+:mod:`study.system`) must share a base step and divide the run, as the master
 checks (:func:`cosim.timing.base_step`, :func:`cosim.timing.ticks`); the run
 must stay within :data:`MAX_BASE_STEPS` and :data:`MAX_RECORDED_ROWS` and
 inside the times doubles resolve (:data:`TIME_RESOLUTION`).  The limits are
@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import math
 
-from cosim import system
+from study import system
 from cosim.timing import ConfigurationError, base_step, ticks
-from cosim.reader import Reader, ScenarioError
+from study.reader import Reader, ScenarioError
 from cosim.timing import to_fraction
 
 # Limits on the work a scenario may ask for, refused before anything runs.
@@ -47,7 +47,7 @@ def read_steps(r: Reader, start: float, stop: float, output_interval: float):
     """
     path = r.path
     steps = {c.name: c.step_size for c in system.COMPONENTS}
-    reasons = {c.name: "default of cosim/system.py" for c in system.COMPONENTS}
+    reasons = {c.name: "default of study/system.py" for c in system.COMPONENTS}
     sr = r.sub("steps")
     if sr is not None:
         for comp in sr.table:

@@ -237,7 +237,7 @@ class JournalError(OSError):
 def run_campaign(campaign, specs, folder: Path, client, build: dict,
                  direct: bool = False, progress: Progress | None = None,
                  done: dict | None = None) -> tuple[dict, bool]:
-    """Submit the runs of ``specs`` (a :class:`cosim.campaign.Plan`) not in ``done``,
+    """Submit the runs of ``specs`` (a :class:`campaigns.Plan`) not in ``done``,
     a window of twice the cluster's threads at a time, and stream their records
     into the journal.
 
@@ -258,7 +258,7 @@ def run_campaign(campaign, specs, folder: Path, client, build: dict,
     """
     from distributed import as_completed
 
-    from cosim import campaign as cmp
+    import campaigns as cmp
 
     records = dict(done or {})
     todo = (i for i in range(len(specs)) if i not in records)
@@ -319,17 +319,17 @@ def run_campaign(campaign, specs, folder: Path, client, build: dict,
 
 def write_outputs(campaign, records, folder: Path, planned: int, extra: dict,
                   figures: bool) -> dict:
-    """``runs.csv``, ``summary.json`` and the figures (:func:`cosim.campaign_report.write_all`),
+    """``runs.csv``, ``summary.json`` and the figures (:func:`campaigns.report.write_all`),
     written into a hidden staging folder and then renamed into ``folder``: a
     failure (a full disk) leaves the previous files as they were.
 
     Raises
     ------
-    cosim.results.ResultsError
+    study.results.ResultsError
         One line naming the file and the reason.
     """
-    from cosim import campaign_report as report
-    from cosim.results import ResultsError
+    from campaigns import report as report
+    from study.results import ResultsError
 
     staging = folder / f".writing-{os.getpid()}"
     try:

@@ -3,8 +3,8 @@
 A criterion bounds a metric (:data:`METRICS`) of one recorded signal, or of
 its difference to a reference signal, over a time window; the window must
 hold a recorded sample (:func:`first_sample`, :data:`WINDOW_TOLERANCE`) and
-may open at an event (``after_event``, :func:`cosim.events.criteria_windows`).
-:mod:`cosim.results` evaluates them on the recorded result.
+may open at an event (``after_event``, :func:`study.events.criteria_windows`).
+:mod:`study.results` evaluates them on the recorded result.
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
-from cosim import events as _events
-from cosim import system
-from cosim.reader import Reader, ScenarioError
+from study import events as _events
+from study import system
+from study.reader import Reader, ScenarioError
 
 METRICS = {
     "max_abs_error": "max |signal - reference| over the window",
@@ -52,7 +52,7 @@ class Criterion:
 
 
 # A sample at t belongs to a window [after, before] when after - tol <= t <= before + tol
-# (cosim.results.metric_value uses the same tolerance).
+# (study.results.metric_value uses the same tolerance).
 WINDOW_TOLERANCE = 1e-9
 
 CRITERION_KEYS = ("name", "metric", "signal", "reference", "after", "before", "at_most",
@@ -62,7 +62,7 @@ CRITERION_KEYS = ("name", "metric", "signal", "reference", "after", "before", "a
 def read_criteria(r: Reader, start: float, stop: float, output_interval: float,
                   events=()) -> list[Criterion]:
     """``[[criteria]]``, each checked on its own (names unique); a window may be
-    taken from an event (``after_event``, :func:`cosim.events.criteria_windows`)."""
+    taken from an event (``after_event``, :func:`study.events.criteria_windows`)."""
     try:
         tables = _events.criteria_windows(r.list_of("criteria", dict), events)
     except _events.EventError as exc:

@@ -1,7 +1,7 @@
 """The signals of the closed loop that the study records, compares and plots.
 
 One definition of each list of ``component.variable`` columns, named by what
-it is for; :mod:`cosim.system` is the loop itself.  The units are the FMUs'
+it is for; :mod:`study.system` is the loop itself.  The units are the FMUs'
 (``tests/test_system.py`` checks them against the built modelDescriptions).
 """
 

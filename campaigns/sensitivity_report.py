@@ -1,8 +1,8 @@
 """A sensitivity campaign's own outputs: ``indices.csv``, one bar chart per output, the ranking.
 
 Written next to the campaign's ``runs.csv`` and ``summary.json``
-(:func:`cosim.campaign_report.write_all`) from the ``sensitivity`` entry of
-``summary.json`` (:func:`cosim.sensitivity.analyse`):
+(:func:`campaigns.report.write_all`) from the ``sensitivity`` entry of
+``summary.json`` (:func:`campaigns.sensitivity.analyse`):
 
 * ``indices.csv`` -- one row per output and parameter, in ranking order:
   ``output``, ``rank`` (1 the most influential), ``parameter``, then ``S1``,
@@ -58,7 +58,7 @@ def figure(campaign, analysis: dict, name: str):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from cosim import campaign_report as report
+    from campaigns import report as report
 
     entry = analysis["outputs"][name]
     ranking = entry["ranking"]

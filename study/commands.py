@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Mapping, Optional
 
-from cosim.reader import Reader, ScenarioError
+from study.reader import Reader, ScenarioError
 
 SHAPES = {"square": 0, "step": 1}       # CommandGenerator.h_shape
 START = {"low": False, "high": True}    # CommandGenerator.h_start_high
@@ -75,7 +75,7 @@ def read_commands(r: Reader, parameters: dict[str, dict[str, object]]) -> dict:
 def command_key(commands: Mapping[str, Mapping[str, object]], pname: str) -> Optional[str]:
     """The scenario key that set CommandGenerator parameter ``pname`` (None: no command did).
 
-    ``commands`` is :attr:`cosim.scenario.Scenario.commands`.
+    ``commands`` is :attr:`study.scenario.Scenario.commands`.
     """
     for key, (p, _, _) in ALTITUDE_KEYS.items():
         if p == pname and key in commands.get("altitude", {}):

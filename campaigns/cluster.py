@@ -16,7 +16,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 # What a worker of an existing cluster needs of the project: the packages a run imports.
-PROJECT_PACKAGES = ("cosim", "plant", "controllers", "fmu_common")
+PROJECT_PACKAGES = ("cosim", "study", "campaigns", "plant", "controllers", "fmu_common")
 
 
 class _IgnoreSigint:
@@ -278,14 +278,14 @@ def ship(client, fmu_paths, remote: bool, log=lambda m: None) -> None:
     cluster the project's packages (fresh worker interpreters).
 
     One upload per build, whatever the number of campaigns: the FMUs go as one
-    worker plugin named by the build (:func:`cosim.campaign.build_id`), the
+    worker plugin named by the build (:func:`campaigns.build_id`), the
     packages as one worker plugin named by their content (:func:`project_archive`);
     either is skipped when the scheduler already holds it, and replaces the
     upload of another build or version (which is unregistered).  Each worker
     writes the FMUs and extracts the packages into its own local directory; a
     new version of the packages restarts the workers (``client.restart``).
     """
-    from cosim import campaign as cmp
+    import campaigns as cmp
 
     kit = _plugins()
     names = plugin_names(client)

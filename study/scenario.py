@@ -12,12 +12,12 @@ Checking happens in two stages, both before any FMU runs:
   unknown or missing keys, types, ranges, the step ratios, criteria windows
   that hold a sample, and the work it asks for (:data:`MAX_BASE_STEPS`,
   :data:`MAX_RECORDED_ROWS`); one function per section of the file, each in
-  the module of its section: :mod:`cosim.scenario_steps` (``[steps]`` and
-  the limits), :mod:`cosim.scenario_parameters` (``[parameters]``,
-  ``[vehicle]``), :mod:`cosim.commands` (``[altitude_command]``,
-  ``[velocity_command]``), :mod:`cosim.events` (``[[events]]``),
-  :mod:`cosim.criteria` (``[[criteria]]``), all read with
-  :class:`cosim.reader.Reader`;
+  the module of its section: :mod:`study.scenario_steps` (``[steps]`` and
+  the limits), :mod:`study.scenario_parameters` (``[parameters]``,
+  ``[vehicle]``), :mod:`study.commands` (``[altitude_command]``,
+  ``[velocity_command]``), :mod:`study.events` (``[[events]]``),
+  :mod:`study.criteria` (``[[criteria]]``), all read with
+  :class:`study.reader.Reader`;
 * :func:`check_against_models` checks every FMU, parameter and variable name
   against the built FMUs' modelDescriptions (parameter values against
   their declared min/max, criteria's signal and reference of one unit).
@@ -36,15 +36,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Optional
 
-from cosim import events as _events
-from cosim.commands import read_commands
-from cosim.criteria import METRICS, WINDOW_TOLERANCE, Criterion, check_column, read_criteria
+from study import events as _events
+from study.commands import read_commands
+from study.criteria import METRICS, WINDOW_TOLERANCE, Criterion, check_column, read_criteria
 from cosim.master import ALGORITHMS, GAUSS_SEIDEL
-from cosim.reader import Reader, ScenarioError, read_name_and_description, read_toml_file
-from cosim.scenario_parameters import (PARAMETER_ALIASES, check_parameter_values,
+from study.reader import Reader, ScenarioError, read_name_and_description, read_toml_file
+from study.scenario_parameters import (PARAMETER_ALIASES, check_parameter_values,
                                        model_mismatches, read_parameters, read_vehicle,
                                        resolve_vehicle)
-from cosim.scenario_steps import MAX_BASE_STEPS, MAX_RECORDED_ROWS, TIME_RESOLUTION, read_steps
+from study.scenario_steps import MAX_BASE_STEPS, MAX_RECORDED_ROWS, TIME_RESOLUTION, read_steps
 
 __all__ = [   # this module's names and those of its sections the other modules take from here
     "MAX_BASE_STEPS", "MAX_RECORDED_ROWS", "METRICS", "PARAMETER_ALIASES", "SCENARIO_DIR",
@@ -74,7 +74,7 @@ class Scenario:
     criteria: tuple[Criterion, ...]
     commands: Mapping[str, Mapping[str, object]] = field(default_factory=dict)
     vehicle: Mapping[str, object] = field(default_factory=dict)  # on every FMU declaring it
-    events: tuple = ()                          # cosim.events: [[events]], checked
+    events: tuple = ()                          # study.events: [[events]], checked
     seed: int = 0                               # seeds the noise events
 
     @property
@@ -155,7 +155,7 @@ def _read_record(r: Reader) -> list[str]:
 
 
 def _read_events(r: Reader, steps: dict, start: float, stop: float):
-    """``seed`` and ``[[events]]`` (:mod:`cosim.events`); (events, seed)."""
+    """``seed`` and ``[[events]]`` (:mod:`study.events`); (events, seed)."""
     try:
         seed = _events.parse_seed(r.raw("seed"))
         return _events.parse(r.list_of("events", dict), steps, start, stop, seed), seed

@@ -14,8 +14,8 @@ Only the parameters the shipped scenarios set are mapped onto the pure
 functions' parameter objects; any other refuses with NotImplementedError
 rather than being silently ignored.
 
-Events (``[[events]]``, :mod:`cosim.events`) are applied here too, with the
-same action objects the master uses (:func:`cosim.events.plan_events`), at
+Events (``[[events]]``, :mod:`study.events`) are applied here too, with the
+same action objects the master uses (:func:`study.events.plan_events`), at
 this loop's explicit hand-overs (a controller's measurements and commands
 when it steps, the plant's elevator and throttle when it steps), so the
 bit-for-bit comparison covers the master's timing of every event: which
@@ -37,8 +37,8 @@ from controllers import command as cmd
 from controllers import inner_loop, outer_loop
 from controllers.inner_loop import InnerLoopParameters
 from controllers.outer_loop import Integrators, Measurement, OuterLoopGains, Reference
-from cosim import system
-from cosim.signals import DIRECT_SIGNALS
+from study import system
+from study.signals import DIRECT_SIGNALS
 from cosim.timing import base_step, event_ticks, to_fraction
 from plant import model
 from plant.model import VehicleParameters
@@ -62,7 +62,7 @@ def _vehicle(values: dict, allowed) -> dict:
 def parameters(scenario, parameters_by_component: dict | None = None):
     """The pure functions' parameter objects for ``scenario`` (after ``[vehicle]``)."""
     if parameters_by_component is None:
-        from cosim.runner import prepare
+        from study.runner import prepare
         setup = prepare(scenario)
         parameters_by_component = {c.name: dict(c.parameters) for c in setup.components}
     p = {k: dict(v) for k, v in parameters_by_component.items()}
@@ -184,7 +184,7 @@ def _events(scenario, base, vehicle_p):
     Returns
     -------
     acts : dict
-        Receiving component -> list of ``(input, action)`` (cosim.events).
+        Receiving component -> list of ``(input, action)`` (study.events).
     changes : dict
         Base tick -> ``{VehicleParameters field: value}`` for the plant.
     """
