@@ -20,7 +20,7 @@ import plant  # noqa: F401
 
 
 # fixture -> the markers of every test that uses it.  Each name is one fixture
-# of the test suite (tests/test_packaging.py checks that it is defined once).
+# of the test suite (tests/tooling/test_packaging.py checks that it is defined once).
 FIXTURE_MARKERS = {
     "built_fmus": ("fmu",),         # the project's FMUs, below
     "ticker": ("fmu",),             # test_master.py: the Ticker test FMU

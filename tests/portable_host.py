@@ -1,6 +1,6 @@
 """Running FMUs as a receiver would: the C test host, other Pythons, hidden Pythons.
 
-Shared by the portability tests (tests/test_portable.py): a mount namespace
+Shared by the portability tests (tests/runtime/test_portable.py): a mount namespace
 (``unshare -m``, root) in which folders and files of this machine's Pythons
 are covered by empty ones, so an FMU sees a machine without them.
 """

@@ -1,6 +1,6 @@
 /*
  * A minimal FMI 2.0 host (co-simulation, and Model Exchange with --model-exchange), compiled by the tests
- * (tests/test_native_binary.py) to run our FMUs with no Python in the process.
+ * (tests/runtime/test_native_binary.py) to run our FMUs with no Python in the process.
  *
  *   host DIR ID GUID STEPS STEP VRS [--reloads N] [--thread] [--bench N] [--no-uri]
  *        [--inputs VR=VALUE,...] [--refuse VR=VALUE] [--misuse] [--other DIR2 GUID2]

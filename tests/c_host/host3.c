@@ -1,5 +1,5 @@
 /*
- * A minimal FMI 3.0 co-simulation host, compiled by tests/test_fmi3.py to run
+ * A minimal FMI 3.0 co-simulation host, compiled by tests/fmus/test_fmi3.py to run
  * the FMI 3.0 FMUs with no Python in the process (run with an empty environment).
  *
  *   host3 DIR ID TOKEN STEPS STEP VRS
