@@ -18,7 +18,7 @@ the paper's 200 s horizon (4000 steps each), with the default parameters
 ``--figures`` prints, instead, the figures quoted in ``docs/outer-loop.md``:
 what the paper's 2000 ft command asks of the vehicle, and the throttle a
 +100 ft/s velocity step needs for several ``tau_V`` (on the stand-in closed
-loop of ``tests/test_outer_loop.py``).
+loop of ``tests/models/test_outer_loop.py``).
 """
 
 from __future__ import annotations

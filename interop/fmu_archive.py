@@ -161,7 +161,7 @@ def static_imports(fmu: Path) -> set[str]:
     An import inside a function runs only when that function is called:
     ``plant.model``'s array wrappers import numpy for the tests and the master,
     never on an FMU's path; what an FMU really imports is measured by
-    :func:`runtime_imports` (and ``tests/test_numpy_free_runtime.py`` runs
+    :func:`runtime_imports` (and ``tests/runtime/test_numpy_free_runtime.py`` runs
     every FMU with numpy refused).
     """
     sources = bundled_sources(fmu)

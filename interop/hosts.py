@@ -3,7 +3,7 @@
 Our FMUs carry the project's own binary (``fmu_common/native/fmi2_python.c``):
 it loads the libpython and finds the standard library and numpy from what the
 build recorded in ``resources/fmi2_python.txt``, so a native host runs them
-with no environment at all (``tests/test_native_binary.py``,
+with no environment at all (``tests/runtime/test_native_binary.py``,
 ``docs/fmi-notes.md``).
 
 What remains here is about the hosts themselves:

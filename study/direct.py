@@ -8,7 +8,7 @@ calls: :func:`controllers.command.outputs` / ``advance``,
 :func:`controllers.outer_loop.evaluate` / ``advance_integrators``,
 :func:`controllers.inner_loop.inner_loop_control` and
 :func:`plant.model.integrate`.  The master's result must equal it to
-rounding (``tests/test_master_direct.py``).
+rounding (``tests/study/test_master_direct.py``).
 
 Only the parameters the shipped scenarios set are mapped onto the pure
 functions' parameter objects; any other refuses with NotImplementedError

@@ -2,7 +2,7 @@
 
 One definition of each list of ``component.variable`` columns, named by what
 it is for; :mod:`study.system` is the loop itself.  The units are the FMUs'
-(``tests/test_system.py`` checks them against the built modelDescriptions).
+(``tests/study/test_system.py`` checks them against the built modelDescriptions).
 """
 
 from __future__ import annotations

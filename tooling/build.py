@@ -78,7 +78,7 @@ class FmuSource:
 # Every FMU bundles all of them, whole, so that whichever FMU a process loads
 # first supplies a complete runtime to the others (they share one
 # interpreter); nothing in them imports cosim, interop or tooling
-# (tests/test_architecture.py).
+# (tests/tooling/test_architecture.py).
 RUNTIME: tuple[str, ...] = ("fmu_common", "plant", "controllers")
 
 # Every FMU of the system.  Scripts have module names unique across the
@@ -289,7 +289,7 @@ def build_all(force: bool = False, log=print, runtime: str = "compiled",
     pure-Python FMUs and one line to
     ``warn`` (default: stderr, also when ``log`` is silenced): they compute
     the same results, so every command that builds on the way (``run``,
-    ``check``) still works; ``tests/test_compiled_runtime.py`` fails instead.
+    ``check``) still works; ``tests/runtime/test_compiled_runtime.py`` fails instead.
     The project's binary is C: without a compiler, an FMU that needs
     building is refused before anything is built or announced.  The
     master's C loop (:mod:`cosim.native`) is compiled here too when a

@@ -4,7 +4,7 @@ The Python sources stay the one definition of every equation: mypyc (the
 compiler of mypy, ``docs/compiled-runtime.md``) translates the type-annotated
 modules of :data:`COMPILED_MODULES` into C extension modules with the same
 floating-point operations in the same order, so results are bit-identical
-to the interpreted sources (``tests/test_compiled_runtime.py``), and faster
+to the interpreted sources (``tests/runtime/test_compiled_runtime.py``), and faster
 (``benchmarks/bench_cosim.py`` measures by how much).
 
 :func:`compiled_tree` produces ``fmus/.compiled/<fingerprint>/`` (build
