@@ -20,14 +20,14 @@ import pytest
 
 from tooling import native
 from tooling.build import FMI3_DIR
+from helpers import FMU_NAMES, ROOT
 
-MODELS = ("HypersonicVehicle", "CommandGenerator", "OuterLoop", "InnerLoop")
-HOST3 = Path(__file__).resolve().parents[1] / "c_host" / "host3.c"
+HOST3 = ROOT / "tests" / "c_host" / "host3.c"
 
 
 @pytest.fixture(scope="module")
 def fmi3_fmus(built_fmus):
-    paths = {m: FMI3_DIR / f"{m}.fmu" for m in MODELS}
+    paths = {m: FMI3_DIR / f"{m}.fmu" for m in FMU_NAMES}
     assert all(p.exists() for p in paths.values()), paths
     return paths
 
@@ -59,14 +59,14 @@ def test_every_fmi3_fmu_carries_the_fmi3_binary_for_x86_64_linux_only(fmi3_fmus)
 
 
 # ---------------------------------------------------------------- the modelDescription
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_fmi3_fmu_validates_with_no_problem(fmi3_fmus, model):
     from fmpy.validation import validate_fmu
 
     assert validate_fmu(str(fmi3_fmus[model])) == []
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_fmi3_description_states_the_fmi2_variables(built_fmus, fmi3_fmus, model):
     """One definition: the same variables, units, ranges, starts, dependencies, experiment."""
     from fmpy import read_model_description
@@ -106,7 +106,7 @@ def test_fmi3_description_states_the_fmi2_variables(built_fmus, fmi3_fmus, model
 
 
 # ---------------------------------------------------------------- fmpy, each FMU alone
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_simulate_fmu_runs_each_fmi3_fmu_alone_as_its_fmi2_version(built_fmus, fmi3_fmus, model):
     from fmpy import simulate_fmu
 
@@ -145,7 +145,7 @@ def test_build_run_fmi3_writes_its_own_results_folder(built_fmus, fmi3_fmus, tmp
 
     done = subprocess.run([sys.executable, "build.py", "run", "--fmi", "3", "paper_square_wave",
                            "--no-build", "--no-figures", "--quiet", "--results", str(tmp_path)],
-                          cwd=Path(__file__).resolve().parents[2], capture_output=True, text=True,
+                          cwd=ROOT, capture_output=True, text=True,
                           timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     assert (tmp_path / "paper_square_wave-fmi3" / "results.csv").exists()
@@ -264,7 +264,7 @@ HOST_RUNS = {"HypersonicVehicle": (0.01, ("V", "h", "alpha")),
              "InnerLoop": (0.01, ("delta_e",))}
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_c_host_runs_each_fmi3_fmu_with_a_clean_exit_and_no_environment(host3, fmi3_fmus, model, tmp_path):
     from fmpy import read_model_description
 
@@ -300,7 +300,7 @@ def test_ssp_of_the_fmi3_fmus_is_the_fmi2_system_with_the_fmi3_fmus_inside(built
     assert ssd(tmp_path / "3.ssp") == ssd(tmp_path / "2.ssp")
     with zipfile.ZipFile(tmp_path / "3.ssp") as zf:
         inside = {n: zf.read(n) for n in zf.namelist() if n.endswith(".fmu")}
-    assert inside == {f"resources/{m}.fmu": fmi3_fmus[m].read_bytes() for m in MODELS}
+    assert inside == {f"resources/{m}.fmu": fmi3_fmus[m].read_bytes() for m in FMU_NAMES}
 
 
 def test_build_writes_each_fmi3_version_once_and_again_when_it_is_missing(fmi3_fmus):
@@ -347,7 +347,7 @@ def test_c_host_runs_the_fmi3_fmus_with_every_other_cpython_bit_identically(host
     others = sorted(ph.other_pythons().items())
     if not others:
         pytest.skip("no other CPython 3.9+ on this machine")
-    for model in MODELS:
+    for model in FMU_NAMES:
         folder = tmp_path / model
         with zipfile.ZipFile(fmi3_fmus[model]) as zf:
             zf.extractall(folder)
@@ -371,8 +371,7 @@ def test_no_path_or_user_of_the_build_machine_in_any_file_of_the_fmi3_fmus(fmi3_
 
     import portable_host as ph
 
-    root = Path(__file__).resolve().parents[2]
-    needles = {str(root), sys.prefix, sys.base_prefix, str(Path(sys.base_prefix).resolve()),
+    needles = {str(ROOT), sys.prefix, sys.base_prefix, str(Path(sys.base_prefix).resolve()),
                str(ph.PYENV_VERSIONS), os.environ.get("VIRTUAL_ENV", ""), str(Path.home()) + "/",
                f"/home/{getpass.getuser()}/"}
     needles = sorted(n.encode() for n in needles if len(n) > 2 and n not in ("/", "/usr", "/usr/local"))

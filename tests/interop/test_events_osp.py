@@ -10,7 +10,6 @@ that tolerance, while the events move the trajectory by far more.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
@@ -18,7 +17,7 @@ from study import events as ev
 from study import system
 from interop import check, libcosim, osp_scenario, ssp
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers import ROOT
 HORIZON = 2.0
 
 

@@ -19,28 +19,28 @@ import pytest
 
 from tooling.build import FMU_SOURCES, runtime_requirements
 from interop import check
+from helpers import FMU_NAMES
 
-MODELS = tuple(s.name for s in FMU_SOURCES)
 
 
 @pytest.fixture(scope="module")
 def fmus(built_fmus):
-    missing = [m for m in MODELS if m not in built_fmus]
+    missing = [m for m in FMU_NAMES if m not in built_fmus]
     assert not missing, f"FMUs not built (no adapter script yet?): {missing}"
-    return {m: built_fmus[m] for m in MODELS}
+    return {m: built_fmus[m] for m in FMU_NAMES}
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_validation_and_metadata(fmus, model):
     assert check.metadata_problems(fmus[model]) == []
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_fmu_state_round_trips_are_bit_identical(fmus, model):
     assert check.state_problems(fmus[model]) == []
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_runtime_imports_are_declared_and_numpy_and_scipy_free(fmus, model):
     with zipfile.ZipFile(fmus[model]) as zf:
         assert zf.read("resources/requirements.txt").decode() == runtime_requirements()
@@ -51,7 +51,7 @@ def test_runtime_imports_are_declared_and_numpy_and_scipy_free(fmus, model):
 
 
 @pytest.mark.hosts
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_loads_in_fmpy_libcosim_and_ecos(fmus, model):
     assert check.run_fmpy(fmus[model]) == []
     assert check.run_libcosim(fmus[model]) == []
@@ -60,7 +60,7 @@ def test_loads_in_fmpy_libcosim_and_ecos(fmus, model):
 
 def test_module_names_are_unique_and_shared_packages_identical(fmus):
     paths = list(fmus.values())
-    assert check.bundle_problems(paths) == {m: [] for m in MODELS}
+    assert check.bundle_problems(paths) == {m: [] for m in FMU_NAMES}
     modules = {check.module_name(p) for p in paths}
     assert modules == {Path(s.script).stem for s in FMU_SOURCES}
 

@@ -28,7 +28,6 @@ docs/interop.md has the tables.
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,7 +37,7 @@ from cosim.master import ComponentSetup, simulate
 from study.runner import system_links
 from interop import check, libcosim, ssp
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers import ROOT
 HORIZON = 0.06
 SIGNALS = ("outer.h_d_dddot", "inner.gamma_d_ddot", "inner.gamma_d_time", "plant.delta_e",
            "plant.beta_c")

@@ -8,6 +8,7 @@ import pytest
 
 from plant import model
 from plant.model import VehicleParameters
+from helpers import ROOT
 
 V_CRUISE, H_CRUISE = model.CRUISE_V, model.CRUISE_H
 
@@ -545,10 +546,9 @@ def test_model_gathers_every_public_name_of_the_plant_modules(name):
     """``from plant import model; model.X`` reaches every public definition, the same object."""
     import ast
     import importlib
-    from pathlib import Path
 
     module = importlib.import_module(f"plant.{name}")
-    tree = ast.parse((Path(__file__).resolve().parents[2] / "plant" / f"{name}.py").read_text())
+    tree = ast.parse((ROOT / "plant" / f"{name}.py").read_text())
     defined = set()
     for node in tree.body:
         if isinstance(node, (ast.FunctionDef, ast.ClassDef)):

@@ -23,15 +23,15 @@ from fmu_common import ALLOWED_STATES, FmuError
 from plant import model
 from plant.fmu_interface import TUNABLE_IN_FLIGHT
 from plant.hsv_plant_fmu import MAX_SUBSTEPS
+from helpers import FMU_NAMES, ROOT
 
-MODELS = ("HypersonicVehicle", "CommandGenerator", "OuterLoop", "InnerLoop")
 TRIM = model.cruise_trim()
 
 
 @pytest.fixture(scope="module")
 def unzipped(built_fmus):
     result = {}
-    for name in MODELS:
+    for name in FMU_NAMES:
         path = str(built_fmus[name])
         result[name] = (path, read_model_description(path), extract(path))
     yield result
@@ -69,7 +69,7 @@ def refused(instance, call, *fragments):
 def test_each_fmu_alone_with_its_defaults_gives_meaningful_outputs(built_fmus):
     """fmpy.simulate_fmu with nothing but the FMU: start values and DefaultExperiment."""
     results = {}
-    for name in MODELS:
+    for name in FMU_NAMES:
         md = read_model_description(str(built_fmus[name]))
         result = simulate_fmu(str(built_fmus[name]))
         assert result["time"][-1] == pytest.approx(float(md.defaultExperiment.stopTime)), name
@@ -108,7 +108,7 @@ def test_inner_loop_alone_holds_but_a_connected_stale_command_is_refused(make):
 
 
 # ---------------------------------------------------------------------------- item 7
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", FMU_NAMES)
 def test_call_order_forbidden_by_fmi_is_refused(make, name):
     a = make(name)
     vr = next(iter(a.vr.values()))
@@ -221,7 +221,7 @@ def test_an_unexpected_exception_is_fatal_and_fail_logs_in_one_place():
 
 
 # ---------------------------------------------------------------------------- item 3
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", FMU_NAMES)
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_times_are_refused(make, name, bad):
     a = make(name)
@@ -334,7 +334,7 @@ def test_a_deserialized_state_that_is_not_this_fmus_is_refused(make, change, fra
 
 # ---------------------------------------------------------------------------- item 8
 def test_initial_unknowns_declare_their_dependencies(unzipped):
-    for name in MODELS:
+    for name in FMU_NAMES:
         path, md, _ = unzipped[name]
         assert validate_fmu(path) == []
         parameters = {v.name for v in md.modelVariables if v.causality == "parameter"}
@@ -344,7 +344,7 @@ def test_initial_unknowns_declare_their_dependencies(unzipped):
             deps = {d.name for d in unknown.dependencies}
             assert deps <= parameters | inputs and parameters <= deps, (name, unknown.variable.name)
     initial = {name: {u.variable.name: {d.name for d in u.dependencies}
-                      for u in unzipped[name][1].initialUnknowns} for name in MODELS}
+                      for u in unzipped[name][1].initialUnknowns} for name in FMU_NAMES}
     plant_inputs = {"delta_e", "beta_c"}
     assert not initial["HypersonicVehicle"]["V"] & plant_inputs     # the initial state
     assert initial["HypersonicVehicle"]["pitching_moment"] & plant_inputs == {"delta_e"}
@@ -356,7 +356,7 @@ def test_initial_unknowns_declare_their_dependencies(unzipped):
 
 # ---------------------------------------------------------------------------- tunable
 def test_the_plant_declares_its_in_flight_parameters_tunable(unzipped):
-    variables = {name: {v.name: v for v in unzipped[name][1].modelVariables} for name in MODELS}
+    variables = {name: {v.name: v for v in unzipped[name][1].modelVariables} for name in FMU_NAMES}
     for p in TUNABLE_IN_FLIGHT:
         assert variables["HypersonicVehicle"][p].variability == "tunable"
     assert variables["HypersonicVehicle"]["S"].variability == "fixed"
@@ -426,9 +426,7 @@ def test_tunable_changes_survive_a_state_restore(make):
 
 def test_the_documented_state_table_is_the_code():
     """docs/plant.md's table of allowed states is ALLOWED_STATES, row by row."""
-    from pathlib import Path
-
-    text = (Path(__file__).resolve().parents[2] / "docs" / "plant.md").read_text()
+    text = (ROOT / "docs" / "plant.md").read_text()
     order = ["instantiated", "experimentSetUp", "initializationMode", "stepComplete",
              "terminated", "error", "fatal"]
     assert "| FMI function | " + " | ".join(f"`{s}`" for s in order) + " |" in text

@@ -9,11 +9,10 @@ import os
 import subprocess
 import sys
 import zipfile
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers import ROOT
 
 # The FMUs: (model name, adapter module in the source tree, class).
 ADAPTERS = (("HypersonicVehicle", "plant.hsv_plant_fmu", "HypersonicVehicle"),

@@ -15,7 +15,6 @@ import dataclasses
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +25,7 @@ from study.scenario import ScenarioError, load_scenario
 
 from tests.engine.test_master import LINKS, RECORD, ticker  # noqa: F401  (the Ticker fixture)
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers import ROOT
 STEPS = {"A": 0.01, "B": 0.1}
 INTO_B = "A.clock -> B.u"          # A's clock handed to B every 0.1 s
 INTO_A = "B.clock -> A.u"          # B's clock handed to A every 0.01 s

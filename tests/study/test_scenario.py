@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from study.scenario import ScenarioError, list_scenarios, load_scenario
+from helpers import ROOT
 
 GOOD = """\
 name = "{name}"
@@ -266,7 +267,7 @@ def test_a_limit_refusal_points_to_the_doc_that_documents_the_limit(tmp_path, ch
     docs = re.findall(r"docs/[\w-]+\.md", err.reason)
     assert docs, err.reason
     for doc in docs:
-        path = Path(__file__).resolve().parents[2] / doc
+        path = ROOT / doc
         assert path.exists() and limit in path.read_text(), (doc, limit)
 
 

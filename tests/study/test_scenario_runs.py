@@ -5,7 +5,6 @@ import dataclasses
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +13,7 @@ from study import results
 from study.runner import prepare, run
 from study.scenario import list_scenarios, load_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers import ROOT
 
 
 @pytest.mark.parametrize("path", list_scenarios(), ids=lambda p: p.stem)

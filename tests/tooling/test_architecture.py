@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers import ROOT
 LAYERS = (("fmu_common", "plant", "controllers"), ("cosim",), ("study",), ("campaigns", "interop"),
           ("tooling",))
 RANK = {package: i for i, layer in enumerate(LAYERS) for package in layer}

@@ -5,13 +5,12 @@ import os
 import subprocess
 import sys
 import types
-from pathlib import Path
 
 import pytest
 
 from tooling import cli, doc_tables, docs
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers import ROOT
 PAPER_FIGURES = sorted((ROOT / "docs" / "figures").glob("paper_square_wave_*.png"))
 WRITTEN = [docs.README, docs.FMUS, doc_tables.DOC, *PAPER_FIGURES]
 

@@ -8,13 +8,12 @@ no ``CC``)."""
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
 from tooling import build
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers import ROOT
 
 
 @pytest.fixture

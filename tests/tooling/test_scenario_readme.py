@@ -3,11 +3,10 @@
 results block, and every TOML example of docs/scenarios.md and docs/campaigns.md is a file
 the checker accepts."""
 
-from pathlib import Path
-
 from tooling.docs import FMUS, README, interfaces_markdown, markers, update_fmu_tables
+from helpers import ROOT
 
-DOCS = Path(__file__).resolve().parents[2] / "docs"
+DOCS = ROOT / "docs"
 
 
 def test_fmu_tables_are_up_to_date(built_fmus):
