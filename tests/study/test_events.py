@@ -14,7 +14,6 @@ Two levels:
 import dataclasses
 import subprocess
 import sys
-import textwrap
 
 import numpy as np
 import pytest
@@ -25,7 +24,7 @@ from study.scenario import ScenarioError, load_scenario
 
 from tests.engine.test_master import LINKS, RECORD, ticker  # noqa: F401  (the Ticker fixture)
 
-from helpers import ROOT
+from helpers import ROOT, scenario_refused, write_scenario
 STEPS = {"A": 0.01, "B": 0.1}
 INTO_B = "A.clock -> B.u"          # A's clock handed to B every 0.1 s
 INTO_A = "B.clock -> A.u"          # B's clock handed to A every 0.01 s
@@ -261,22 +260,6 @@ gain = 0.5
 """
 
 
-def write(tmp_path, text, name="ev"):
-    path = tmp_path / f"{name}.toml"
-    path.write_text(textwrap.dedent(text).replace("{name}", name))
-    return path
-
-
-def refused(tmp_path, text, key, reason):
-    with pytest.raises(ScenarioError) as info:
-        load_scenario(write(tmp_path, BASE + text))
-    err = info.value
-    assert err.key == key, str(err)
-    assert reason in err.reason, str(err)
-    assert "\n" not in str(err)
-    return err
-
-
 @pytest.mark.parametrize("text, key, reason", [
     (ELEVATOR.replace("inner.delta_e -> plant.delta_e", "inner.delta_e -> plant.beta_c"),
      "events[0].connection", "is not a connection of the system"),
@@ -349,18 +332,17 @@ def refused(tmp_path, text, key, reason):
      "outside the run"),
 ])
 def test_malformed_events_are_refused_naming_the_key(tmp_path, text, key, reason):
-    refused(tmp_path, text, key, reason)
+    scenario_refused(tmp_path, BASE + text, key, reason)
 
 
 @pytest.mark.parametrize("seed", ["1.5", "-1", "'seven'"])
 def test_bad_seed_is_refused(tmp_path, seed):
-    with pytest.raises(ScenarioError) as info:
-        load_scenario(write(tmp_path, BASE.replace("seed = 7", f"seed = {seed}") + ELEVATOR))
-    assert info.value.key == "seed" and "non-negative integer" in info.value.reason
+    scenario_refused(tmp_path, BASE.replace("seed = 7", f"seed = {seed}") + ELEVATOR, "seed",
+                     "non-negative integer")
 
 
 def test_criterion_window_from_an_event(tmp_path):
-    s = load_scenario(write(tmp_path, BASE + ELEVATOR + """
+    s = load_scenario(write_scenario(tmp_path, BASE + ELEVATOR + """
 [[criteria]]
 name = "after the loss"
 metric = "max_abs"
@@ -386,7 +368,7 @@ def test_fixed_parameter_of_the_system_is_refused_at_check_time(tmp_path, built_
         name = sorted(n for n in info.names("parameter")
                       if info.variables[n].variability != "tunable")[0]
     assert info.variables[name].variability != "tunable"
-    path = write(tmp_path, BASE + f"""
+    path = write_scenario(tmp_path, BASE + f"""
 [[events]]
 name = "retune"
 time = 1.0
@@ -400,7 +382,7 @@ value = 1.0
 
 
 def test_malformed_event_exits_2_with_one_line(tmp_path, built_fmus):
-    path = write(tmp_path, BASE + ELEVATOR.replace("gain = 0.5", "delay = 0.015"), "bad_ev")
+    path = write_scenario(tmp_path, BASE + ELEVATOR.replace("gain = 0.5", "delay = 0.015"), "bad_ev")
     out = subprocess.run([sys.executable, str(ROOT / "build.py"), "run", str(path),
                           "--no-build"], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert out.returncode == 2 and "Traceback" not in out.stderr
@@ -410,7 +392,7 @@ def test_malformed_event_exits_2_with_one_line(tmp_path, built_fmus):
 
 def test_huge_delay_exits_2_with_one_line(tmp_path, built_fmus):
     # issue 23 item 11: was an OverflowError traceback, exit 1
-    path = write(tmp_path, BASE + ELEVATOR.replace("gain = 0.5", "delay = 1e17"), "huge_delay")
+    path = write_scenario(tmp_path, BASE + ELEVATOR.replace("gain = 0.5", "delay = 1e17"), "huge_delay")
     out = subprocess.run([sys.executable, str(ROOT / "build.py"), "run", str(path),
                           "--no-build"], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
@@ -439,7 +421,7 @@ def closed_loop(path, events=None):
 def test_elevator_gain_on_the_closed_loop(tmp_path, built_fmus):
     # half the elevator in the first pull-up makes alpha leave the fits'
     # validity 0.38 s later (measured): the loss lasts 0.2 s here
-    path = write(tmp_path, BASE.replace("stop_time = 2.0", "stop_time = 1.5")
+    path = write_scenario(tmp_path, BASE.replace("stop_time = 2.0", "stop_time = 1.5")
                  + ELEVATOR + "until = 1.2\n")
     _, _, r = closed_loop(path)
     _, _, r0 = closed_loop(path, events=())
@@ -461,7 +443,7 @@ def test_elevator_gain_on_the_closed_loop(tmp_path, built_fmus):
 def test_master_applies_events_as_the_direct_loop_does(tmp_path, built_fmus):
     from study.direct import COLUMNS, run_direct
 
-    path = write(tmp_path, BASE.replace("stop_time = 2.0", "stop_time = 1.3") + """
+    path = write_scenario(tmp_path, BASE.replace("stop_time = 2.0", "stop_time = 1.3") + """
 [[events]]
 name = "loss"
 time = 1.0
@@ -519,7 +501,7 @@ def test_air_density_change_acts_from_the_next_plant_step(tmp_path, built_fmus):
     info = model_info(FMU_DIR / "HypersonicVehicle.fmu")
     if info.variables["rho0"].variability != "tunable":
         pytest.skip("plant.rho0 is not tunable in this build")
-    path = write(tmp_path, BASE + """
+    path = write_scenario(tmp_path, BASE + """
 [[events]]
 name = "density"
 time = 1.0

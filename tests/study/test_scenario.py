@@ -1,12 +1,11 @@
 """Scenario files: every mistake is refused before anything runs, naming file, key and reason."""
 
-import textwrap
 from pathlib import Path
 
 import pytest
 
 from study.scenario import ScenarioError, list_scenarios, load_scenario
-from helpers import ROOT
+from helpers import ROOT, scenario_refused, write_scenario
 
 GOOD = """\
 name = "{name}"
@@ -37,24 +36,8 @@ at_most = 100.0
 """
 
 
-def write(tmp_path, text, name="s"):
-    path = tmp_path / f"{name}.toml"
-    path.write_text(textwrap.dedent(text).replace("{name}", name))
-    return path
-
-
-def refused(tmp_path, text, key, reason):
-    with pytest.raises(ScenarioError) as info:
-        load_scenario(write(tmp_path, text))
-    err = info.value
-    assert err.key == key, str(err)
-    assert reason in err.reason, str(err)
-    assert str(tmp_path) in str(err)
-    return err
-
-
 def test_the_good_one_loads_and_maps_commands(tmp_path):
-    s = load_scenario(write(tmp_path, GOOD))
+    s = load_scenario(write_scenario(tmp_path, GOOD))
     assert s.steps == {"command": 0.02, "outer": 0.02, "inner": 0.01, "plant": 0.01}
     assert s.parameters["command"] == {"h_shape": 0, "h_base": 110000.0, "h_amplitude": 2000.0,
                                        "h_period": 100.0, "h_start_high": True,
@@ -108,11 +91,11 @@ def test_shipped_scenarios_load(path):
     (GOOD + "colour = 'red'\n", "criteria[0].colour", "unknown key"),
 ])
 def test_mistakes_are_named(tmp_path, text, key, reason):
-    refused(tmp_path, text, key, reason)
+    scenario_refused(tmp_path, text, key, reason)
 
 
 def test_toml_syntax_error_names_the_line(tmp_path):
-    err = refused(tmp_path, GOOD + "stop_time = = 3\n", "", "not valid TOML")
+    err = scenario_refused(tmp_path, GOOD + "stop_time = = 3\n", "", "not valid TOML")
     assert "line" in str(err)
 
 
@@ -127,7 +110,7 @@ def test_missing_file_lists_the_scenarios(tmp_path):
 
 def check(tmp_path, text, fmu_dir=None):
     from study.runner import FMU_DIR, prepare
-    return prepare(load_scenario(write(tmp_path, text)), fmu_dir or FMU_DIR)
+    return prepare(load_scenario(write_scenario(tmp_path, text)), fmu_dir or FMU_DIR)
 
 
 @pytest.mark.parametrize("extra, key, reason", [
@@ -235,7 +218,7 @@ def test_a_bare_file_name_is_found_under_scenarios(tmp_path, monkeypatch):
      "output_interval", "rows, above the limit of 1e+06"),
 ])
 def test_work_that_cannot_finish_is_refused_with_the_limit(tmp_path, change, key, reason):
-    refused(tmp_path, GOOD.replace(*change), key, reason)
+    scenario_refused(tmp_path, GOOD.replace(*change), key, reason)
 
 
 @pytest.mark.parametrize("start, key", [(1e15, "start_time"), (-1e15, "start_time"),
@@ -243,12 +226,12 @@ def test_work_that_cannot_finish_is_refused_with_the_limit(tmp_path, change, key
 def test_times_doubles_cannot_resolve_to_the_base_step_are_refused(tmp_path, start, key):
     # issue 23 item 15: start_time = 1e15 passed and failed at run time with an alpha error
     text = GOOD.replace("stop_time = 2.0", f"start_time = {start!r}\nstop_time = {start + 2.0!r}")
-    err = refused(tmp_path, text, key, "s apart, more than 1e-06 of the base step 0.01 s")
+    err = scenario_refused(tmp_path, text, key, "s apart, more than 1e-06 of the base step 0.01 s")
     assert "keep |start_time| and |stop_time| below 6.71e+07 s" in err.reason
 
 
 def test_a_late_start_the_doubles_resolve_is_accepted(tmp_path):
-    s = load_scenario(write(tmp_path, GOOD.replace("stop_time = 2.0",
+    s = load_scenario(write_scenario(tmp_path, GOOD.replace("stop_time = 2.0",
                                                    "start_time = 6.7e7\nstop_time = 67000002.0")))
     assert s.start_time == 6.7e7
 
@@ -263,7 +246,7 @@ def test_a_late_start_the_doubles_resolve_is_accepted(tmp_path):
 def test_a_limit_refusal_points_to_the_doc_that_documents_the_limit(tmp_path, change, key, limit):
     import re
 
-    err = refused(tmp_path, GOOD.replace(*change), key, "")
+    err = scenario_refused(tmp_path, GOOD.replace(*change), key, "")
     docs = re.findall(r"docs/[\w-]+\.md", err.reason)
     assert docs, err.reason
     for doc in docs:
@@ -286,21 +269,21 @@ def test_the_limits_let_the_shipped_scenarios_through():
      "criteria[1].before", "holds no recorded sample"),
 ])
 def test_criteria_mistakes(tmp_path, criterion, key, reason):
-    refused(tmp_path, GOOD + "[[criteria]]\n" + criterion, key, reason)
+    scenario_refused(tmp_path, GOOD + "[[criteria]]\n" + criterion, key, reason)
 
 
 def test_a_window_with_one_sample_is_accepted(tmp_path):
     text = GOOD + ("[[criteria]]\nname='x'\nmetric='max'\nsignal='plant.h'\nat_most=1.0\n"
                    "after=1.05\nbefore=1.1\n")
-    assert load_scenario(write(tmp_path, text)).criteria[1].before == 1.1
+    assert load_scenario(write_scenario(tmp_path, text)).criteria[1].before == 1.1
 
 
 def test_smc_bounds_have_names_that_cannot_be_taken_for_the_air_density(tmp_path):
-    s = load_scenario(write(tmp_path, GOOD + "[parameters.inner]\nsmc_rho0 = 2.0\nsmc_rho2 = 0.5\n"))
+    s = load_scenario(write_scenario(tmp_path, GOOD + "[parameters.inner]\nsmc_rho0 = 2.0\nsmc_rho2 = 0.5\n"))
     assert s.parameters["inner"] == {"rho_0": 2.0, "rho_2": 0.5}
-    refused(tmp_path, GOOD + "[parameters.inner]\nrho_0 = 2.0\n", "parameters.inner.rho_0",
+    scenario_refused(tmp_path, GOOD + "[parameters.inner]\nrho_0 = 2.0\n", "parameters.inner.rho_0",
             "write smc_rho0")
-    refused(tmp_path, GOOD + "[vehicle]\nrho_1 = 2.0\n", "vehicle.rho_1", "smc_rho1")
+    scenario_refused(tmp_path, GOOD + "[vehicle]\nrho_1 = 2.0\n", "vehicle.rho_1", "smc_rho1")
 
 
 def test_criteria_of_different_units_are_refused(tmp_path, built_fmus):
@@ -323,7 +306,7 @@ def test_a_parameter_the_fmu_refuses_at_zero_is_refused_at_check_time(tmp_path, 
     with pytest.raises(ScenarioError) as info:
         check(tmp_path, GOOD + extra)
     assert info.value.key == key and "must be positive" in info.value.reason
-    assert main(["run", "--no-build", "--quiet", str(write(tmp_path, GOOD + extra))]) == 2
+    assert main(["run", "--no-build", "--quiet", str(write_scenario(tmp_path, GOOD + extra))]) == 2
     assert key in capsys.readouterr().err
 
 
