@@ -1,5 +1,6 @@
 """What several test files share, defined once: where the project is, its FMUs'
-names, scenario files and their one-line refusals.
+names, scenario files and their one-line refusals, ``python build.py`` run as
+the tests run it.
 
 Imported as ``helpers``: pytest puts ``tests/`` (the folder of
 ``tests/conftest.py``) on ``sys.path``, as for ``fmi_host`` and
@@ -8,6 +9,9 @@ Imported as ``helpers``: pytest puts ``tests/`` (the folder of
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import textwrap
 from pathlib import Path
 
@@ -42,3 +46,30 @@ def scenario_refused(folder: Path, text: str, key: str, reason: str) -> Scenario
     assert str(path) in str(err), str(err)
     assert "\n" not in str(err), str(err)
     return err
+
+
+def one_error_line(stderr: str) -> str:
+    """The command's error output is one line, ``error: ...``, and no traceback: that line."""
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), stderr
+    assert "Traceback" not in stderr
+    return lines[0]
+
+
+# ---------------------------------------------------------------- child processes
+
+def build_py(*args: str, cwd: Path | None = None, env: dict | None = None, timeout: float = 300,
+             root: Path = ROOT, python: str = sys.executable) -> subprocess.CompletedProcess:
+    """``python <root>/build.py ARGS`` in ``cwd`` (default: ``root``), its output
+    captured as text.
+
+    ``root`` is another copy of the project (a clone), ``python`` another
+    interpreter (``"python"``: the one ``env``'s PATH finds)."""
+    return subprocess.run([python, str(root / "build.py"), *args], cwd=cwd or root, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def without_pythonpath() -> dict:
+    """This process's environment without PYTHONPATH: a child interpreter sees
+    the project only where it is told to look."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}

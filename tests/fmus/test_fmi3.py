@@ -20,7 +20,7 @@ import pytest
 
 from tooling import native
 from tooling.build import FMI3_DIR
-from helpers import FMU_NAMES, ROOT
+from helpers import FMU_NAMES, ROOT, build_py
 
 HOST3 = ROOT / "tests" / "c_host" / "host3.c"
 
@@ -141,12 +141,8 @@ def test_master_runs_the_fmi3_fmus_bit_identical_to_fmi2(built_fmus, fmi3_fmus, 
 
 
 def test_build_run_fmi3_writes_its_own_results_folder(built_fmus, fmi3_fmus, tmp_path):
-    import sys
-
-    done = subprocess.run([sys.executable, "build.py", "run", "--fmi", "3", "paper_square_wave",
-                           "--no-build", "--no-figures", "--quiet", "--results", str(tmp_path)],
-                          cwd=ROOT, capture_output=True, text=True,
-                          timeout=600)
+    done = build_py("run", "--fmi", "3", "paper_square_wave", "--no-build", "--no-figures",
+                    "--quiet", "--results", str(tmp_path), timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
     assert (tmp_path / "paper_square_wave-fmi3" / "results.csv").exists()
 

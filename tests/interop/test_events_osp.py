@@ -16,8 +16,8 @@ import pytest
 from study import events as ev
 from study import system
 from interop import check, libcosim, osp_scenario, ssp
+from helpers import ROOT, build_py
 
-from helpers import ROOT
 HORIZON = 2.0
 
 
@@ -87,12 +87,7 @@ def test_libcosim_applies_the_scenario_file_as_our_master_does(built_fmus, tmp_p
 
 
 def test_build_py_says_which_events_are_left_out(built_fmus):
-    import subprocess
-    import sys
-
-    out = subprocess.run([sys.executable, str(ROOT / "build.py"), "osp-scenario", "stuck_elevator",
-                          "altitude_sensor_bias", "--no-build"], capture_output=True, text=True,
-                         cwd=ROOT, timeout=300)
+    out = build_py("osp-scenario", "stuck_elevator", "altitude_sensor_bias", "--no-build")
     assert out.returncode == 0, out.stderr
     assert "left out: event 'elevator_stuck'" in out.stdout and "no stuck" in out.stdout
     written = json.loads((ROOT / "fmus" / "altitude_sensor_bias.osp-scenario.json").read_text())

@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 
 import pytest
 
 from interop import hosts
-
-from helpers import ROOT
+from helpers import build_py
 
 
 def test_ecos_command_needs_no_environment():
@@ -44,6 +42,5 @@ def test_ecos_runs_the_plant_fmu_20_times_with_clean_exits_and_no_environment(bu
 
 
 def test_host_env_verb_is_gone():
-    done = subprocess.run([sys.executable, "build.py", "host-env"], cwd=ROOT,
-                          capture_output=True, text=True)
+    done = build_py("host-env")
     assert done.returncode == 2 and "invalid choice" in done.stderr

@@ -36,8 +36,8 @@ from study import system
 from cosim.master import ComponentSetup, simulate
 from study.runner import system_links
 from interop import check, libcosim, ssp
-
 from helpers import ROOT
+
 HORIZON = 0.06
 SIGNALS = ("outer.h_d_dddot", "inner.gamma_d_ddot", "inner.gamma_d_time", "plant.delta_e",
            "plant.beta_c")

@@ -11,7 +11,6 @@ import sys
 import zipfile
 
 import pytest
-
 from helpers import ROOT
 
 # The FMUs: (model name, adapter module in the source tree, class).

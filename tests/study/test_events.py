@@ -12,8 +12,6 @@ Two levels:
 """
 
 import dataclasses
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -23,8 +21,8 @@ from cosim.master import ComponentSetup, simulate
 from study.scenario import ScenarioError, load_scenario
 
 from tests.engine.test_master import LINKS, RECORD, ticker  # noqa: F401  (the Ticker fixture)
+from helpers import build_py, one_error_line, scenario_refused, write_scenario
 
-from helpers import ROOT, scenario_refused, write_scenario
 STEPS = {"A": 0.01, "B": 0.1}
 INTO_B = "A.clock -> B.u"          # A's clock handed to B every 0.1 s
 INTO_A = "B.clock -> A.u"          # B's clock handed to A every 0.01 s
@@ -383,21 +381,16 @@ value = 1.0
 
 def test_malformed_event_exits_2_with_one_line(tmp_path, built_fmus):
     path = write_scenario(tmp_path, BASE + ELEVATOR.replace("gain = 0.5", "delay = 0.015"), "bad_ev")
-    out = subprocess.run([sys.executable, str(ROOT / "build.py"), "run", str(path),
-                          "--no-build"], capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert out.returncode == 2 and "Traceback" not in out.stderr
-    lines = [l for l in out.stderr.splitlines() if l.strip()]
-    assert len(lines) == 1 and "events[0].delay" in lines[0], out.stderr
+    out = build_py("run", str(path), "--no-build", timeout=120)
+    assert out.returncode == 2 and "events[0].delay" in one_error_line(out.stderr)
 
 
 def test_huge_delay_exits_2_with_one_line(tmp_path, built_fmus):
     # issue 23 item 11: was an OverflowError traceback, exit 1
     path = write_scenario(tmp_path, BASE + ELEVATOR.replace("gain = 0.5", "delay = 1e17"), "huge_delay")
-    out = subprocess.run([sys.executable, str(ROOT / "build.py"), "run", str(path),
-                          "--no-build"], capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
-    lines = [l for l in out.stderr.splitlines() if l.strip()]
-    assert len(lines) == 1 and "events[0].delay" in lines[0] and "window" in lines[0], out.stderr
+    out = build_py("run", str(path), "--no-build", timeout=120)
+    line = one_error_line(out.stderr)
+    assert out.returncode == 2 and "events[0].delay" in line and "window" in line, out.stderr
 
 
 # ---------------------------------------------------------------------------

@@ -19,6 +19,7 @@ import pytest
 
 from study import results as res
 from tooling.cli import main
+from helpers import one_error_line
 
 WRITE_MODES = set("wax+")
 
@@ -103,13 +104,6 @@ def disk_fills(monkeypatch, names, room: int = 1000) -> None:
 
     monkeypatch.setattr(builtins, "open", fake_open)
     monkeypatch.setattr(io, "open", fake_open)
-
-
-def one_error_line(err: str) -> str:
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    assert "Traceback" not in err
-    return lines[0]
 
 
 # ---------------------------------------------------------------------------

@@ -3,8 +3,6 @@ closed loop's initialization, Jacobi mode, error path and the command line."""
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -12,8 +10,7 @@ import pytest
 from study import results
 from study.runner import prepare, run
 from study.scenario import list_scenarios, load_scenario
-
-from helpers import ROOT
+from helpers import ROOT, build_py, one_error_line
 
 
 @pytest.mark.parametrize("path", list_scenarios(), ids=lambda p: p.stem)
@@ -106,11 +103,6 @@ def test_plant_error_mid_run_keeps_results_marked_incomplete(built_fmus, tmp_pat
                ("figure1_altitude.png", "figure2_velocity.png", "figure3_attitude.png"))
 
 
-def build_py(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, str(ROOT / "build.py"), *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
-
-
 @pytest.mark.parametrize("command", ["run", "list", "docs", "build"])
 def test_every_subcommand_has_help(command):
     out = build_py(command, "--help")
@@ -129,16 +121,14 @@ def test_user_mistake_exits_2_without_traceback(tmp_path, built_fmus):
     bad.write_text('name = "bad"\ndescription = "x"\nstop_time = 1.0\noutput_interval = 0.1\n'
                    '[steps]\nouter = 0.0333\n')
     out = build_py("run", str(bad), "--no-build")
-    assert out.returncode == 2
-    assert "Traceback" not in out.stderr and "bad.toml: steps:" in out.stderr
+    assert out.returncode == 2 and "bad.toml: steps:" in one_error_line(out.stderr)
     out = build_py("run", "no_such_scenario", "--no-build")
-    assert out.returncode == 2 and "no such scenario file" in out.stderr
-    assert "Traceback" not in out.stderr
+    assert out.returncode == 2 and "no such scenario file" in one_error_line(out.stderr)
     unknown = tmp_path / "unknown.toml"
     unknown.write_text('name = "unknown"\ndescription = "x"\nstop_time = 1.0\n'
                        'output_interval = 0.1\n[parameters.plant]\nwingspan = 3.0\n')
     out = build_py("run", str(unknown), "--no-build")
-    assert out.returncode == 2 and "parameters.plant.wingspan" in out.stderr
+    assert out.returncode == 2 and "parameters.plant.wingspan" in one_error_line(out.stderr)
 
 
 def test_failed_criterion_exits_1_and_writes_results(tmp_path, built_fmus):

@@ -11,8 +11,8 @@ import ast
 from pathlib import Path
 
 import pytest
-
 from helpers import ROOT
+
 LAYERS = (("fmu_common", "plant", "controllers"), ("cosim",), ("study",), ("campaigns", "interop"),
           ("tooling",))
 RANK = {package: i for i, layer in enumerate(LAYERS) for package in layer}

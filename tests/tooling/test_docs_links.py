@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-
 from helpers import ROOT
+
 DOCUMENTS = [ROOT / "README.md", ROOT / "CHANGELOG.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 _FENCE = re.compile(r"^(```|~~~).*?^\1[ \t]*$", re.S | re.M)

@@ -1,16 +1,14 @@
 """``python build.py docs`` (``tooling/docs.py``, ``tooling/cli.py``): it works on a
 fresh clone, and it writes nothing until everything it writes is computed."""
 
-import os
 import subprocess
-import sys
 import types
 
 import pytest
 
 from tooling import cli, doc_tables, docs
+from helpers import ROOT, build_py, without_pythonpath
 
-from helpers import ROOT
 PAPER_FIGURES = sorted((ROOT / "docs" / "figures").glob("paper_square_wave_*.png"))
 WRITTEN = [docs.README, docs.FMUS, doc_tables.DOC, *PAPER_FIGURES]
 
@@ -25,9 +23,7 @@ def test_docs_in_a_fresh_clone_runs_and_touches_only_its_own_files(tmp_path):
     clone = tmp_path / "clone"
     subprocess.run(["git", "clone", "-q", "--no-checkout", str(ROOT), str(clone)], check=True)
     subprocess.run(["git", "-C", str(clone), "checkout", "-q", "--detach", head], check=True)
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    done = subprocess.run([sys.executable, "build.py", "docs"], cwd=clone, env=env,
-                          capture_output=True, text=True, timeout=1200)
+    done = build_py("docs", root=clone, env=without_pythonpath(), timeout=1200)
     assert done.returncode == 0, done.stdout + done.stderr[-3000:]
     assert "Traceback" not in done.stderr
     assert done.stdout.splitlines()[-1].startswith("README.md ")

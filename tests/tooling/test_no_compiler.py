@@ -12,8 +12,7 @@ import sys
 import pytest
 
 from tooling import build
-
-from helpers import ROOT
+from helpers import ROOT, build_py
 
 
 @pytest.fixture
@@ -58,10 +57,8 @@ def test_without_a_compiler_up_to_date_fmus_run(built_fmus, no_compiler_env, tmp
     scenario = tmp_path / "short.toml"
     scenario.write_text(text.replace('name = "paper_square_wave"', 'name = "short"')
                         .replace("stop_time = 200.0", "stop_time = 1.0"))
-    done = subprocess.run(["python", str(ROOT / "build.py"), "run", str(scenario), "--results",
-                           str(tmp_path / "results"), "--no-figures"],
-                          cwd=tmp_path, env=no_compiler_env, capture_output=True, text=True,
-                          timeout=300)
+    done = build_py("run", str(scenario), "--results", str(tmp_path / "results"), "--no-figures",
+                    cwd=tmp_path, env=no_compiler_env, python="python")
     assert done.returncode == 0, done.stdout + done.stderr
     assert "HypersonicVehicle: up to date" in done.stderr and ": built" not in done.stderr
     assert (tmp_path / "results" / "short" / "results.csv").is_file()
