@@ -22,17 +22,17 @@ import plant  # noqa: F401
 # fixture -> the markers of every test that uses it.  Each name is one fixture
 # of the test suite (tests/tooling/test_packaging.py checks that it is defined once).
 FIXTURE_MARKERS = {
-    "built_fmus": ("fmu",),         # the project's FMUs, below
-    "ticker": ("fmu",),             # test_master.py: the Ticker test FMU
-    "probe": ("fmu",),              # test_native_binary.py: the probe FMU
-    "other_probe": ("fmu",),        # test_native_binary.py: a second build of it
-    "leaky_fmu": ("fmu",),          # test_interop_fmus.py: an FMU broken on purpose
-    "probes": ("fmu",),             # test_interop_ssp.py: the clock and echo FMUs
-    "scratch_build": ("fmu",),      # test_compiled_runtime.py: a build into tmp_path
-    "c_host": ("hosts",),           # test_native_binary.py: the C test host
-    "host": ("hosts",),             # test_portable.py: the C host in a mount namespace
-    "two_workers": ("dask",),       # test_campaign.py: a campaign on 2 Dask workers
-    "finished": ("dask",),          # test_campaign_safety.py: a campaign on 2 Dask workers
+    "built_fmus": ("fmu",),     # below: the project's FMUs
+    "ticker": ("fmu",),         # below: the Ticker test FMU
+    "probe": ("fmu",),          # runtime/test_native_binary.py: the probe FMU
+    "other_probe": ("fmu",),    # runtime/test_native_binary.py: a second build of it
+    "leaky_fmu": ("fmu",),      # interop/test_interop_fmus.py: an FMU broken on purpose
+    "probes": ("fmu",),         # interop/test_interop_ssp.py: the clock and echo FMUs
+    "scratch_build": ("fmu",),  # runtime/test_compiled_runtime.py: a build into tmp_path
+    "c_host": ("hosts",),       # runtime/test_native_binary.py: the C test host
+    "host": ("hosts",),         # runtime/test_portable.py: the C host in a mount namespace
+    "two_workers": ("dask",),   # campaigns/test_campaign.py: a campaign on 2 Dask workers
+    "finished": ("dask",),      # campaigns/test_campaign_safety.py: a campaign on 2 Dask workers
 }
 
 
@@ -52,3 +52,12 @@ def built_fmus():
 
     paths = build_all(log=lambda *_: None)
     return {p.stem: p for p in paths}
+
+
+@pytest.fixture(scope="session")
+def ticker(tmp_path_factory):
+    """The Ticker test FMU (tests/engine/master_fmus/cosim_ticker.py), built once:
+    the master's tests and the events' tests run pairs of it."""
+    from helpers import build_ticker
+
+    return build_ticker(tmp_path_factory.mktemp("ticker"))

@@ -1,6 +1,6 @@
 """What several test files share, defined once: where the project is, its FMUs'
 names, scenario files and their one-line refusals, ``python build.py`` run as
-the tests run it.
+the tests run it, the Ticker pair of the master's tests.
 
 Imported as ``helpers``: pytest puts ``tests/`` (the folder of
 ``tests/conftest.py``) on ``sys.path``, as for ``fmi_host`` and
@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from study.scenario import ScenarioError, load_scenario
+from study.system import Connection
 from tooling.build import FMU_SOURCES
 
 ROOT = Path(__file__).resolve().parent.parent        # the project (the folder of build.py)
@@ -73,3 +74,37 @@ def without_pythonpath() -> dict:
     """This process's environment without PYTHONPATH: a child interpreter sees
     the project only where it is told to look."""
     return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+
+
+# ---------------------------------------------------------------- the Ticker pair
+
+TICKER_SOURCE = ROOT / "tests" / "engine" / "master_fmus" / "cosim_ticker.py"
+
+# Two Ticker instances feed each other their clocks; the columns every test records.
+TICKER_LINKS = [Connection("A", "clock", "B", "u"), Connection("B", "clock", "A", "u")]
+TICKER_RECORD = ["A.n_steps", "B.n_steps", "A.u_seen", "B.u_seen", "A.t_last", "B.t_last", "B.count"]
+
+
+def build_ticker(dest: Path) -> Path:
+    """Build the Ticker test FMU into ``dest`` (with the project's
+    modelDescription completion and binary); its path.
+
+    The build runs in a child process: pythonfmu's builder imports the FMU
+    class into the building interpreter, and this one then loads the FMU.
+    """
+    script = (
+        "import sys; from pathlib import Path\n"
+        f"sys.path[:0] = [{str(ROOT)!r}, {str(TICKER_SOURCE.parent)!r}]\n"
+        "from pythonfmu.builder import FmuBuilder\n"
+        "from tooling.model_description import rewrite_fmu\n"
+        "import cosim_ticker\n"
+        f"built = FmuBuilder.build_FMU(Path({str(TICKER_SOURCE)!r}),"
+        f" dest=Path({str(dest)!r}), project_files=[Path({str(ROOT / 'fmu_common')!r})],"
+        " needsExecutionTool=False)\n"
+        "rewrite_fmu(Path(built), cosim_ticker.Ticker(instance_name='build').variable_info)\n"
+        "from tooling import native\n"
+        "native.install(Path(built), native.compile_binary())\n"
+        "print(built)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         check=True, timeout=120)
+    return Path(out.stdout.strip().splitlines()[-1])

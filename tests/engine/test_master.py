@@ -5,59 +5,21 @@ Ticker's outputs change only when it steps, so the recorded values show
 exactly when each FMU stepped and which input values it saw.
 """
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from cosim.master import ComponentSetup, initialization_order, simulate
 from cosim.timing import ConfigurationError, base_step
 from study.system import Connection
-
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parents[1]
-
-
-@pytest.fixture(scope="module")
-def ticker(tmp_path_factory):
-    """Build the Ticker test FMU (with the project's modelDescription completion
-    and binary).
-
-    The build runs in a child process: pythonfmu's builder imports the FMU
-    class into the building interpreter, and this one then loads the FMU.
-    """
-    import subprocess
-
-    dest = tmp_path_factory.mktemp("ticker")
-    script = (
-        "import sys; from pathlib import Path\n"
-        f"sys.path[:0] = [{str(ROOT)!r}, {str(HERE / 'master_fmus')!r}]\n"
-        "from pythonfmu.builder import FmuBuilder\n"
-        "from tooling.model_description import rewrite_fmu\n"
-        "import cosim_ticker\n"
-        f"built = FmuBuilder.build_FMU(Path({str(HERE / 'master_fmus' / 'cosim_ticker.py')!r}),"
-        f" dest=Path({str(dest)!r}), project_files=[Path({str(ROOT / 'fmu_common')!r})],"
-        " needsExecutionTool=False)\n"
-        "rewrite_fmu(Path(built), cosim_ticker.Ticker(instance_name='build').variable_info)\n"
-        "from tooling import native\n"
-        "native.install(Path(built), native.compile_binary())\n"
-        "print(built)\n")
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         check=True, timeout=120)
-    return Path(out.stdout.strip().splitlines()[-1])
-
-
-LINKS = [Connection("A", "clock", "B", "u"), Connection("B", "clock", "A", "u")]
-RECORD = ["A.n_steps", "B.n_steps", "A.u_seen", "B.u_seen", "A.t_last", "B.t_last", "B.count"]
+from helpers import TICKER_LINKS, TICKER_RECORD
 
 
 def run_pair(ticker, algorithm="gauss-seidel", start=2.0, stop=3.0, slow=0.1, fast=0.01,
              b_params=None, order=("A", "B"), interval=None, a_from_state=True):
     components = [ComponentSetup("A", ticker, fast, {}, a_from_state),
                   ComponentSetup("B", ticker, slow, b_params or {})]
-    return simulate(components, LINKS, list(order), start, stop, interval or fast, RECORD,
-                    algorithm=algorithm)
+    return simulate(components, TICKER_LINKS, list(order), start, stop, interval or fast,
+                    TICKER_RECORD, algorithm=algorithm)
 
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
@@ -210,21 +172,22 @@ def test_base_step_is_the_gcd_and_odd_ratios_are_refused():
 def test_setup_mistakes_are_refused_before_running(ticker):
     comps = [ComponentSetup("A", ticker, 0.01), ComponentSetup("B", ticker, 0.1)]
     with pytest.raises(ConfigurationError, match="not an integer multiple"):
-        simulate(comps, LINKS, ["A", "B"], 0.0, 1.05, 0.01, [])       # B's 0.1 s
+        simulate(comps, TICKER_LINKS, ["A", "B"], 0.0, 1.05, 0.01, [])       # B's 0.1 s
     with pytest.raises(ConfigurationError, match="output interval"):
-        simulate(comps, LINKS, ["A", "B"], 0.0, 1.0, 0.015, [])
+        simulate(comps, TICKER_LINKS, ["A", "B"], 0.0, 1.0, 0.015, [])
     with pytest.raises(ConfigurationError, match="has no variable 'nope'"):
         simulate(comps, [Connection("A", "nope", "B", "u")], ["A", "B"], 0.0, 1.0, 0.01, [])
     with pytest.raises(ConfigurationError, match="is input, expected output"):
         simulate(comps, [Connection("A", "u", "B", "u")], ["A", "B"], 0.0, 1.0, 0.01, [])
     with pytest.raises(ConfigurationError, match="fed twice"):
-        simulate(comps, LINKS + [Connection("A", "t_last", "B", "u")], ["A", "B"], 0.0, 1.0, 0.01, [])
+        simulate(comps, TICKER_LINKS + [Connection("A", "t_last", "B", "u")], ["A", "B"],
+                 0.0, 1.0, 0.01, [])
     with pytest.raises(ConfigurationError, match="unit '1' feeds unit 's'"):
         simulate(comps, [Connection("A", "n_steps", "B", "u")], ["A", "B"], 0.0, 1.0, 0.01, [])
     with pytest.raises(ConfigurationError, match="recorded variable 'C.clock'"):
-        simulate(comps, LINKS, ["A", "B"], 0.0, 1.0, 0.01, ["C.clock"])
+        simulate(comps, TICKER_LINKS, ["A", "B"], 0.0, 1.0, 0.01, ["C.clock"])
     with pytest.raises(ConfigurationError, match="algorithm"):
-        simulate(comps, LINKS, ["A", "B"], 0.0, 1.0, 0.01, [], algorithm="newton")
+        simulate(comps, TICKER_LINKS, ["A", "B"], 0.0, 1.0, 0.01, [], algorithm="newton")
 
 
 def test_many_runs_in_one_process(ticker):
@@ -240,8 +203,8 @@ def test_interrupt_keeps_the_rows_so_far(ticker):
         raise KeyboardInterrupt
 
     components = [ComponentSetup("A", ticker, 0.01, {}, True), ComponentSetup("B", ticker, 0.1)]
-    r = simulate(components, LINKS, ["A", "B"], 0.0, 1.0, 0.01, RECORD, progress=interrupt,
-                 progress_every=0.0)
+    r = simulate(components, TICKER_LINKS, ["A", "B"], 0.0, 1.0, 0.01, TICKER_RECORD,
+                 progress=interrupt, progress_every=0.0)
     assert not r.complete and r.error.startswith("interrupted by the user at t = 0.01")
     assert len(r.data) == 2
 
@@ -277,8 +240,9 @@ def test_recorder_release_frees_each_chunk_once_copied():
 
 def test_small_chunks_record_the_same_result(ticker):
     components = [ComponentSetup("A", ticker, 0.01, {}, True), ComponentSetup("B", ticker, 0.1)]
-    default = simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD)
-    chunked = simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD, chunk_rows=7)
+    default = simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 3.0, 0.01, TICKER_RECORD)
+    chunked = simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 3.0, 0.01, TICKER_RECORD,
+                       chunk_rows=7)
     np.testing.assert_array_equal(default.data, chunked.data)
 
 
@@ -359,8 +323,8 @@ def test_the_c_loop_fails_as_the_python_loop(ticker, algorithm):
     step counts."""
     components = [ComponentSetup("A", ticker, 0.01, {}, True),
                   ComponentSetup("B", ticker, 0.1, {"fail_at": 2.5})]
-    python, c = _both_loops(lambda loop: simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01,
-                                                  RECORD, algorithm=algorithm, loop=loop))
+    python, c = _both_loops(lambda loop: simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 3.0, 0.01,
+                                                  TICKER_RECORD, algorithm=algorithm, loop=loop))
     assert not c.complete and "requested failure" in c.error and len(c.data) == 51
     _same(python, c)
 
@@ -368,8 +332,8 @@ def test_the_c_loop_fails_as_the_python_loop(ticker, algorithm):
 @pytest.mark.parametrize("chunk_rows", [1, 7, 4096])
 def test_the_c_loop_fills_chunks_as_the_recorder(ticker, chunk_rows):
     components = [ComponentSetup("A", ticker, 0.01, {}, True), ComponentSetup("B", ticker, 0.1)]
-    python, c = _both_loops(lambda loop: simulate(components, LINKS, ["A", "B"], 2.0, 5.0, 0.02,
-                                                  RECORD, chunk_rows=chunk_rows, loop=loop))
+    python, c = _both_loops(lambda loop: simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 5.0, 0.02,
+                                                  TICKER_RECORD, chunk_rows=chunk_rows, loop=loop))
     _same(python, c)
 
 
@@ -377,18 +341,19 @@ def test_without_the_c_loop_the_python_loop_runs_and_the_run_says_so(ticker, mon
     from cosim import native
 
     components = [ComponentSetup("A", ticker, 0.01, {}, True), ComponentSetup("B", ticker, 0.1)]
-    reference = simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD, loop="python")
+    reference = simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 3.0, 0.01, TICKER_RECORD,
+                         loop="python")
     assert reference.notes == []
     monkeypatch.setattr(native, "stepper_module",
                         lambda: (None, "no C compiler: 'cc' is not on the PATH"))
-    r = simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD)
+    r = simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 3.0, 0.01, TICKER_RECORD)
     assert r.notes == ["the master's C loop is not available (no C compiler: 'cc' is not on "
                        "the PATH): its Python loop ran (the same results, slower)"]
     _same(reference, r)
     with pytest.raises(ConfigurationError, match="loop 'c': the master's C loop is not available"):
-        simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD, loop="c")
+        simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 3.0, 0.01, TICKER_RECORD, loop="c")
     with pytest.raises(ConfigurationError, match="loop 'fast': expected one of"):
-        simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD, loop="fast")
+        simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 3.0, 0.01, TICKER_RECORD, loop="fast")
 
 
 def test_cosim_loop_python_in_the_environment_selects_the_python_loop(monkeypatch):

@@ -19,9 +19,8 @@ import pytest
 from study import events as ev
 from cosim.master import ComponentSetup, simulate
 from study.scenario import ScenarioError, load_scenario
-
-from tests.engine.test_master import LINKS, RECORD, ticker  # noqa: F401  (the Ticker fixture)
-from helpers import build_py, one_error_line, scenario_refused, write_scenario
+from helpers import (TICKER_LINKS, TICKER_RECORD, build_py, one_error_line, scenario_refused,
+                     write_scenario)
 
 STEPS = {"A": 0.01, "B": 0.1}
 INTO_B = "A.clock -> B.u"          # A's clock handed to B every 0.1 s
@@ -30,14 +29,14 @@ INTO_A = "B.clock -> A.u"          # B's clock handed to A every 0.01 s
 
 def pair_events(*tables, seed=0):
     full = [{"name": f"e{i}", **t} for i, t in enumerate(tables)]
-    return ev.parse(full, STEPS, 2.0, 3.0, seed, connections=LINKS)
+    return ev.parse(full, STEPS, 2.0, 3.0, seed, connections=TICKER_LINKS)
 
 
 def run_pair(ticker, events=(), algorithm="gauss-seidel", b_params=None):
     components = [ComponentSetup("A", ticker, 0.01, {}, True),
                   ComponentSetup("B", ticker, 0.1, b_params or {})]
-    r = simulate(components, LINKS, ["A", "B"], 2.0, 3.0, 0.01, RECORD, algorithm=algorithm,
-                 events=events)
+    r = simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 3.0, 0.01, TICKER_RECORD,
+                 algorithm=algorithm, events=events)
     assert r.complete, r.error
     return r
 
