@@ -1,6 +1,6 @@
 """What several test files share, defined once: where the project is, its FMUs'
-names, scenario files and their one-line refusals, ``python build.py`` run as
-the tests run it, the Ticker pair of the master's tests.
+names, scenario files and their one-line refusals, ``python build.py`` and fresh
+interpreters run as the tests run them, the Ticker pair of the master's tests.
 
 Imported as ``helpers``: pytest puts ``tests/`` (the folder of
 ``tests/conftest.py``) on ``sys.path``, as for ``fmi_host`` and
@@ -9,6 +9,7 @@ Imported as ``helpers``: pytest puts ``tests/`` (the folder of
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -25,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent        # the project (the folder o
 FMU_NAMES = tuple(s.name for s in FMU_SOURCES)        # the four FMUs, in the build's order
 
 
-# ---------------------------------------------------------------- scenario files
+# ---------------------------------------------------------------- scenario files, refusals
 
 def write_scenario(folder: Path, text: str, name: str = "s") -> Path:
     """``text`` (dedented, ``{name}`` replaced by ``name``) as ``folder/<name>.toml``."""
@@ -74,6 +75,17 @@ def without_pythonpath() -> dict:
     """This process's environment without PYTHONPATH: a child interpreter sees
     the project only where it is told to look."""
     return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+
+
+def python_json(code: str, *args: str, flags: tuple[str, ...] = (), cwd: Path = ROOT,
+                timeout: float = 300):
+    """Run ``code`` in a fresh interpreter (``python FLAGS -c code ARGS``,
+    no PYTHONPATH); it must exit 0; its last line of output, read as JSON."""
+    done = subprocess.run([sys.executable, *flags, "-c", code, *args], cwd=cwd,
+                          env=without_pythonpath(), capture_output=True, text=True,
+                          timeout=timeout)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 # ---------------------------------------------------------------- the Ticker pair

@@ -5,13 +5,11 @@ cannot be imported, and gives the same numbers bit for bit.
 """
 
 import json
-import os
-import subprocess
-import sys
 import zipfile
 
 import pytest
-from helpers import ROOT
+
+from helpers import ROOT, python_json
 
 # The FMUs: (model name, adapter module in the source tree, class).
 ADAPTERS = (("HypersonicVehicle", "plant.hsv_plant_fmu", "HypersonicVehicle"),
@@ -68,17 +66,10 @@ print(json.dumps({"results": results, "imported": imported}))
 '''
 
 
-def _child(flags, *args):
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    done = subprocess.run([sys.executable, *flags, "-c", _CHILD, *args], env=env, cwd=ROOT,
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
 def _source_run(mode):
     # -I: no PYTHONPATH, no user site; pythonfmu comes from the installed package
-    return _child(["-I"], mode, "source", json.dumps(ADAPTERS), str(ROOT))
+    return python_json(_CHILD, mode, "source", json.dumps(ADAPTERS), str(ROOT), flags=("-I",),
+                       timeout=600)
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +97,7 @@ def test_built_fmus_run_from_their_resources_with_numpy_blocked(built_fmus, tmp_
             record = dict(line.split("=", 1) for line in
                           zf.read("resources/fmi2_python.txt").decode().splitlines() if "=" in line)
         fmus.append((name, str(folder / "resources"), record["guid"]))
-    ran = _child(["-I", "-S"], "blocked", "fmu", json.dumps(fmus))
+    ran = python_json(_CHILD, "blocked", "fmu", json.dumps(fmus), flags=("-I", "-S"), timeout=600)
     assert ran["results"] == source_open["results"]
     outside = {m: f for m, f in ran["imported"].items()
                if f is not None and not f.startswith(str(tmp_path))}

@@ -11,6 +11,7 @@ import ast
 from pathlib import Path
 
 import pytest
+
 from helpers import ROOT
 
 LAYERS = (("fmu_common", "plant", "controllers"), ("cosim",), ("study",), ("campaigns", "interop"),
