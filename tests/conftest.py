@@ -55,6 +55,22 @@ def built_fmus():
 
 
 @pytest.fixture(scope="session")
+def unzipped_fmus(built_fmus):
+    """{model name: (FMU path, fmpy's model description, the FMU extracted to a
+    temporary folder)} for the four FMUs, extracted once; read it, write nothing in it."""
+    import shutil
+
+    from fmpy import extract, read_model_description
+
+    result = {}
+    for name, path in built_fmus.items():
+        result[name] = (str(path), read_model_description(str(path)), extract(str(path)))
+    yield result
+    for _, _, folder in result.values():
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
 def ticker(tmp_path_factory):
     """The Ticker test FMU (tests/engine/master_fmus/cosim_ticker.py), built once:
     the master's tests and the events' tests run pairs of it."""

@@ -8,11 +8,10 @@ parameters (issue 10 items 2-8, issue 13).
 
 import json
 import math
-import shutil
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description, simulate_fmu
+from fmpy import read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
@@ -28,23 +27,12 @@ from helpers import FMU_NAMES, ROOT
 TRIM = model.cruise_trim()
 
 
-@pytest.fixture(scope="module")
-def unzipped(built_fmus):
-    result = {}
-    for name in FMU_NAMES:
-        path = str(built_fmus[name])
-        result[name] = (path, read_model_description(path), extract(path))
-    yield result
-    for _, _, unzip in result.values():
-        shutil.rmtree(unzip, ignore_errors=True)
-
-
 @pytest.fixture
-def make(unzipped):
+def make(unzipped_fmus):
     instances = []
 
     def factory(name):
-        _, md, unzip = unzipped[name]
+        _, md, unzip = unzipped_fmus[name]
         instance = LoggedInstance(md, unzip)
         instances.append(instance)
         return instance
@@ -333,9 +321,9 @@ def test_a_deserialized_state_that_is_not_this_fmus_is_refused(make, change, fra
 
 
 # ---------------------------------------------------------------------------- item 8
-def test_initial_unknowns_declare_their_dependencies(unzipped):
+def test_initial_unknowns_declare_their_dependencies(unzipped_fmus):
     for name in FMU_NAMES:
-        path, md, _ = unzipped[name]
+        path, md, _ = unzipped_fmus[name]
         assert validate_fmu(path) == []
         parameters = {v.name for v in md.modelVariables if v.causality == "parameter"}
         inputs = {v.name for v in md.modelVariables if v.causality == "input"}
@@ -344,7 +332,7 @@ def test_initial_unknowns_declare_their_dependencies(unzipped):
             deps = {d.name for d in unknown.dependencies}
             assert deps <= parameters | inputs and parameters <= deps, (name, unknown.variable.name)
     initial = {name: {u.variable.name: {d.name for d in u.dependencies}
-                      for u in unzipped[name][1].initialUnknowns} for name in FMU_NAMES}
+                      for u in unzipped_fmus[name][1].initialUnknowns} for name in FMU_NAMES}
     plant_inputs = {"delta_e", "beta_c"}
     assert not initial["HypersonicVehicle"]["V"] & plant_inputs     # the initial state
     assert initial["HypersonicVehicle"]["pitching_moment"] & plant_inputs == {"delta_e"}
@@ -355,8 +343,8 @@ def test_initial_unknowns_declare_their_dependencies(unzipped):
 
 
 # ---------------------------------------------------------------------------- tunable
-def test_the_plant_declares_its_in_flight_parameters_tunable(unzipped):
-    variables = {name: {v.name: v for v in unzipped[name][1].modelVariables} for name in FMU_NAMES}
+def test_the_plant_declares_its_in_flight_parameters_tunable(unzipped_fmus):
+    variables = {name: {v.name: v for v in unzipped_fmus[name][1].modelVariables} for name in FMU_NAMES}
     for p in TUNABLE_IN_FLIGHT:
         assert variables["HypersonicVehicle"][p].variability == "tunable"
     assert variables["HypersonicVehicle"]["S"].variability == "fixed"
