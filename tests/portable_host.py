@@ -15,7 +15,8 @@ import sysconfig
 import zipfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from helpers import ROOT
+
 HOST_SOURCE = ROOT / "tests" / "c_host" / "host.c"
 PYENV_VERSIONS = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"
 # What the build's interpreter lives in (hidden to play "another machine").
