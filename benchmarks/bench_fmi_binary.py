@@ -207,17 +207,11 @@ def fast_path_costs(calls: int, repeat: int, exe: Path) -> dict[str, dict[str, f
 
 def build(folder: Path) -> Path:
     """The trivial FMU with the project's binary."""
-    from pythonfmu.builder import FmuBuilder
-    from tooling import native
+    from tooling import fmu_writer, native
 
     script = folder / "bench_trivial_fmu.py"
     script.write_text(TRIVIAL)
-    dest = folder / "native"
-    dest.mkdir()
-    built = Path(FmuBuilder.build_FMU(script, dest=dest, needsExecutionTool=False,
-                                      canGetAndSetFMUstate=True, canSerializeFMUstate=True))
-    native.install(built, native.compile_binary())
-    return built
+    return fmu_writer.write_fmu(script, folder / "native", native.compile_binary())
 
 
 def c_host(folder: Path) -> Path:

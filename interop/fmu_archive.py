@@ -102,9 +102,11 @@ def bundled_extensions(fmu: Path) -> set[str]:
 
 
 def module_name(fmu: Path) -> str:
-    """The name of the FMU's Python module (pythonfmu's ``resources/slavemodule.txt``)."""
+    """The name of the FMU's Python module (``module=`` of the binary's record
+    ``resources/fmi2_python.txt``, :func:`tooling.native.record_text`)."""
     with zipfile.ZipFile(fmu) as zf:
-        return zf.read("resources/slavemodule.txt").decode().strip()
+        record = zf.read("resources/fmi2_python.txt").decode()
+    return next(line.partition("=")[2] for line in record.splitlines() if line.startswith("module="))
 
 
 def bundle_problems(fmus: list[Path]) -> dict[str, list[str]]:

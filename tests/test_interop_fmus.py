@@ -207,26 +207,13 @@ class LeakyProbe(FmuBase):
 
 @pytest.fixture(scope="module")
 def leaky_fmu(tmp_path_factory):
-    import importlib.util
-
-    from pythonfmu.builder import FmuBuilder
-
-    from tooling import native
+    from tooling import fmu_writer, native
     from tooling.build import ROOT
-    from tooling.model_description import rewrite_fmu
 
     folder = tmp_path_factory.mktemp("leaky")
     script = folder / "leaky_probe_fmu.py"
     script.write_text(LEAKY_SCRIPT)
-    built = Path(FmuBuilder.build_FMU(script, dest=folder, project_files=[ROOT / "fmu_common"],
-                                      needsExecutionTool=False, canGetAndSetFMUstate=True,
-                                      canSerializeFMUstate=True))
-    spec = importlib.util.spec_from_file_location("leaky_probe_fmu", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    rewrite_fmu(built, module.LeakyProbe(instance_name="build").variable_info)
-    native.install(built, native.compile_binary())
-    return built
+    return fmu_writer.write_fmu(script, folder, native.compile_binary(), [ROOT / "fmu_common"])
 
 
 def test_state_check_finds_state_that_is_not_saved(leaky_fmu):

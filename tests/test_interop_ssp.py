@@ -255,14 +255,12 @@ class ProbeEcho(Fmi2Slave):
 
 @pytest.fixture(scope="module")
 def probes(tmp_path_factory):
-    from pythonfmu.builder import FmuBuilder
-    from tooling import native
+    from tooling import fmu_writer, native
 
     folder = tmp_path_factory.mktemp("probes")
     for name, text in (("probe_clock_fmu", CLOCK), ("probe_echo_fmu", ECHO)):
         (folder / f"{name}.py").write_text(text)
-        built = FmuBuilder.build_FMU(folder / f"{name}.py", dest=folder, needsExecutionTool=False)
-        native.install(built, native.compile_binary())  # our binary: ecos needs no environment
+        fmu_writer.write_fmu(folder / f"{name}.py", folder, native.compile_binary())
     comps = (Component("clock", "ProbeClock", 0.05, "slow source"),
              Component("echo", "ProbeEcho", 0.01, "fast consumer"))
     cons = (Connection("clock", "y", "echo", "u"),)

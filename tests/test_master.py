@@ -5,7 +5,6 @@ Ticker's outputs change only when it steps, so the recorded values show
 exactly when each FMU stepped and which input values it saw.
 """
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,31 +20,11 @@ ROOT = HERE.parent
 
 @pytest.fixture(scope="module")
 def ticker(tmp_path_factory):
-    """Build the Ticker test FMU (with the project's modelDescription completion
-    and binary).
+    """Build the Ticker test FMU (with the project's modelDescription and binary)."""
+    from tooling import fmu_writer, native
 
-    The build runs in a child process: pythonfmu's builder imports the FMU
-    class into the building interpreter, and this one then loads the FMU.
-    """
-    import subprocess
-
-    dest = tmp_path_factory.mktemp("ticker")
-    script = (
-        "import sys; from pathlib import Path\n"
-        f"sys.path[:0] = [{str(ROOT)!r}, {str(HERE / 'master_fmus')!r}]\n"
-        "from pythonfmu.builder import FmuBuilder\n"
-        "from tooling.model_description import rewrite_fmu\n"
-        "import cosim_ticker\n"
-        f"built = FmuBuilder.build_FMU(Path({str(HERE / 'master_fmus' / 'cosim_ticker.py')!r}),"
-        f" dest=Path({str(dest)!r}), project_files=[Path({str(ROOT / 'fmu_common')!r})],"
-        " needsExecutionTool=False)\n"
-        "rewrite_fmu(Path(built), cosim_ticker.Ticker(instance_name='build').variable_info)\n"
-        "from tooling import native\n"
-        "native.install(Path(built), native.compile_binary())\n"
-        "print(built)\n")
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         check=True, timeout=120)
-    return Path(out.stdout.strip().splitlines()[-1])
+    return fmu_writer.write_fmu(HERE / "master_fmus" / "cosim_ticker.py", tmp_path_factory.mktemp("ticker"),
+                                native.compile_binary(), [ROOT / "fmu_common"])
 
 
 LINKS = [Connection("A", "clock", "B", "u"), Connection("B", "clock", "A", "u")]

@@ -48,14 +48,10 @@ def extracted(built_fmus, tmp_path_factory):
 
 def build_probe(folder: Path) -> Path:
     """tests/native_fmus/probe_native_fmu.py as an FMU (bundling fmu_common for FmuError)."""
-    from pythonfmu.builder import FmuBuilder
+    from tooling import fmu_writer
 
-    folder.mkdir(parents=True, exist_ok=True)
-    built = Path(FmuBuilder.build_FMU(ROOT / "tests" / "native_fmus" / "probe_native_fmu.py", dest=folder,
-                                      project_files=[ROOT / "fmu_common"], needsExecutionTool=False,
-                                      canGetAndSetFMUstate=True, canSerializeFMUstate=True))
-    native.install(built, native.compile_binary())
-    return built
+    return fmu_writer.write_fmu(ROOT / "tests" / "native_fmus" / "probe_native_fmu.py", folder,
+                                native.compile_binary(), [ROOT / "fmu_common"])
 
 
 @pytest.fixture(scope="module")

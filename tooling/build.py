@@ -1,8 +1,14 @@
-"""Build the project's FMUs with pythonfmu into ``fmus/``.
+"""Build the project's FMUs into ``fmus/``.
 
-pythonfmu registers the variables and writes the modelDescription; the
-binary in every FMU is the project's own (``tooling/native.py``,
-``fmu_common/native/fmi2_python.c``).
+Each FMU is written in one pass by :mod:`tooling.fmu_writer` from its
+pythonfmu class (the authoring API: variables and their types) and the
+declarations of :class:`fmu_common.base.FmuBase`: the modelDescription, the
+project's own binary (``tooling/native.py``, ``fmu_common/native/``) and the
+resources; :func:`build_fmu` adds the project's resources (requirements,
+bundle manifest, compiled runtime).  The FMI 3.0 versions
+(``fmus/fmi3/``) are derived from the FMI 2.0 FMUs
+(:func:`tooling.native.derive_fmi3`), the self-contained ones by
+:mod:`tooling.self_contained`.
 
 The runtime (``runtime="compiled"``, the default) bundles, beside the
 sources in each FMU's ``resources/``, the extension modules that mypyc
@@ -12,9 +18,10 @@ compile fails, the build says why in one line and builds the pure-Python
 FMUs (``runtime="python"``), which compute the same results.  The binary is
 C too: without a C compiler no FMU with it can be built (:data:`NO_COMPILER`).
 
-Idempotent: an FMU is rebuilt only when a source it bundles, the C source,
-or the runtime (compiled or not, and then mypy's version
-and the compiler flags) changed (a hash is kept in ``fmus/.build-hashes.json``).
+Idempotent: an FMU is rebuilt only when a source it bundles, the binary's
+sources, the writer's code, pythonfmu's bundled files, or the runtime
+(compiled or not, and then mypy's version and the compiler flags) changed
+(:func:`build_hash`; the hashes are kept in ``fmus/.build-hashes.json``).
 """
 
 from __future__ import annotations
@@ -27,8 +34,6 @@ import sys
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-
-from tooling.model_description import rewrite_fmu
 
 ROOT = Path(__file__).resolve().parent.parent
 FMU_DIR = ROOT / "fmus"
@@ -60,10 +65,11 @@ class FmuSource:
         return FMU_DIR / FMI3_DIR.name / f"{self.name}.fmu"
 
     def bundled_files(self) -> list[Path]:
-        files = [self.script_path]
-        for package in self.packages:
-            files += sorted(p for p in (ROOT / package).rglob("*.py") if "__pycache__" not in p.parts)
-        return sorted(set(files))
+        """The Python sources the FMU bundles (:func:`tooling.fmu_writer.python_sources`)."""
+        from tooling import fmu_writer
+
+        return sorted(set(fmu_writer.python_sources(self.script_path,
+                                                    [ROOT / p for p in self.packages]).values()))
 
     def source_hash(self) -> str:
         digest = hashlib.sha256()
@@ -133,9 +139,10 @@ class BuildError(RuntimeError):
 def check_source_tree() -> None:
     """Refuse a source tree with extension modules inside the run-time packages.
 
-    pythonfmu copies the package folders whole, and an extension module
-    beside a ``.py`` (``mypyc`` run in place) is imported instead of it: the
-    FMUs would run stale compiled code, not the edited sources.
+    The build imports each FMU class from the source tree to write its
+    modelDescription, and an extension module beside a ``.py`` (``mypyc``
+    run in place) is imported instead of it: the FMUs would declare what
+    stale compiled code declares, not the edited sources.
     """
     from tooling import compiled
 
@@ -147,9 +154,9 @@ def check_source_tree() -> None:
 
 
 def build_fmu(source: FmuSource, compiled_tree: Path | None = None) -> Path:
-    """Build one FMU into ``fmus/``, with the project's binary
-    (:func:`tooling.native.compile_binary`, compiled once per build), and
-    return its path.
+    """Write one FMU into ``fmus/`` (:func:`tooling.fmu_writer.write_fmu`, with
+    the project's binary, :func:`tooling.native.compile_binary`, compiled once
+    per build) and return its path.
 
     Parameters
     ----------
@@ -158,41 +165,24 @@ def build_fmu(source: FmuSource, compiled_tree: Path | None = None) -> Path:
         its extension modules go into ``resources/`` beside the sources.
         None: the pure-Python FMU.
     """
-    from pythonfmu.builder import FmuBuilder
-
     from fmu_common import bundle
-    from tooling import native
+    from tooling import fmu_writer, native
 
     check_source_tree()
-    compiled = native.compile_binary()
-
-    FMU_DIR.mkdir(exist_ok=True)
-    module = _import_script(source)
-    cls = getattr(module, source.name)
-    built = FmuBuilder.build_FMU(
-        source.script_path,
-        dest=source.fmu_path,
-        project_files=[ROOT / p for p in source.packages],
-        needsExecutionTool=False,
-        canGetAndSetFMUstate=True,
-        canSerializeFMUstate=True,
-    )
-    info = cls(instance_name="build").variable_info
-    rewrite_fmu(Path(built), info)
-    with zipfile.ZipFile(built, "a", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("resources/requirements.txt", runtime_requirements())
-        zf.writestr(f"resources/{bundle.MANIFEST}", bundle.manifest(ROOT, source.packages))
-        if compiled_tree is not None:
-            _add_extensions(zf, Path(compiled_tree), source.packages)
-    native.install(Path(built), compiled, model_exchange=getattr(cls, "model_exchange", False))
-    return Path(built)
+    resources = {"resources/requirements.txt": runtime_requirements().encode(),
+                 f"resources/{bundle.MANIFEST}": bundle.manifest(ROOT, source.packages).encode()}
+    if compiled_tree is not None:
+        resources.update(_extensions(Path(compiled_tree), source.packages))
+    return fmu_writer.write_fmu(source.script_path, source.fmu_path, native.compile_binary(),
+                                [ROOT / p for p in source.packages], class_name=source.name,
+                                resources=resources)
 
 
 COMPILED_RECORD = "compiled_runtime.json"
 
 
-def _add_extensions(zf: zipfile.ZipFile, tree: Path, packages) -> None:
-    """Put a compiled tree's extension modules into ``resources/`` beside the sources.
+def _extensions(tree: Path, packages) -> dict[str, bytes]:
+    """A compiled tree's extension modules as ``resources/`` entries beside the sources.
 
     The tree must hold exactly the bundled sources (its fingerprint covers
     them; checked again here, package by package), so each extension is the
@@ -205,10 +195,11 @@ def _add_extensions(zf: zipfile.ZipFile, tree: Path, packages) -> None:
         if bundle.package_hash(tree / package) != bundle.package_hash(ROOT / package):
             raise BuildError(f"compiled runtime {tree} holds other sources of package "
                              f"'{package}' than {ROOT / package}")
-    for relative in compiled.extension_files(tree):
-        if len(relative.parts) == 1 or relative.parts[0] in packages:
-            zf.write(tree / relative, f"resources/{relative.as_posix()}")
-    zf.write(tree / "BUILD.json", f"resources/{COMPILED_RECORD}")
+    entries = {f"resources/{relative.as_posix()}": (tree / relative).read_bytes()
+               for relative in compiled.extension_files(tree)
+               if len(relative.parts) == 1 or relative.parts[0] in packages}
+    entries[f"resources/{COMPILED_RECORD}"] = (tree / "BUILD.json").read_bytes()
+    return entries
 
 
 def runtime_kind(fmu: Path) -> str:
@@ -217,26 +208,19 @@ def runtime_kind(fmu: Path) -> str:
         return "compiled" if f"resources/{COMPILED_RECORD}" in zf.namelist() else "python"
 
 
-def _import_script(source: FmuSource):
-    """Import an FMU's adapter script by module name (as pythonfmu will)."""
-    import importlib
-
-    folder = str(source.script_path.parent)
-    if folder not in sys.path:
-        sys.path.insert(0, folder)
-    return importlib.import_module(source.script_path.stem)
-
-
 def build_hash(source: FmuSource, runtime: str = "python") -> str:
-    """What an FMU is rebuilt for: its bundled sources, the binary's C
-    source, flags and interpreter; the runtime and, compiled, :func:`tooling.compiled.fingerprint` (mypy's
-    version, the compiler, every flag, the compiled modules)."""
-    from tooling import compiled, native
+    """What an FMU is rebuilt for: its bundled sources and requirements, the
+    binary's C sources, flags and interpreter (:func:`tooling.native.fingerprint`),
+    the writer's code and pythonfmu's bundled files
+    (:func:`tooling.fmu_writer.fingerprint`); the runtime and, compiled,
+    :func:`tooling.compiled.fingerprint` (mypy's version, the compiler, every
+    flag, the compiled modules)."""
+    from tooling import compiled, fmu_writer, native
 
     if runtime not in compiled.RUNTIME_CHOICES:
         raise ValueError(f"runtime {runtime!r}: expected one of "
                          f"{', '.join(compiled.RUNTIME_CHOICES)}")
-    extra = native.fingerprint()
+    extra = native.fingerprint() + fmu_writer.fingerprint()
     if runtime == "compiled":
         extra += "compiled" + compiled.fingerprint()
     return hashlib.sha256((source.source_hash() + "native" + extra).encode()).hexdigest()
@@ -355,14 +339,16 @@ def _build_stale(force: bool, log, runtime: str, warn) -> list[Path]:
         _unavailable(warn, no_mypy)
     tree = None
     paths = []
+    requested = runtime
     for source in available_sources():
         digest = digests[source.name]
         if source.name not in stale:
-            log(f"{source.name}: up to date ({_shown(source.fmu_path)}, {runtime} runtime)")
+            log(f"{source.name}: up to date ({_shown(source.fmu_path)}, {requested} runtime)")
         else:
             if runtime == "compiled" and tree is None:
                 runtime, tree = resolve_runtime(runtime, log=log, warn=warn)
-                digest = build_hash(source, runtime)
+            if runtime != requested:           # the compiled runtime fell back: every FMU built
+                digest = build_hash(source, runtime)   # from here on is a pure-Python one
             build_fmu(source, tree)
             hashes[source.name] = digest
             HASH_FILE.write_text(json.dumps(hashes, indent=1, sort_keys=True))
@@ -381,9 +367,8 @@ def _build_fmi3(source: FmuSource, hashes: dict, digest: str, log, warn=_warn) -
 
     key = f"fmi3/{source.name}"
     target = source.fmi3_path
-    # the FMI 2.0 FMU's build, and how the FMI 3.0 one is derived from it
-    digest = hashlib.sha256((digest + "".join(
-        (ROOT / "tooling" / f).read_text() for f in ("native.py", "model_description.py"))).encode()).hexdigest()
+    # digest: the FMI 2.0 FMU's build hash, which covers the FMI 3.0 binary and
+    # derivation (tooling.native.fingerprint, tooling.fmu_writer.fingerprint)
     if (hashes.get(key) == digest and target.exists()
             and target.stat().st_mtime_ns >= source.fmu_path.stat().st_mtime_ns):
         return
@@ -424,9 +409,9 @@ def require_c_compiler() -> None:
 
 
 def _forget_build_imports(modules_before: set, path_before: list) -> None:
-    """Undo what building imported: the run-time packages and adapter scripts that
-    pythonfmu and :func:`_import_script` imported from the source tree, and the
-    script folders they put on ``sys.path``.
+    """Undo what building imported: the run-time packages that the FMU
+    classes (:func:`tooling.fmu_writer.load_class`, which leaves no adapter
+    script behind) imported from the source tree, and ``sys.path``.
 
     Left loaded, they would stay in charge of this process: an FMU loaded next
     (``python build.py run`` right after a rebuild) would run the source tree's
@@ -434,9 +419,8 @@ def _forget_build_imports(modules_before: set, path_before: list) -> None:
     a package already loaded with the same hash is kept).  What was loaded
     before the build stays.
     """
-    scripts = {Path(s.script).stem for s in FMU_SOURCES}
     for name in set(sys.modules) - modules_before:
-        if name.split(".")[0] in RUNTIME or name in scripts:
+        if name.split(".")[0] in RUNTIME:
             del sys.modules[name]
     sys.path[:] = path_before
 

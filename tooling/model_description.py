@@ -1,11 +1,18 @@
-"""Complete the modelDescription.xml that pythonfmu writes.
+"""The modelDescription.xml of an FMU, written from its class's declarations.
 
-pythonfmu 0.7.0 writes no units, no ranges, no UnitDefinitions, no output
-dependencies and no InitialUnknowns (``docs/fmi-notes.md``, "The
-modelDescription").  The FMU classes declare all of that once
-(:class:`fmu_common.base.VariableInfo`); this module writes it into the built
-FMU, so that a user who opens the FMU in another tool knows what each signal
-is.
+:func:`fmi2_description` writes the whole FMI 2.0 description from one
+instance of the FMU class: the model's attributes (``modelName``, the GUID,
+``description``, ``author``, ``license``, ``version``, ``copyright``,
+``log_categories``, ``default_experiment``: the class's, else the
+instance's), what the project's binary does (:data:`FMI2_COSIMULATION`,
+:data:`FMI2_MODEL_EXCHANGE`), one ``ScalarVariable`` per registered
+variable (pythonfmu's ``vars``: name, value reference, causality,
+variability, initial, start) and, for a class of the project
+(:class:`fmu_common.variables.VariableInfo` in ``variable_info``), units,
+ranges, ``UnitDefinitions``, output dependencies and ``InitialUnknowns``, so
+that a user who opens the FMU in another tool knows what each signal is.
+A slave without ``variable_info`` (a test probe) gets what pythonfmu's own
+writer gives it: no units, its outputs without dependencies.
 
 Dependencies (FMI 2.0, ``ModelStructure``): an ``Outputs`` entry lists the
 inputs the output depends on directly at a communication point; a
@@ -20,15 +27,16 @@ the four FMUs and iterates.  We write the inputs each output declares
 (``VariableInfo.initial_dependencies``, else ``dependencies``) and every
 parameter of the FMU: conservative (initialize() reads the parameters), true,
 and without inputs where there are none (the plant's state outputs).
+
+:func:`fmi3_description` derives the FMI 3.0 description from the FMI 2.0
+one, element for element.
 """
 
 from __future__ import annotations
 
+import datetime
 import re
-import shutil
-import tempfile
-import zipfile
-from pathlib import Path
+from enum import Enum
 from xml.dom.minidom import parseString
 from xml.etree import ElementTree as ET
 
@@ -75,92 +83,177 @@ def si_definition(unit: str) -> tuple[dict[str, int], float]:
     return {k: v for k, v in exponents.items() if v}, factor
 
 
-def complete(root: ET.Element, variable_info: dict, model_description_text: str | None = None) -> ET.Element:
-    """Add units, ranges, UnitDefinitions, dependencies and InitialUnknowns.
+# What the project's FMI 2.0 binary (fmu_common/native/*.c) does, as the
+# CoSimulation element states it; the ModelExchange element of a class whose
+# ``model_exchange`` is true (fmu_common.model_exchange: exact directional
+# derivatives, no event indicators, no discrete states).
+FMI2_COSIMULATION = {"needsExecutionTool": "false", "canHandleVariableCommunicationStepSize": "true",
+                     "canInterpolateInputs": "false", "canBeInstantiatedOnlyOncePerProcess": "false",
+                     "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
+                     "canNotUseMemoryManagementFunctions": "true", "canRunAsynchronuously": "false",
+                     "providesDirectionalDerivative": "false", "maxOutputDerivativeOrder": "0"}
+FMI2_MODEL_EXCHANGE = {"needsExecutionTool": "false", "completedIntegratorStepNotNeeded": "true",
+                       "canBeInstantiatedOnlyOncePerProcess": "false",
+                       "canNotUseMemoryManagementFunctions": "true", "canGetAndSetFMUstate": "true",
+                       "canSerializeFMUstate": "true", "providesDirectionalDerivative": "true"}
+MODEL_ATTRIBUTES = ("description", "author", "license", "version", "copyright")
 
-    Parameters
-    ----------
-    root : Element
-        The ``fmiModelDescription`` element written by pythonfmu.
-    variable_info : dict[str, VariableInfo]
-        The FMU class's declarations.
 
-    Returns
-    -------
-    Element
-        ``root``, changed in place.
+def _declared(slave, name: str):
+    """A model attribute as pythonfmu reads it: the class's, else the instance's."""
+    return getattr(type(slave), name, getattr(slave, name, None))
+
+
+def _kind(var) -> str:
+    """``Real``, ``Integer``, ``Boolean`` or ``String``: a pythonfmu variable's FMI type."""
+    from pythonfmu.variables import Boolean, Integer, Real, String
+
+    for kind in (Real, Integer, Boolean, String):
+        if isinstance(var, kind):
+            return kind.__name__
+    raise ValueError(f"variable {var.name!r}: {type(var).__name__} is not a pythonfmu variable type")
+
+
+def _start_text(var) -> str | None:
+    """The ``start`` attribute of a pythonfmu variable, as pythonfmu writes it:
+    the instance's value where FMI 2.0 requires a start (inputs, parameters,
+    ``initial`` exact or approx, constants), else the variable's own start;
+    Reals with 16 significant digits."""
+    from pythonfmu.variables import ScalarVariable
+
+    kind = _kind(var)
+    if ScalarVariable.requires_start(var):
+        value = {"Real": float, "Integer": int, "Boolean": bool, "String": str}[kind](var.getter())
+    else:
+        value = getattr(var, "start", None)
+    if value is None:
+        return None
+    if kind == "Real":
+        return f"{value:.16g}"
+    return str(value).lower() if kind == "Boolean" else str(value)
+
+
+def fmi2_description(slave, generation_tool: str) -> bytes:
+    """The FMI 2.0 modelDescription.xml of ``slave`` (an instance of the FMU
+    class; module docstring), pretty-printed UTF-8.
+
+    Raises
+    ------
+    ValueError
+        For a class with ``variable_info`` whose variable has no declaration
+        there, no description, or (Real) no unit, or a unit string
+        :func:`si_definition` does not know.
     """
-    if model_description_text:
-        root.set("description", model_description_text)
-    variables = root.find("ModelVariables")
-    scalar = list(variables)
-    index = {sv.get("name"): i + 1 for i, sv in enumerate(scalar)}
-    units = sorted({info.unit for info in variable_info.values() if info.type == "Real" and info.unit})
+    from pythonfmu.enums import Fmi2Causality, Fmi2Initial
 
-    # UnitDefinitions must come before TypeDefinitions/LogCategories (FMI 2.0 schema order).
-    unit_defs = ET.Element("UnitDefinitions")
-    for unit in units:
-        exponents, factor = si_definition(unit)
-        unit_el = ET.SubElement(unit_defs, "Unit", name=unit)
-        if exponents or factor != 1.0:
-            attrib = {k: str(v) for k, v in exponents.items()}
-            if factor != 1.0:
-                attrib["factor"] = repr(factor)
-            ET.SubElement(unit_el, "BaseUnit", attrib)
-    position = list(root).index(root.find("CoSimulation")) + 1
-    root.insert(position, unit_defs)
+    identifier = slave.modelName
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0", "modelName": identifier, "guid": str(slave.guid),
+        "generationTool": generation_tool,
+        "generationDateAndTime": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "variableNamingConvention": "structured"})
+    for name in MODEL_ATTRIBUTES:
+        if _declared(slave, name) is not None:
+            root.set(name, str(_declared(slave, name)))
+    if getattr(type(slave), "model_exchange", False):
+        ET.SubElement(root, "ModelExchange", {"modelIdentifier": identifier, **FMI2_MODEL_EXCHANGE})
+    ET.SubElement(root, "CoSimulation", {"modelIdentifier": identifier, **FMI2_COSIMULATION})
 
-    for sv in scalar:
-        info = variable_info.get(sv.get("name"))
-        if info is None:
-            raise ValueError(f"variable {sv.get('name')!r} has no declaration in the FMU class")
-        if not sv.get("description"):
-            raise ValueError(f"variable {info.name!r} has no description")
-        type_el = sv[0]
-        if info.type == "Real":
-            if not info.unit:
-                raise ValueError(f"Real variable {info.name!r} has no unit")
-            type_el.set("unit", info.unit)
-        if info.minimum is not None:
-            type_el.set("min", repr(float(info.minimum)) if info.type == "Real" else str(info.minimum))
-        if info.maximum is not None:
-            type_el.set("max", repr(float(info.maximum)) if info.type == "Real" else str(info.maximum))
-        if info.derivative is not None:
-            type_el.set("derivative", str(index[info.derivative]))
+    variables = list(slave.vars.values())
+    declarations = getattr(slave, "variable_info", None)
+    info = {}
+    if declarations is not None:
+        for var in variables:
+            if var.name not in declarations:
+                raise ValueError(f"variable {var.name!r} has no declaration in the FMU class")
+            info[var.name] = declarations[var.name]
+            if not var.description:
+                raise ValueError(f"variable {var.name!r} has no description")
+            if info[var.name].type == "Real" and not info[var.name].unit:
+                raise ValueError(f"Real variable {var.name!r} has no unit")
+        units = ET.SubElement(root, "UnitDefinitions")
+        for unit in sorted({i.unit for i in info.values() if i.type == "Real" and i.unit}):
+            exponents, factor = si_definition(unit)
+            unit_el = ET.SubElement(units, "Unit", name=unit)
+            if exponents or factor != 1.0:
+                attrib = {k: str(v) for k, v in exponents.items()}
+                if factor != 1.0:
+                    attrib["factor"] = repr(factor)
+                ET.SubElement(unit_el, "BaseUnit", attrib)
+    if slave.log_categories:
+        categories = ET.SubElement(root, "LogCategories")
+        for name, text in slave.log_categories.items():
+            ET.SubElement(categories, "Category", {"name": name, "description": text})
+    experiment = _declared(slave, "default_experiment")
+    if experiment is not None:
+        ET.SubElement(root, "DefaultExperiment", {
+            key: str(value) for key, value in (
+                ("startTime", experiment.start_time), ("stopTime", experiment.stop_time),
+                ("stepSize", experiment.step_size), ("tolerance", experiment.tolerance))
+            if value is not None})
 
-    structure = root.find("ModelStructure")
-    for child in list(structure):
-        structure.remove(child)
-    outputs = [info for info in variable_info.values() if info.causality == "output"]
+    index = {var.name: i for i, var in enumerate(variables, start=1)}
+    model_variables = ET.SubElement(root, "ModelVariables")
+    for var in variables:
+        attrib = {"name": var.name, "valueReference": str(var.value_reference)}
+        for key in ("description", "causality", "variability", "initial"):
+            value = getattr(var, key)
+            if value is not None:
+                attrib[key] = value.name if isinstance(value, Enum) else str(value)
+        element = ET.SubElement(model_variables, "ScalarVariable", attrib)
+        typed = ET.SubElement(element, _kind(var))
+        start = _start_text(var)
+        if start is not None:
+            typed.set("start", start)
+        declared = info.get(var.name)
+        if declared is None:
+            continue
+        if declared.type == "Real":
+            typed.set("unit", declared.unit)
+        for key, bound in (("min", declared.minimum), ("max", declared.maximum)):
+            if bound is not None:
+                typed.set(key, repr(float(bound)) if declared.type == "Real" else str(bound))
+        if declared.derivative is not None:
+            typed.set("derivative", str(index[declared.derivative]))
+
+    structure = ET.SubElement(root, "ModelStructure")
+    outputs = [var for var in variables if var.causality == Fmi2Causality.output]
     if outputs:
         outputs_el = ET.SubElement(structure, "Outputs")
-        for info in outputs:
-            attrib = {"index": str(index[info.name])}
-            if info.dependencies is not None:
-                attrib["dependencies"] = " ".join(str(index[d]) for d in info.dependencies)
+        for var in outputs:
+            attrib = {"index": str(index[var.name])}
+            dependencies = info[var.name].dependencies if info else None
+            if dependencies is not None:
+                attrib["dependencies"] = " ".join(str(index[d]) for d in dependencies)
             ET.SubElement(outputs_el, "Unknown", attrib)
+    if not info:
+        return _pretty(root)
     # Model Exchange: each state derivative with the states and inputs it
     # depends on (its declared dependencies).
-    derivatives = [info for info in variable_info.values() if info.derivative is not None]
+    derivatives = [info[var.name] for var in variables if info[var.name].derivative is not None]
     if derivatives:
         derivatives_el = ET.SubElement(structure, "Derivatives")
-        for info in derivatives:
+        for declared in derivatives:
             ET.SubElement(derivatives_el, "Unknown", {
-                "index": str(index[info.name]),
-                "dependencies": " ".join(str(i) for i in sorted(index[d] for d in info.dependencies or ()))})
+                "index": str(index[declared.name]),
+                "dependencies": " ".join(str(i) for i in sorted(index[d] for d in declared.dependencies or ()))})
     # FMI 2.0: the outputs with initial="calculated", the calculated
     # parameters and the state derivatives, each with the knowns it depends
     # on (module docstring).
-    initial = [info for info in variable_info.values()
-               if info.causality == "calculatedParameter" or info.derivative is not None
-               or (info.causality == "output" and scalar[index[info.name] - 1].get("initial") == "calculated")]
+    initial = [info[var.name] for var in variables
+               if var.causality == Fmi2Causality.calculatedParameter or info[var.name].derivative is not None
+               or (var.causality == Fmi2Causality.output and var.initial == Fmi2Initial.calculated)]
     if initial:
         initial_el = ET.SubElement(structure, "InitialUnknowns")
-        for info in initial:
+        for declared in initial:
             ET.SubElement(initial_el, "Unknown", {
-                "index": str(index[info.name]),
-                "dependencies": " ".join(str(i) for i in initial_dependencies(info, variable_info, index))})
-    return root
+                "index": str(index[declared.name]),
+                "dependencies": " ".join(str(i) for i in initial_dependencies(declared, info, index))})
+    return _pretty(root)
+
+
+def _pretty(root: ET.Element) -> bytes:
+    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
 
 
 def initial_dependencies(info, variable_info: dict, index: dict) -> list[int]:
@@ -185,32 +278,10 @@ def initial_dependencies(info, variable_info: dict, index: dict) -> list[int]:
     return sorted(index[n] for n in names)
 
 
-def rewrite_fmu(fmu_path: Path, variable_info: dict, description: str | None = None) -> None:
-    """Replace the modelDescription.xml inside ``fmu_path`` by its completed form."""
-    fmu_path = Path(fmu_path)
-    with zipfile.ZipFile(fmu_path) as zf:
-        root = ET.fromstring(zf.read("modelDescription.xml"))
-        entries = [(info, zf.read(info.filename)) for info in zf.infolist()
-                   if info.filename != "modelDescription.xml"]
-    complete(root, variable_info, description)
-    for element in root.iter():  # drop pythonfmu's whitespace so pretty-printing is clean
-        if element.text is not None and not element.text.strip():
-            element.text = None
-        element.tail = None
-    xml = parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp_path = Path(tmp) / fmu_path.name
-        with zipfile.ZipFile(tmp_path, "w", zipfile.ZIP_DEFLATED) as out:
-            out.writestr("modelDescription.xml", xml)
-            for info, data in entries:
-                out.writestr(info, data)
-        shutil.move(tmp_path, fmu_path)
-
-
 # ---------------------------------------------------------------------------- FMI 3.0
 # The FMI 3.0 co-simulation description of an FMU is written from its
-# completed FMI 2.0 one (above: pythonfmu's variables plus the class's
-# VariableInfo), element for element, so both versions state the same
+# FMI 2.0 one (above: the class's variables and declarations), element for
+# element, so both versions state the same
 # variables, units, ranges, starts, dependencies and experiment: one
 # definition of each, in the FMU class.
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}

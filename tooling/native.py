@@ -1,4 +1,4 @@
-"""Compile the project's FMI 2.0 binary and put it into the FMUs.
+"""Compile the project's FMI binary, and what an FMU carries beside it.
 
 The binary (``fmu_common/native/*.c``: :data:`SOURCES`; ``docs/fmi-notes.md``) is
 compiled with the machine's C compiler against the running interpreter's
@@ -14,12 +14,14 @@ later than that are ``dlopen``, ``dlsym``, ``dladdr``, ``dlclose`` and
 GLIBC_2.2.5, as every binary linked before 2.34 does (glibc keeps those
 versions).  :func:`glibc_floor` reads the result back from the binary.
 
-Each FMU gets ``binaries/linux64/<modelIdentifier>.so`` (in place of the
-binaries pythonfmu's builder writes, every platform's: ours is the one binary),
-``resources/fmi2_python.txt`` (the adapter module and class, the GUID, the
-refusal class; no path of the build machine), the bootstrap, and pythonfmu's
-pure-Python part (``resources/pythonfmu/``, its authoring API): what runs in
-the FMU needs nothing but a CPython and the standard library.
+The FMU writer (:mod:`tooling.fmu_writer`) puts it into each FMU as
+``binaries/linux64/<modelIdentifier>.so``, with ``resources/fmi2_python.txt``
+(:func:`record_text`: the adapter module and class, the GUID, the refusal
+class; no path of the build machine), the bootstrap, and pythonfmu's
+pure-Python part (``resources/pythonfmu/``, its authoring API:
+:func:`pythonfmu_files`): what runs in the FMU needs nothing but a CPython
+and the standard library.  :func:`derive_fmi3` writes the FMI 3.0 FMU from
+the FMI 2.0 one.
 """
 
 from __future__ import annotations
@@ -204,58 +206,6 @@ def write_archive(path: Path, entries: dict[str, bytes]) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def install(fmu: Path, binary: Path, model_exchange: bool = False) -> None:
-    """Replace pythonfmu's Linux binary in ``fmu`` by ``binary``; add the record
-    and the bootstrap (``resources/fmi2_python_bootstrap.py``).
-
-    Works for any pythonfmu FMU; in one that bundles ``fmu_common``,
-    :class:`fmu_common.base.FmuError` means fmi2Error.
-
-    The modelDescription's CoSimulation element then states what the binary
-    does not support (directional derivatives, asynchronous steps, input
-    interpolation, output derivatives).  ``model_exchange`` (a
-    :class:`fmu_common.model_exchange.ModelExchangeFmu`): a ``ModelExchange``
-    element is added before it, for the same binary, with directional
-    derivatives and no event indicators.
-    """
-    fmu = Path(fmu)
-    with zipfile.ZipFile(fmu) as zf:
-        entries = {info.filename: zf.read(info) for info in zf.infolist()}
-    root = ET.fromstring(entries["modelDescription.xml"])
-    cosim = root.find("CoSimulation")
-    identifier = cosim.get("modelIdentifier")
-    for flag, value in (("canRunAsynchronuously", "false"), ("providesDirectionalDerivative", "false"),
-                        ("canInterpolateInputs", "false"), ("maxOutputDerivativeOrder", "0")):
-        cosim.set(flag, value)
-    module = entries["resources/slavemodule.txt"].decode().strip()
-    text = entries["modelDescription.xml"].decode("utf-8")
-    start = text.index("<CoSimulation")
-    end = text.index(">", start)
-    attributes = " ".join(f'{k}="{v}"' for k, v in cosim.attrib.items())
-    closing = "/>" if text[end - 1] == "/" else ">"
-    me = ""
-    if model_exchange:
-        me_attributes = {"modelIdentifier": identifier, "needsExecutionTool": "false",
-                         "completedIntegratorStepNotNeeded": "true",
-                         "canBeInstantiatedOnlyOncePerProcess": "false",
-                         "canNotUseMemoryManagementFunctions": "true",
-                         "canGetAndSetFMUstate": cosim.get("canGetAndSetFMUstate", "false"),
-                         "canSerializeFMUstate": cosim.get("canSerializeFMUstate", "false"),
-                         "providesDirectionalDerivative": "true"}
-        me = "<ModelExchange " + " ".join(f'{k}="{v}"' for k, v in me_attributes.items()) + "/>\n  "
-    entries["modelDescription.xml"] = (text[:start] + me + f"<CoSimulation {attributes}" + closing
-                                       + text[end + 1:]).encode("utf-8")
-    for name in [n for n in entries if n.startswith("binaries/")]:
-        del entries[name]  # pythonfmu's, for every platform: ours is built and tested for linux64 only
-    entries[f"binaries/linux64/{identifier}.so"] = Path(binary).read_bytes()
-    error_class = ERROR_CLASS if "resources/fmu_common/base.py" in entries else None
-    entries[f"resources/{RECORD}"] = record_text(module, root.get("modelName"), root.get("guid"),
-                                                 error_class).encode()
-    entries["resources/fmi2_python_bootstrap.py"] = BOOTSTRAP.read_bytes()
-    entries.update(pythonfmu_files())
-    write_archive(fmu, entries)
 
 
 def record_guid(text: str) -> str:
