@@ -210,3 +210,22 @@ def test_load_class_takes_the_one_slave_class_and_leaves_no_module_behind(tmp_pa
     assert "two_slaves_fmu" not in sys.modules and sys.path == path_before
     with pytest.raises(ValueError, match=r"no Fmi2Slave class 'C'"):
         fmu_writer.load_class(script, "C")
+
+
+def test_a_plain_pythonfmu_slave_is_described_as_pythonfmu_describes_it():
+    """For a slave with no declarations of ours (the binary's probe: every
+    variable type), the description is pythonfmu's own ``to_xml`` but the
+    GUID, date, tool and the CoSimulation element, which states what the
+    project's binary does."""
+    from tooling.model_description import FMI2_COSIMULATION, fmi2_description
+
+    cls = fmu_writer.load_class(ROOT / "tests" / "native_fmus" / "probe_native_fmu.py")
+    ours = ET.fromstring(fmi2_description(cls(instance_name="a"), "tool"))
+    theirs = cls(instance_name="b").to_xml()
+
+    def canon(element):
+        attrib = {k: v for k, v in element.attrib.items()
+                  if k not in ("guid", "generationDateAndTime", "generationTool")}
+        return element.tag, sorted(attrib.items()), [canon(c) for c in element if c.tag != "CoSimulation"]
+    assert canon(ours) == canon(theirs)
+    assert ours.find("CoSimulation").attrib == {"modelIdentifier": "ProbeNative", **FMI2_COSIMULATION}
