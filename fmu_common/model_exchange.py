@@ -4,10 +4,13 @@ The same class serves both interfaces of one archive (as the Reference-FMUs
 do): instantiated as ``fmi2CoSimulation`` it steps itself, exactly as an
 ``FmuBase``; instantiated as ``fmi2ModelExchange`` (the project's binary
 passes the type to ``bootstrap.instantiate``, which calls
-:meth:`ModelExchangeFmu._fmi2_begin_model_exchange`) the host integrates its
+:meth:`ModelExchangeFmu.binary_begin_model_exchange`) the host integrates its
 continuous states and asks for their derivatives.  What the binary calls
-(``fmu_common/native/fmi2_python.c``; ``docs/fmi-notes.md``) is the
-``_me_*`` methods below: every state check and every message is here.
+(``fmu_common/native/model_exchange.c``, ``fmi3_model_exchange.c``;
+``docs/fmi-notes.md``) is :meth:`ModelExchangeFmu.binary_begin_model_exchange`
+and the ``binary_me_*`` methods below: public names, because they are a
+cross-language contract (the C calls them by these names; rename both
+together), not private helpers.  Every state check and every message is here.
 
 States (FMI 2.0, section 3.2.3, Model Exchange): ``instantiated``,
 ``experimentSetUp``, ``initializationMode`` as in co-simulation; after
@@ -112,7 +115,7 @@ class ModelExchangeFmu(FmuBase):
         raise NotImplementedError  # pragma: no cover - overridden
 
     # ------------------------------------------------------------------ the state machine
-    def _fmi2_begin_model_exchange(self) -> None:
+    def binary_begin_model_exchange(self) -> None:
         """Called by the bootstrap for an instance of fmuType fmi2ModelExchange."""
         self._me_instance = True
 
@@ -183,7 +186,7 @@ class ModelExchangeFmu(FmuBase):
 
     # ------------------------------------------------------------------ what the binary calls
     @_guarded
-    def _me_set_time(self, t):
+    def binary_me_set_time(self, t):
         self._me_begin("fmi2SetTime")
         t = float(t)
         if not math.isfinite(t):
@@ -191,19 +194,19 @@ class ModelExchangeFmu(FmuBase):
         self.time = t
 
     @_guarded
-    def _me_set_continuous_states(self, values):
+    def binary_me_set_continuous_states(self, values):
         self._me_begin("fmi2SetContinuousStates")
         self._count("fmi2SetContinuousStates", "nx", len(values), len(self.state_names))
         self.set_continuous_states(self._finite("fmi2SetContinuousStates", self.state_names, values))
 
     @_guarded
-    def _me_get_continuous_states(self, n):
+    def binary_me_get_continuous_states(self, n):
         self._me_begin("fmi2GetContinuousStates")
         self._count("fmi2GetContinuousStates", "nx", n, len(self.state_names))
         return self.continuous_states()
 
     @_guarded
-    def _me_get_derivatives(self, n):
+    def binary_me_get_derivatives(self, n):
         self._me_begin("fmi2GetDerivatives")
         self._count("fmi2GetDerivatives", "nx", n, len(self.state_names))
         try:
@@ -217,47 +220,47 @@ class ModelExchangeFmu(FmuBase):
         return self._finite("fmi2GetDerivatives", [f"der({s})" for s in self.state_names], dx)
 
     @_guarded
-    def _me_get_nominals(self, n):
+    def binary_me_get_nominals(self, n):
         self._me_begin("fmi2GetNominalsOfContinuousStates")
         self._count("fmi2GetNominalsOfContinuousStates", "nx", n, len(self.state_names))
         return self.nominal_states()
 
     @_guarded
-    def _me_get_event_indicators(self, n):
+    def binary_me_get_event_indicators(self, n):
         self._me_begin("fmi2GetEventIndicators")
         self._count("fmi2GetEventIndicators", "ni", n, N_EVENT_INDICATORS)
         return ()
 
-    def _me_counts(self):
+    def binary_me_counts(self):
         """(nx, ni): the numbers of continuous states and event indicators
         (fmi3GetNumberOfContinuousStates, fmi3GetNumberOfEventIndicators; any state)."""
         return (len(self.state_names), N_EVENT_INDICATORS)
 
     @_guarded
-    def _me_enter_event_mode(self):
+    def binary_me_enter_event_mode(self):
         self._me_begin("fmi2EnterEventMode")
         self._me_mode = MODE_EVENT
 
     @_guarded
-    def _me_new_discrete_states(self):
+    def binary_me_new_discrete_states(self):
         """(newDiscreteStatesNeeded, terminateSimulation, nominalsOfContinuousStatesChanged,
         valuesOfContinuousStatesChanged, nextEventTimeDefined, nextEventTime): no events."""
         self._me_begin("fmi2NewDiscreteStates")
         return (False, False, False, False, False, 0.0)
 
     @_guarded
-    def _me_enter_continuous_time_mode(self):
+    def binary_me_enter_continuous_time_mode(self):
         self._me_begin("fmi2EnterContinuousTimeMode")
         self._me_mode = MODE_CONTINUOUS
 
     @_guarded
-    def _me_completed_integrator_step(self, no_set_prior):
+    def binary_me_completed_integrator_step(self, no_set_prior):
         """(enterEventMode, terminateSimulation): never."""
         self._me_begin("fmi2CompletedIntegratorStep")
         return (False, False)
 
     @_guarded
-    def _me_directional_derivative(self, unknown_vrs, known_vrs, dv_known):
+    def binary_me_directional_derivative(self, unknown_vrs, known_vrs, dv_known):
         """fmi2GetDirectionalDerivative: sum_j d unknown_i / d known_j * dv_known_j,
         from :meth:`jacobian` (exact: a unit seed returns the entry itself)."""
         function = "fmi2GetDirectionalDerivative"

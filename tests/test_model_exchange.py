@@ -31,7 +31,7 @@ DERIVATIVES = tuple(f"der({n})" for n in STATES)
 
 def _me_plant(**parameters) -> HypersonicVehicle:
     plant = HypersonicVehicle(instance_name="me")
-    plant._fmi2_begin_model_exchange()
+    plant.binary_begin_model_exchange()
     plant.log_failures = False
     plant.setup_experiment(0.0)
     plant.enter_initialization_mode()
@@ -45,73 +45,73 @@ def test_the_model_exchange_state_machine_and_its_refusals():
     plant = _me_plant()
     assert plant.me_state() == "eventMode"
     with pytest.raises(FmuError, match=r"fmi2SetContinuousStates is not allowed in state 'eventMode'"):
-        plant._me_set_continuous_states(plant.state)
+        plant.binary_me_set_continuous_states(plant.state)
     plant = _me_plant()
     with pytest.raises(FmuError, match=r"fmi2SetupExperiment is not allowed in state 'eventMode'$"):
         plant.setup_experiment(0.0)
     plant = _me_plant()
-    assert plant._me_new_discrete_states() == (False, False, False, False, False, 0.0)
-    plant._me_enter_continuous_time_mode()
+    assert plant.binary_me_new_discrete_states() == (False, False, False, False, False, 0.0)
+    plant.binary_me_enter_continuous_time_mode()
     assert plant.me_state() == "continuousTimeMode"
     with pytest.raises(FmuError, match=r"fmi2GetDerivatives: nx = 6, but this FMU has 7"):
-        plant._me_get_derivatives(6)
+        plant.binary_me_get_derivatives(6)
     plant = _me_plant()
-    plant._me_enter_continuous_time_mode()
+    plant.binary_me_enter_continuous_time_mode()
     with pytest.raises(FmuError, match=r"fmi2GetEventIndicators: ni = 1, but this FMU has 0"):
-        plant._me_get_event_indicators(1)
+        plant.binary_me_get_event_indicators(1)
     plant = _me_plant()
-    plant._me_enter_continuous_time_mode()
-    assert plant._me_get_event_indicators(0) == ()
-    assert plant._me_completed_integrator_step(True) == (False, False)
-    plant._me_enter_event_mode()
+    plant.binary_me_enter_continuous_time_mode()
+    assert plant.binary_me_get_event_indicators(0) == ()
+    assert plant.binary_me_completed_integrator_step(True) == (False, False)
+    plant.binary_me_enter_event_mode()
     assert plant.me_state() == "eventMode"
     with pytest.raises(FmuError, match=r"fmi2CompletedIntegratorStep is not allowed in state 'eventMode'"):
-        plant._me_completed_integrator_step(True)
+        plant.binary_me_completed_integrator_step(True)
 
 
 def test_derivatives_are_the_models_rates_at_the_applied_inputs_and_validity_is_refused():
     plant = _me_plant()
-    plant._me_enter_continuous_time_mode()
+    plant.binary_me_enter_continuous_time_mode()
     x, _ = next(random_states(1))
-    plant._me_set_time(1.5)
-    plant._me_set_continuous_states(x)
+    plant.binary_me_set_time(1.5)
+    plant.binary_me_set_continuous_states(x)
     plant.delta_e, plant.beta_c = 1.0, 0.5      # the elevator beyond its limit: the limit applies
     p = model.VehicleParameters()
-    assert plant._me_get_continuous_states(7) == x
-    assert plant._me_get_derivatives(7) == model.rates(*x, p.delta_e_max, 0.5, p)
+    assert plant.binary_me_get_continuous_states(7) == x
+    assert plant.binary_me_get_derivatives(7) == model.rates(*x, p.delta_e_max, 0.5, p)
     bad = (x[0], x[1], x[2], 0.5, x[4], x[5], x[6])
-    plant._me_set_continuous_states(bad)
+    plant.binary_me_set_continuous_states(bad)
     with pytest.raises(FmuError, match=r"t = 1\.5 s: fmi2GetDerivatives: the state leaves the model's "
                                        r"validity: alpha = 0\.5 rad is outside"):
-        plant._me_get_derivatives(7)
+        plant.binary_me_get_derivatives(7)
     assert plant.phase == "error"
     plant = _me_plant()
-    plant._me_enter_continuous_time_mode()
+    plant.binary_me_enter_continuous_time_mode()
     with pytest.raises(FmuError, match=r"fmi2SetContinuousStates: h = nan is not finite"):
-        plant._me_set_continuous_states((x[0], math.nan) + x[2:])
+        plant.binary_me_set_continuous_states((x[0], math.nan) + x[2:])
 
 
 def test_a_non_finite_derivative_is_refused_naming_it(monkeypatch):
     plant = _me_plant()
-    plant._me_enter_continuous_time_mode()
+    plant.binary_me_enter_continuous_time_mode()
     monkeypatch.setattr(plant, "state_derivatives", lambda: (0.0, math.inf) + (0.0,) * 5)
     with pytest.raises(FmuError, match=r"fmi2GetDerivatives: der\(h\) = inf is not finite; refused"):
-        plant._me_get_derivatives(7)
+        plant.binary_me_get_derivatives(7)
 
 
 def test_an_fmu_state_restores_the_model_exchange_mode_and_the_states():
     plant = _me_plant()
-    plant._me_enter_continuous_time_mode()
+    plant.binary_me_enter_continuous_time_mode()
     x, _ = next(random_states(1))
-    plant._me_set_continuous_states(x)
+    plant.binary_me_set_continuous_states(x)
     saved = plant._fmu_state_from_bytes(plant._fmu_state_to_bytes(plant._get_fmu_state()))
     assert saved["internal"]["model_exchange_mode"] == "continuousTimeMode"
-    plant._me_enter_event_mode()
-    plant._me_enter_continuous_time_mode()
-    plant._me_set_continuous_states(model.cruise_trim().state)
-    plant._me_enter_event_mode()
+    plant.binary_me_enter_event_mode()
+    plant.binary_me_enter_continuous_time_mode()
+    plant.binary_me_set_continuous_states(model.cruise_trim().state)
+    plant.binary_me_enter_event_mode()
     plant._set_fmu_state(saved)
-    assert plant.me_state() == "continuousTimeMode" and plant._me_get_continuous_states(7) == x
+    assert plant.me_state() == "continuousTimeMode" and plant.binary_me_get_continuous_states(7) == x
     saved["internal"]["model_exchange_mode"] = "stepComplete"
     with pytest.raises(FmuError, match="'model_exchange_mode' = 'stepComplete' is not 'eventMode' or"):
         plant._set_fmu_state(saved)

@@ -348,7 +348,7 @@ def instantiate(resources, instance_name, guid, visible, logging_on, model_excha
     ``model_exchange``: the host's fmuType is fmi2ModelExchange; accepted for
     a class whose ``model_exchange`` attribute is true
     (:class:`fmu_common.model_exchange.ModelExchangeFmu`), which is then told
-    so (``_fmi2_begin_model_exchange``); any other class is refused
+    so (``binary_begin_model_exchange``); any other class is refused
     (:data:`CO_SIMULATION_ONLY`).
 
     Returns
@@ -379,7 +379,7 @@ def instantiate(resources, instance_name, guid, visible, logging_on, model_excha
     slave = cls(instance_name=instance_name, resources=resources, visible=visible)
     slave._fmi2_native = True
     if model_exchange:
-        slave._fmi2_begin_model_exchange()
+        slave.binary_begin_model_exchange()
     if os.path.exists(os.path.join(resources, MANIFEST)):  # the project's FMUs (their runtime)
         slave.log(runtime_line(resources), category="logAll")
     codes = "".join(_TYPE_CODES[type(var).__name__] for var in slave.vars.values())

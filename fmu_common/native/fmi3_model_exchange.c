@@ -96,7 +96,7 @@ fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndica
     return (fmi3Status)fmi2GetEventIndicators(in->component, eventIndicators, nEventIndicators);
 }
 
-/* Item `which` (0: nx, 1: ni) of the slave's _me_counts() into *count. */
+/* Item `which` (0: nx, 1: ni) of the slave's binary_me_counts() into *count. */
 static fmi3Status get_count(Instance3 *in, size_t which, size_t *count) {
     Instance *core = find_instance(in->component);
     PyObject *fast;
@@ -109,7 +109,7 @@ static fmi3Status get_count(Instance3 *in, size_t which, size_t *count) {
         return fmi3Error;
     }
     if (begin_call(&k, core, in->function, CALL_CHANGES_STATE)) {
-        fast = call_for_sequence(&k, "_me_counts", NULL, 0, 2);
+        fast = call_for_sequence(&k, "binary_me_counts", NULL, 0, 2);
         if (fast) {
             value = p_PyLong_AsLong(PySequence_Fast_ITEMS(fast)[which]);
             if (value < 0) failed(&k);

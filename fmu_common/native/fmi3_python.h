@@ -37,7 +37,7 @@
  *     fmi3InstantiateModelExchange and the fmi3 Model Exchange functions are
  *     the core's fmi2 ones (fmi3UpdateDiscreteStates = fmi2NewDiscreteStates,
  *     fmi3GetContinuousStateDerivatives = fmi2GetDerivatives, SetTime also
- *     sets "time"); the two counts are the slave's (_me_counts); on a
+ *     sets "time"); the two counts are the slave's (binary_me_counts); on a
  *     co-simulation instance they are refused as below.
  * Status codes are the same numbers in both versions (OK 0 ... Fatal 4).
  * Every other fmi3 function exists and returns fmi3Error with one logged line.

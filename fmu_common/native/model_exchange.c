@@ -3,9 +3,12 @@
  *
  * An instance of fmuType fmi2ModelExchange (FMI 2.0 chapter 3; the class is a
  * fmu_common.model_exchange.ModelExchangeFmu, which the bootstrap checked).
- * Each function is one call of the slave's _me_* method: the state checks,
- * the count checks (nx, ni) and every message are Python's; here only the
- * arguments and results cross.  On an instance of fmuType fmi2CoSimulation
+ * Each function is one call of the slave's binary_me_* method (and
+ * fmi2Instantiate's of binary_begin_model_exchange, through the bootstrap):
+ * public names, because they are a contract between this C and
+ * fmu_common/model_exchange.py, renamed only in both at once.  The state
+ * checks, the count checks (nx, ni) and every message are Python's; here
+ * only the arguments and results cross.  On an instance of fmuType fmi2CoSimulation
  * they are refused in one line.
  */
 #include "fmi2_python.h"
@@ -98,7 +101,7 @@ fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
     if (begin_call(&k, in, "fmi2SetTime", CALL_CHANGES_STATE)) {
         t = checked(&k, p_PyFloat_FromDouble(time));
         if (t) {
-            call_method(&k, "_me_set_time", &t, 1);
+            call_method(&k, "binary_me_set_time", &t, 1);
             p_Py_DecRef(t);
         }
     }
@@ -117,7 +120,7 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
     if (begin_call(&k, in, "fmi2SetContinuousStates", CALL_CHANGES_STATE)) {
         values = checked(&k, real_tuple(x, nx));
         if (values) {
-            call_method(&k, "_me_set_continuous_states", &values, 1);
+            call_method(&k, "binary_me_set_continuous_states", &values, 1);
             p_Py_DecRef(values);
         }
     }
@@ -125,22 +128,22 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
-    return get_vector(c, "_me_get_continuous_states", x, nx, "fmi2GetContinuousStates");
+    return get_vector(c, "binary_me_get_continuous_states", x, nx, "fmi2GetContinuousStates");
 }
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
-    return get_vector(c, "_me_get_derivatives", derivatives, nx, "fmi2GetDerivatives");
+    return get_vector(c, "binary_me_get_derivatives", derivatives, nx, "fmi2GetDerivatives");
 }
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
-    return get_vector(c, "_me_get_nominals", x_nominal, nx, "fmi2GetNominalsOfContinuousStates");
+    return get_vector(c, "binary_me_get_nominals", x_nominal, nx, "fmi2GetNominalsOfContinuousStates");
 }
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
-    return get_vector(c, "_me_get_event_indicators", eventIndicators, ni, "fmi2GetEventIndicators");
+    return get_vector(c, "binary_me_get_event_indicators", eventIndicators, ni, "fmi2GetEventIndicators");
 }
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
-    return call_model_exchange(c, "_me_enter_event_mode", "fmi2EnterEventMode");
+    return call_model_exchange(c, "binary_me_enter_event_mode", "fmi2EnterEventMode");
 }
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-    return call_model_exchange(c, "_me_enter_continuous_time_mode", "fmi2EnterContinuousTimeMode");
+    return call_model_exchange(c, "binary_me_enter_continuous_time_mode", "fmi2EnterContinuousTimeMode");
 }
 
 /* The truth of item i of `fast` into *flag; 0 on a Python error. */
@@ -162,7 +165,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
     if (begin_call(&k, in, "fmi2NewDiscreteStates", CALL_CHANGES_STATE)) {
         /* (newDiscreteStatesNeeded, terminateSimulation, nominalsOfContinuousStatesChanged,
          *  valuesOfContinuousStatesChanged, nextEventTimeDefined, nextEventTime) */
-        fast = call_for_sequence(&k, "_me_new_discrete_states", NULL, 0, 6);
+        fast = call_for_sequence(&k, "binary_me_new_discrete_states", NULL, 0, 6);
         if (fast) {
             if (!flag_at(fast, 0, &info->newDiscreteStatesNeeded) || !flag_at(fast, 1, &info->terminateSimulation) ||
                 !flag_at(fast, 2, &info->nominalsOfContinuousStatesChanged) ||
@@ -190,7 +193,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
     }
     if (begin_call(&k, in, "fmi2CompletedIntegratorStep", CALL_CHANGES_STATE)) {
         arg = checked(&k, p_PyBool_FromLong(noSetFMUStatePriorToCurrentPoint != fmi2False));
-        fast = arg ? call_for_sequence(&k, "_me_completed_integrator_step", &arg, 1, 2) : NULL;
+        fast = arg ? call_for_sequence(&k, "binary_me_completed_integrator_step", &arg, 1, 2) : NULL;
         if (fast) {
             if (!flag_at(fast, 0, enterEventMode) || !flag_at(fast, 1, terminateSimulation)) failed(&k);
             p_Py_DecRef(fast);
@@ -200,7 +203,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
     return end_call(&k);
 }
 
-/* Model Exchange instances: the slave's exact Jacobian (_me_directional_derivative:
+/* Model Exchange instances: the slave's exact Jacobian (binary_me_directional_derivative:
  * which unknowns and knowns it has, and the messages, are Python's).  A
  * co-simulation instance does not provide it (its CoSimulation element says
  * providesDirectionalDerivative="false"). */
@@ -228,7 +231,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
         args[1] = reference_tuple(vKnown_ref, nKnown);
         args[2] = real_tuple(dvKnown, nKnown);
         if (args[0] && args[1] && args[2])
-            call_for_reals(&k, "_me_directional_derivative", args, 3, dvUnknown, nUnknown);
+            call_for_reals(&k, "binary_me_directional_derivative", args, 3, dvUnknown, nUnknown);
         else failed(&k);
         for (i = 0; i < 3; ++i)
             if (args[i]) p_Py_DecRef(args[i]);
