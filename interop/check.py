@@ -181,14 +181,14 @@ def _check_omsimulator_form(ssp: Path, horizon: float, report: "FmuReport") -> N
 
 
 def main_check(fmus: list[Path], ssp: Path | None, ecos_runs: int = 3, horizon: float = 2.0,
-               out=print) -> int:
+               out=print) -> bool:
     """``python build.py check``: check every FMU and the SSP (both built by
     the caller; ``ssp`` None when it could not be written), print the table.
 
     Returns
     -------
-    int
-        0 when every check passed, 1 otherwise.
+    bool
+        Every check passed (the CLI's exit code is 0 then, 1 otherwise).
     """
     reports = [check_fmu(f, ecos_runs=ecos_runs) for f in fmus]
     for report in reports:
@@ -210,4 +210,4 @@ def main_check(fmus: list[Path], ssp: Path | None, ecos_runs: int = 3, horizon: 
             out(f"  {label}: " + ", ".join(f"{n.split('.')[1]} {d:.2g}" for n, d in diffs.items()))
     ok = all(r.ok for r in reports)
     out("\ncheck: " + ("all passed" if ok else "FAILED"))
-    return 0 if ok else 1
+    return ok

@@ -154,3 +154,52 @@ def test_convergence_grid_is_common_to_every_factor():
     s = load_scenario("paper_square_wave")
     assert convergence.common_grid(s, [1.0, 0.5, 0.25], None) == Fraction(1, 20)
     assert convergence.common_grid(s, [1.0, 4.0], None) == Fraction(1, 5)   # base 0.04 s
+
+
+# One wrong input per verb, each refused before anything is built or run: exit 2,
+# one line on stderr naming what is wrong, no traceback.  A line of argparse's
+# ("build.py run: error: ...") comes without the usage before it.
+WRONG_INPUTS = [
+    (["build", "--runtime", "bogus"], "build.py build: error: argument --runtime: invalid choice"),
+    (["check", "--ecos-runs", "0"], "error: --ecos-runs 0: must be at least 1"),
+    (["check", "--horizon", "-1"], "error: --horizon -1: must be a positive, finite number"),
+    (["run", "--no-build", "no_such_scenario"], "no_such_scenario.toml: no such scenario file"),
+    (["run", "--fmi", "4"], "build.py run: error: argument --fmi: invalid choice: 4"),
+    (["list", "extra"], "build.py: error: unrecognized arguments: extra"),
+    (["plot", "{tmp}/missing.csv"], "missing.csv: no such file"),
+    (["ssp", "--no-build", "no_such_scenario"], "no_such_scenario.toml: no such scenario file"),
+    (["osp-scenario", "--no-build", "no_such_scenario"], "no_such_scenario.toml: no such scenario"),
+    (["convergence", "no_such_scenario"], "no_such_scenario.toml: no such scenario file"),
+    (["docs", "--bogus"], "build.py: error: unrecognized arguments: --bogus"),
+    (["figures", "extra"], "build.py: error: unrecognized arguments: extra"),
+    (["linearize", "--V", "fast"], "build.py linearize: error: argument --V: invalid float value"),
+    (["campaign", "no_such_campaign"], "no_such_campaign.toml: no such campaign file"),
+    (["campaign", "--workers", "0", "amplitude_sweep"], "error: --workers 0: must be at least 1"),
+    ([], "build.py: error: the following arguments are required: COMMAND"),
+]
+
+
+@pytest.mark.parametrize("argv, expected", WRONG_INPUTS, ids=lambda v: " ".join(v)
+                         if isinstance(v, list) else "")
+def test_a_wrong_input_to_each_verb_is_one_line_and_exit_2(argv, expected, tmp_path, capsys):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    try:
+        code = main(argv)
+    except SystemExit as exit_:      # argparse's mistakes leave through parse_args
+        code = exit_.code
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and expected in err and "Traceback" not in err, err
+
+
+def test_the_wrong_inputs_cover_every_verb():
+    listed = make_parser()._subparsers._group_actions[0].choices
+    assert set(listed) == {argv[0] for argv, _ in WRONG_INPUTS if argv}
+
+
+def test_a_mistake_in_a_subprocess_is_one_line_and_exit_2():
+    out = build_py("run", "--algorithm", "newton")
+    assert out.returncode == 2 and out.stdout == ""
+    assert out.stderr.splitlines() == [
+        "build.py run: error: argument --algorithm: invalid choice: 'newton' "
+        "(choose from 'gauss-seidel', 'jacobi')"]

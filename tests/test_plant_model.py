@@ -466,7 +466,7 @@ def test_docs_tables_match_the_definitions():
     from tooling import doc_tables
 
     text = doc_tables.DOC.read_text()
-    assert doc_tables.render(text) == text, "run: python -m tooling.doc_tables"
+    assert doc_tables.render(text) == text, "run: python build.py docs"
 
 
 def test_the_cruise_point_is_the_papers_and_defined_once():

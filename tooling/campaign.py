@@ -88,7 +88,7 @@ from campaigns.driver import (  # noqa: F401
     run_campaign,
     write_outputs)
 
-EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+from tooling.cli_common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, err
 
 
 def add_campaign_parser(sub) -> None:
@@ -142,10 +142,6 @@ def add_campaign_parser(sub) -> None:
     p.set_defaults(func=cmd_campaign)
 
 
-def _err(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-
-
 def cmd_campaign(args) -> int:
     # imported here: `build.py --help` and the other verbs do not pay for numpy and fmpy
     import campaigns as cmp
@@ -155,18 +151,18 @@ def cmd_campaign(args) -> int:
     try:
         campaign = cmp.load_campaign(args.campaign)
     except ScenarioError as exc:
-        _err(str(exc))
+        err(str(exc))
         return EXIT_USAGE
     if args.direct:
         campaign = cmp.for_direct_loop(campaign)
     if args.workers is not None and args.workers < 1:
-        _err(f"--workers {args.workers}: must be at least 1")
+        err(f"--workers {args.workers}: must be at least 1")
         return EXIT_USAGE
     if args.workers is not None and args.scheduler:
-        _err("--workers sizes the local cluster; with --scheduler the cluster has its own")
+        err("--workers sizes the local cluster; with --scheduler the cluster has its own")
         return EXIT_USAGE
     if args.runs is not None and args.runs < 1:
-        _err(f"--runs {args.runs}: must be at least 1")
+        err(f"--runs {args.runs}: must be at least 1")
         return EXIT_USAGE
     root = args.results if args.results else res.RESULTS_DIR
     folder = root / campaign.name
@@ -174,13 +170,13 @@ def cmd_campaign(args) -> int:
     try:   # before anything is built or run
         res.check_writable(folder)
     except res.ResultsError as exc:
-        _err(f"{'--results ' if args.results else ''}{exc}")
+        err(f"{'--results ' if args.results else ''}{exc}")
         return EXIT_USAGE
     lock = FolderLock(folder)
     try:
         lock.acquire()
     except RuntimeError as exc:
-        _err(str(exc))
+        err(str(exc))
         return EXIT_USAGE
     try:
         if lock.taken_over:
@@ -206,7 +202,7 @@ def _campaign(args, campaign, folder: Path) -> int:
     found = fmus_runtime()
     if args.no_build:
         if args.runtime and found not in (None, args.runtime):
-            _err(f"--runtime {args.runtime} --no-build: the FMUs in {FMU_DIR} are a {found} "
+            err(f"--runtime {args.runtime} --no-build: the FMUs in {FMU_DIR} are a {found} "
                  f"build; run without --no-build to rebuild them, or with --runtime {found}")
             return EXIT_USAGE
     else:
@@ -219,7 +215,7 @@ def _campaign(args, campaign, folder: Path) -> int:
         setup = prepare(campaign.scenario)
         specs = cmp.plan(campaign, setup.infos, runs=args.runs)
     except ScenarioError as exc:
-        _err(str(exc))
+        err(str(exc))
         return EXIT_USAGE
     fmu_paths = [c.path for c in setup.components]
     build = cmp.build_hashes(FMU_DIR)
@@ -233,7 +229,7 @@ def _campaign(args, campaign, folder: Path) -> int:
         for what, text in (("fingerprint", "campaign file or base scenario"),
                            ("direct", "loop (--direct differs)"), ("build", "build of the FMUs")):
             if old.get(what) != header[what]:
-                _err(f"--resume: {folder} holds runs of another {text}; run without --resume "
+                err(f"--resume: {folder} holds runs of another {text}; run without --resume "
                      "to start again (the previous outputs are then moved into "
                      f"{PREVIOUS}<UTC time>/)")
                 return EXIT_USAGE
@@ -259,7 +255,7 @@ def _campaign(args, campaign, folder: Path) -> int:
                 try:
                     client, cluster = start_cluster(args.workers, args.scheduler)
                 except OSError as exc:   # nothing in the folder was touched
-                    _err(f"cannot reach the Dask scheduler {args.scheduler}: {exc}")
+                    err(f"cannot reach the Dask scheduler {args.scheduler}: {exc}")
                     return EXIT_USAGE
                 if not resume:   # the new campaign can run: the old outputs go aside
                     moved = move_aside(folder)
@@ -302,20 +298,20 @@ def _campaign(args, campaign, folder: Path) -> int:
             s = write_outputs(campaign, list(records.values()), folder, len(specs), extra,
                               figures=not args.no_figures)
         except res.ResultsError as exc:
-            _err(f"{stopped or exc}: {len(records)} of {len(specs)} runs are kept in "
+            err(f"{stopped or exc}: {len(records)} of {len(specs)} runs are kept in "
                  f"{folder / 'journal.jsonl'}; free space and run again with --resume "
                  "to write the outputs")
-            return EXIT_ERRORS
+            return EXIT_FAILED
         _print_summary(s, folder)
         if stopped:
-            _err(f"{stopped}: stopped with {s['runs_done']} of {len(specs)} runs kept; free "
+            err(f"{stopped}: stopped with {s['runs_done']} of {len(specs)} runs kept; free "
                  "space and continue with --resume")
-            return EXIT_ERRORS
+            return EXIT_FAILED
         if interrupted:
             print(f"  interrupted: {s['runs_done']} of {len(specs)} runs kept; "
                   f"continue with --resume", flush=True)
             return EXIT_INTERRUPTED
-        return EXIT_ERRORS if s["status"]["error"] else EXIT_OK
+        return EXIT_FAILED if s["status"]["error"] else EXIT_OK
     finally:
         if client is not None or cluster is not None:
             close_quietly(client, cluster)

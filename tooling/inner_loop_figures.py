@@ -423,7 +423,7 @@ def jerk_table():
           rows)
 
 
-def main() -> int:
+def main() -> None:
     FIGURES.mkdir(parents=True, exist_ok=True)
     constants_table()
     condition_table()
@@ -437,5 +437,4 @@ def main() -> int:
     figure_reaching()
     jerk_table()
     print("figures: " + ", ".join(sorted(p.name for p in FIGURES.glob("inner_loop_*.png"))))
-    return 0
 

@@ -143,15 +143,13 @@ def add_linearize_parser(sub) -> None:
 
 
 def cmd_linearize(args) -> int:
-    import sys
-
     from tooling.build import FMU_DIR, build_all
-    from tooling.cli import EXIT_OK, EXIT_USAGE
+    from tooling.cli_common import EXIT_OK, EXIT_USAGE, err
 
     build_all(log=lambda *_: None)
     try:
         print(report(args.V, args.h, FMU_DIR / f"{FMU_NAME}.fmu"))
     except ValueError as exc:          # no trim there: one line
-        print(f"linearize: {exc}", file=sys.stderr)
+        err(str(exc), prefix="linearize")
         return EXIT_USAGE
     return EXIT_OK
