@@ -32,7 +32,7 @@ the FMUs for the 200 s, FMI/direct at most 1.3, the direct loop at most
 ``--memory`` runs the paper scenario for 2000 s in a child process and
 prints its peak resident memory (``ru_maxrss``).
 
-    python benchmarks/bench_cosim.py [SCENARIO ...] [--repeat 3] [--call-cost] [--memory]
+    python benchmarks/bench_cosim.py [SCENARIO ...] [--repeat 3] [--memory]
     [--algorithm jacobi] [--runtime python] [--loop python]
 
 The FMUs are built first in a child process (``build.py build --runtime
@@ -161,45 +161,6 @@ def peak_memory(stop_time: float = 2000.0) -> tuple[float, int, float]:
     return float(out[0]), int(out[1]), int(out[2]) / 1024
 
 
-def call_costs(n: int = 20000) -> None:
-    """us per call: fmpy's getReal/setReal against the raw calls the master makes."""
-    import time
-
-    from cosim.instance import FmuInstance
-    from study.runner import FMU_DIR
-
-    inst = FmuInstance("plant", FMU_DIR / "HypersonicVehicle.fmu")
-    inst.setup_experiment(0.0)
-    inst.enter_initialization()
-    inst.exit_initialization(0.0)
-    outputs = ["V", "h", "gamma", "alpha", "q"]
-    vrs = [inst.info.variables[n].value_reference for n in outputs]
-    in_vrs = [inst.info.variables[n].value_reference for n in ("delta_e", "beta_c")]
-    trim = inst.get_values(["delta_e_trim", "beta_trim"])
-    slave = inst._slave
-    slave.component = inst.component
-    comp, set_real, do_step, get_real = inst.raw
-    out_vr, out_buf = inst.real_buffers(outputs)
-    in_vr, in_buf = inst.real_buffers(["delta_e", "beta_c"])
-    in_buf[0], in_buf[1] = trim
-
-    def timed(f):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            f()
-        return (time.perf_counter() - t0) / n * 1e6
-
-    rows = [("getReal, 5 outputs", timed(lambda: slave.getReal(vrs)),
-             timed(lambda: get_real(comp, out_vr, 5, out_buf))),
-            ("setReal, 2 inputs", timed(lambda: slave.setReal(in_vrs, trim)),
-             timed(lambda: set_real(comp, in_vr, 2, in_buf)))]
-    print(f"cost per call on HypersonicVehicle [us], {n} calls: fmpy FMU2Slave method, "
-          "raw function pointer with pre-built buffers (the master)")
-    for name, fmpy_us, raw_us in rows:
-        print(f"  {name:<20} fmpy {fmpy_us:6.2f}   raw {raw_us:6.2f}")
-    inst.terminate_and_free()
-
-
 def report_paper(setup, scenario, params, wall_fmi: float, wall_direct: float,
                  sim: float, wall_pure: float) -> int:
     """Print the breakdown and the targets; 1 if a target is missed."""
@@ -238,8 +199,6 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("scenarios", nargs="*", metavar="SCENARIO")
     parser.add_argument("--repeat", type=int, default=3, help="runs per measurement (best kept)")
-    parser.add_argument("--call-cost", action="store_true",
-                        help="also time fmpy's getReal/setReal against the master's raw calls")
     parser.add_argument("--memory", action="store_true",
                         help="also the peak memory of a 2000 s paper run (child process)")
     parser.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
@@ -332,8 +291,6 @@ def main(argv=None) -> int:
         print(f"pure direct loop: {pure.runtime} runtime in a child process "
               f"(plant.model from {_shown(pure.module)})")
     pure.close()
-    if args.call_cost:
-        call_costs()
     if args.memory:
         wall, rows, mib = peak_memory()
         print(f"paper scenario for 2000 s in a child process: {wall:.2f} s wall, {rows} rows, "

@@ -317,7 +317,7 @@ class FmuInstance:
     def raw(self):
         """``(component, fmi2SetReal, fmi2DoStep, fmi2GetReal)``: the unchecked
         function pointers, for measuring the cost of one call
-        (``benchmarks/bench_cosim.py --call-cost``); the master uses
+        (``benchmarks/bench_fmi_binary.py``); the master uses
         :meth:`fast_path`."""
         return self.component, self._set_real, self._do_step, self._get_real
 

@@ -189,7 +189,7 @@ typedef struct {
  * (set when the slot is handed out, cleared when it is freed).  The check
  * takes no lock (the chunks are only ever appended, published by n_chunks;
  * tags are atomic): 13-14 instructions on the hot path (doStep, getReal,
- * setReal; benchmarks/binary_call_instructions.py).  Slots are handed out
+ * setReal; benchmarks/bench_fmi_binary.py --instructions).  Slots are handed out
  * and freed under the pool's lock: a slot never used first, then the one
  * freed longest ago, and a new chunk only when none is free; so a stale
  * pointer reaches a new instance only once every slot never used and every
@@ -367,7 +367,7 @@ static inline int find_tuple(const Instance *in, const fmi2ValueReference vr[], 
 /* While stepping: answer a get of held outputs from the cache, or buffer an
  * accepted set; 1 if done so (no Python call), 0 if it must go to Python.
  * Inline: they are the whole of such an fmi2GetReal or fmi2SetReal
- * (benchmarks/binary_call_instructions.py counts the instructions). */
+ * (benchmarks/bench_fmi_binary.py --instructions counts the instructions). */
 static inline int fast_get(Instance *in, const fmi2ValueReference vr[], size_t nvr, void *values, VarType type) {
     size_t i;
     if (in->stepping != STEPPING || (type != TYPE_REAL && type != TYPE_BOOLEAN)) return 0;
