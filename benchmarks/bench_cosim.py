@@ -13,15 +13,13 @@ For every scenario (or those named):
   imports the runtime packages from the compiled runtime tree
   (``fmus/.compiled/<hash>/``, the extension modules the FMUs bundle), so
   the FMUs and the direct loop run the same compiled code;
-* **pure direct**: the same direct loop on the interpreted sources, in a
-  child process (one process cannot hold both), for the compiled/pure ratio;
 
-measured alternately (FMI, direct, pure direct, FMI, ...; best of
-``--repeat`` each), and prints which runtime each side used, the wall
-times, the real-time factors (simulated seconds per wall second), the
-FMI/direct ratio and the largest difference between the trajectories (the
-master computes exactly what the direct loop does, and the compiled code
-exactly what the interpreted one does: 0).
+measured alternately (FMI, direct, FMI, ...; best of ``--repeat`` each), and
+prints which runtime each side used, the wall times, the real-time factors
+(simulated seconds per wall second), the FMI/direct ratio and the largest
+difference between the trajectories (the master computes exactly what the
+direct loop does: 0).  The compiled direct loop against the interpreted one
+is ``benchmarks/bench_compiled.py``'s.
 
 For the paper scenario it also prints where the time goes
 (``benchmarks/cosim_breakdown.py``: mathematics, adapters, the Python side
@@ -35,6 +33,34 @@ prints its peak resident memory (``ru_maxrss``).
     python benchmarks/bench_cosim.py [SCENARIO ...] [--repeat 3] [--memory]
     [--algorithm jacobi] [--runtime python] [--loop python]
 
+``--instructions`` counts, instead of timing, the machine instructions the
+two sides execute per simulated second.  Wall and CPU times on this shared
+2-core machine move by 30 % or more from one run to the next when other work
+runs; the number of instructions a run executes moves much less:
+``valgrind --tool=callgrind`` counts them whatever else the machine is
+doing.  With ``PYTHONHASHSEED=0`` in the children, repeated runs on the same
+code still scatter (memory addresses and the garbage collector's timing
+vary), by a few per cent through the FMUs and by a larger share for the
+compiled direct loop, whose count is small: compare differences larger than
+the scatter of repeated runs only.  An instruction count is not a time
+(cache misses and branch mispredictions cost cycles that it does not see):
+it complements the wall and CPU times, it does not replace them.  For the
+paper scenario shortened to ``--seconds`` (default 5 s simulated) and to
+twice that, each side runs in a child Python under callgrind: the
+co-simulation through the built FMUs (``study.runner.run``, the master,
+fmpy's loading, the project's FMI binary and the FMUs' Python in this
+interpreter) and the direct loop (``study.direct.run_direct``: the same
+mathematics, no FMI; on the compiled runtime tree when the FMUs are
+compiled, as above).  The difference of the two counts is the work of
+``--seconds`` simulated seconds alone (imports, FMU loading and
+initialization cancel), printed per simulated second and scaled to the
+paper's 200 s.
+
+    python benchmarks/bench_cosim.py --instructions [--seconds 5]
+
+Needs valgrind (``apt-get install valgrind``); about 80 s at the default:
+callgrind runs Python some 50 times slower.
+
 The FMUs are built first in a child process (``build.py build --runtime
 ...``), so that this process imports no runtime package from the source
 tree before it chooses the runtime.
@@ -43,11 +69,11 @@ tree before it chooses the runtime.
 from __future__ import annotations
 
 import argparse
-import json
 import os
+import re
+import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -68,57 +94,6 @@ r = run(prepare(s))
 assert r.complete, r.error
 print(r.wall_time, len(r.data), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
-
-
-# The pure-Python direct loop, in a child process on the source tree: one
-# request per line on stdin (JSON: scenario, parameters, file for the
-# result), one answer per line on stdout (JSON: wall seconds, runtime).
-PURE_CHILD = r"""
-import json, sys
-sys.path.insert(0, sys.argv[1])
-import numpy as np
-import plant.model
-from study.direct import run_direct
-from study.scenario import load_scenario
-runtime = "compiled" if plant.model.__file__.endswith(".so") else "python"
-for line in sys.stdin:
-    request = json.loads(line)
-    data, wall = run_direct(load_scenario(request["scenario"]), request["parameters"])
-    np.save(request["out"], data)
-    print(json.dumps({"wall": wall, "runtime": runtime, "module": plant.model.__file__}),
-          flush=True)
-"""
-
-
-class PureDirect:
-    """The pure-Python direct loop in a child process that stays up between runs."""
-
-    def __init__(self):
-        self.folder = tempfile.TemporaryDirectory(prefix="bench-pure-")
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-        self.child = subprocess.Popen([sys.executable, "-c", PURE_CHILD, str(ROOT)], env=env,
-                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        self.runtime = self.module = None
-
-    def run(self, scenario_name: str, parameters: dict):
-        """(structured array, wall seconds) of the pure direct loop on one scenario."""
-        import numpy as np
-
-        out = os.path.join(self.folder.name, "pure.npy")
-        self.child.stdin.write(json.dumps({"scenario": scenario_name, "parameters": parameters,
-                                           "out": out}) + "\n")
-        self.child.stdin.flush()
-        line = self.child.stdout.readline()
-        if not line:
-            raise RuntimeError(f"the pure direct loop's child process ended on {scenario_name}")
-        answer = json.loads(line)
-        self.runtime, self.module = answer["runtime"], answer["module"]
-        return np.load(out), answer["wall"]
-
-    def close(self):
-        self.child.stdin.close()
-        self.child.wait()
-        self.folder.cleanup()
 
 
 def choose_runtime(runtime: str) -> str:
@@ -161,8 +136,70 @@ def peak_memory(stop_time: float = 2000.0) -> tuple[float, int, float]:
     return float(out[0]), int(out[1]), int(out[2]) / 1024
 
 
+COUNT_CHILD = r"""
+import dataclasses, sys
+sys.path.insert(0, sys.argv[1])
+if sys.argv[4]:                  # the compiled runtime tree first, as choose_runtime does
+    sys.path.insert(0, sys.argv[4])
+from study.scenario import load_scenario
+scenario = dataclasses.replace(load_scenario("paper_square_wave"), stop_time=float(sys.argv[3]))
+if sys.argv[2] == "fmi":
+    from study.runner import prepare, run
+    result = run(prepare(scenario))
+    assert result.complete, result.error
+else:
+    from study.direct import run_direct
+    run_direct(scenario)
+"""
+
+
+def count_instructions(side: str, seconds: float, tree: str) -> int:
+    """Instructions callgrind counts for one child run of ``side`` to ``seconds``
+    (``tree``: the compiled runtime tree put first on the child's path, or "")."""
+    out = subprocess.run(
+        ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+         sys.executable, "-c", COUNT_CHILD, str(ROOT), side, repr(seconds), tree],
+        capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "0"})
+    if out.returncode != 0:
+        raise SystemExit(f"bench_cosim --instructions: the {side} run to {seconds:g} s failed "
+                         f"(exit {out.returncode}):\n{out.stderr[-2000:]}")
+    match = re.search(r"Collected : (\d+)", out.stderr)
+    if match is None:
+        raise SystemExit(f"bench_cosim --instructions: no instruction count in callgrind's output:\n"
+                         f"{out.stderr[-2000:]}")
+    return int(match.group(1))
+
+
+def instructions(seconds: float) -> int:
+    """``--instructions``: callgrind's counts per simulated second, FMI run and direct loop."""
+    args = argparse.Namespace(seconds=seconds)
+    if shutil.which("valgrind") is None:
+        print("bench_cosim --instructions: valgrind is not installed (apt-get install valgrind)")
+        return 2
+    from tooling import build, compiled
+
+    build.build_all(log=lambda *_: None)
+    # The direct loop on the same mathematics as the FMUs: the compiled tree
+    # when the FMUs are compiled (choose_runtime's rule), else the sources.
+    kinds = {build.runtime_kind(s.fmu_path) for s in build.FMU_SOURCES}
+    tree = str(compiled.compiled_tree(log=lambda *_: None)) if kinds == {"compiled"} else ""
+    per_second = {}
+    for side in ("fmi", "direct"):
+        short, long = (count_instructions(side, s, tree) for s in (args.seconds, 2.0 * args.seconds))
+        per_second[side] = (long - short) / args.seconds
+    fmi, direct = per_second["fmi"], per_second["direct"]
+    print(f"paper scenario, instructions per simulated second (callgrind, runs of "
+          f"{args.seconds:g} s and {2 * args.seconds:g} s differenced; runtime "
+          f"{'compiled, both sides' if tree else 'interpreted, both sides'}):")
+    print(f"  FMI run      {fmi / 1e6:9.1f} M   ({fmi * 200 / 1e9:6.2f} G for the 200 s)")
+    print(f"  direct loop  {direct / 1e6:9.1f} M   ({direct * 200 / 1e9:6.2f} G for the 200 s)")
+    print(f"  FMI / direct {fmi / direct:9.2f}    (the FMI layer: {(fmi - direct) / 1e6:.1f} M "
+          "per simulated second)")
+    return 0
+
+
 def report_paper(setup, scenario, params, wall_fmi: float, wall_direct: float,
-                 sim: float, wall_pure: float) -> int:
+                 sim: float) -> int:
     """Print the breakdown and the targets; 1 if a target is missed."""
     from cosim_breakdown import breakdown     # next to this file
 
@@ -188,10 +225,6 @@ def report_paper(setup, scenario, params, wall_fmi: float, wall_direct: float,
         print(f"{'':<20} {what}: {value:.2f}{unit} {verdict} the target of {target:g}{unit}")
         status |= value > target
     print(f"{'':<20} real-time factor through the FMUs: {sim / wall_fmi:.0f} (target 200)")
-    if wall_pure == wall_pure:
-        print(f"{'':<20} direct loop on the interpreted sources: {wall_pure:.2f} s; "
-              f"direct loop as run / interpreted: {wall_direct / wall_pure:.2f}; "
-              f"FMI run / interpreted direct loop: {wall_fmi / wall_pure:.2f}")
     return int(status)
 
 
@@ -208,7 +241,14 @@ def main(argv=None) -> int:
                              "it builds, or the Python loop")
     parser.add_argument("--runtime", choices=("compiled", "python"), default="compiled",
                         help="the FMUs' runtime to build and measure (build.py build --runtime)")
+    parser.add_argument("--instructions", action="store_true",
+                        help="count instructions per simulated second (callgrind) instead")
+    parser.add_argument("--seconds", type=float, default=5.0,
+                        help="with --instructions: simulated seconds of the shorter run (the "
+                             "longer one is twice)")
     args = parser.parse_args(argv)
+    if args.instructions:
+        return instructions(args.seconds)
 
     runtime_line = choose_runtime(args.runtime)
     from study.direct import COLUMNS, max_difference, run_direct
@@ -223,10 +263,8 @@ def main(argv=None) -> int:
     module, why_not = stepper_module() if args.loop != "python" else (None, "--loop python")
     print("master: " + ("the C loop (cosim/native/ticks.c) for FMI 2.0 FMUs" if module is not None
                         else f"the Python loop ({why_not})"))
-    pure = PureDirect()
     print(f"{'scenario':<20} {'sim [s]':>7} {'FMI [s]':>8} {'RTF':>6} {'direct [s]':>10} "
-          f"{'RTF':>6} {'FMI/direct':>10} {'max |dh| [ft]':>13} {'pure direct [s]':>15} "
-          f"{'direct/pure':>11}")
+          f"{'RTF':>6} {'FMI/direct':>10} {'max |dh| [ft]':>13}")
     status = 0
     for name in names:
         scenario = load_scenario(name)
@@ -236,7 +274,7 @@ def main(argv=None) -> int:
             print(f"{name:<20} skipped: {exc.reason}")
             continue
         params = {c.name: dict(c.parameters) for c in setup.components}
-        fmis, directs, pures, cpu_fmi, cpu_direct = [], [], [], [], []
+        fmis, directs, cpu_fmi, cpu_direct = [], [], [], []
         unmapped = ""
         for _ in range(args.repeat):       # alternately, so all see the same machine
             c0 = time.process_time()
@@ -250,8 +288,6 @@ def main(argv=None) -> int:
                 directs.append((None, float("nan")))
                 unmapped = str(exc)
             cpu_direct.append(time.process_time() - c0)
-            if directs[-1][0] is not None:
-                pures.append(pure.run(name, params))
         fmi = min(fmis, key=lambda r: r.wall_time)
         if not fmi.complete:
             print(f"{name:<20} INCOMPLETE: {fmi.error}")
@@ -264,18 +300,10 @@ def main(argv=None) -> int:
             worst = max(max_difference(fmi.data, direct, c) for c in COLUMNS)
         else:          # the direct loop is Gauss-Seidel only, and maps only some parameters
             diff = worst = float("nan")
-        if pures:
-            pure_data, wall_pure = min(pures, key=lambda r: r[1])
-            pure_worst = max(max_difference(pure_data, direct, c) for c in COLUMNS)
-        else:
-            wall_pure = pure_worst = float("nan")
         print(f"{name:<20} {sim:7g} {fmi.wall_time:8.2f} {sim / fmi.wall_time:6.0f} "
-              f"{wall:10.2f} {sim / wall:6.0f} {fmi.wall_time / wall:10.2f} {diff:13.3g} "
-              f"{wall_pure:15.2f} {wall / wall_pure:11.2f}"
+              f"{wall:10.2f} {sim / wall:6.0f} {fmi.wall_time / wall:10.2f} {diff:13.3g}"
               + ("" if worst == 0 or worst != worst
-                 else f"  (largest difference of any column: {worst:.3g})")
-              + ("" if pure_worst == 0 or pure_worst != pure_worst
-                 else f"  (direct vs pure direct, largest difference: {pure_worst:.3g})"))
+                 else f"  (largest difference of any column: {worst:.3g})"))
         if direct is not None:
             print(f"{'':<20} CPU time of this process, best of {args.repeat}: FMI "
                   f"{min(cpu_fmi):.2f} s, direct {min(cpu_direct):.2f} s, ratio "
@@ -286,24 +314,13 @@ def main(argv=None) -> int:
                   f"{min(cpu_fmi):.2f} s (no direct run: "
                   f"{unmapped if args.algorithm != 'jacobi' else 'Jacobi'})")
         if name == "paper_square_wave" and direct is not None:
-            status |= report_paper(setup, scenario, params, fmi.wall_time, wall, sim, wall_pure)
-    if pure.runtime is not None:
-        print(f"pure direct loop: {pure.runtime} runtime in a child process "
-              f"(plant.model from {_shown(pure.module)})")
-    pure.close()
+            status |= report_paper(setup, scenario, params, fmi.wall_time, wall, sim)
     if args.memory:
         wall, rows, mib = peak_memory()
         print(f"paper scenario for 2000 s in a child process: {wall:.2f} s wall, {rows} rows, "
               f"peak resident memory {mib:.1f} MiB")
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
     return status
-
-
-def _shown(path: str) -> str:
-    try:
-        return str(Path(path).relative_to(ROOT))
-    except ValueError:
-        return path
 
 
 if __name__ == "__main__":

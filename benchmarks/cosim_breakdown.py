@@ -35,9 +35,11 @@ Each timer's own cost is measured on a no-op (:func:`_calibrate`) and
 subtracted per call, from the layer it is counted in and from the layer
 around it.
 
-Run as a script it prints that breakdown and :func:`layer_alone`: the FMI
-run and the direct loop with the mathematics replayed from recorded answers,
-i.e. what everything but the mathematics costs, untimed::
+The breakdown is printed by ``benchmarks/bench_cosim.py`` (paper scenario),
+beside the untimed runs.  Run as a script this module prints
+:func:`layer_alone`: the FMI run and the direct loop with the mathematics
+replayed from recorded answers, i.e. what everything but the mathematics
+costs, untimed::
 
     python benchmarks/cosim_breakdown.py [SCENARIO] [--repeat 3] [--algorithm jacobi]
         [--loop python]
@@ -264,7 +266,7 @@ def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None, loop="
 
 def main(argv=None) -> int:
     """``python benchmarks/cosim_breakdown.py [SCENARIO] [--repeat N] [--algorithm A]``:
-    the timed breakdown of one FMI run and the layer alone (:func:`layer_alone`)."""
+    the layer alone (:func:`layer_alone`; the timed breakdown is bench_cosim.py's)."""
     import argparse
     from pathlib import Path
 
@@ -286,12 +288,6 @@ def main(argv=None) -> int:
     params = {c.name: dict(c.parameters) for c in setup.components}
     import os
     print(f"{args.scenario}: load average {os.getloadavg()[0]:.2f}")
-    if args.algorithm != "jacobi":
-        b = breakdown(setup, scenario, params)
-        print(f"  timed FMI run {b['fmi_wall']:.3f} s: " + ", ".join(
-            f"{k} {v:.3f}" for k, v in b["fmi"].items()))
-        print(f"  timed direct  {b['direct_wall']:.3f} s: " + ", ".join(
-            f"{k} {v:.3f}" for k, v in b["direct"].items()))
     alone = layer_alone(setup, scenario, params, args.repeat, args.algorithm, args.loop)
     print(f"  mathematics replayed ({alone['fmi_calls']} calls, {alone['replay_us']:.3f} us each "
           f"subtracted), best of {args.repeat}: FMI layer {alone['fmi']:.3f} s, "
