@@ -99,24 +99,7 @@ TICKER_RECORD = ["A.n_steps", "B.n_steps", "A.u_seen", "B.u_seen", "A.t_last", "
 
 def build_ticker(dest: Path) -> Path:
     """Build the Ticker test FMU into ``dest`` (with the project's
-    modelDescription completion and binary); its path.
+    modelDescription and binary); its path."""
+    from tooling import fmu_writer, native
 
-    The build runs in a child process: pythonfmu's builder imports the FMU
-    class into the building interpreter, and this one then loads the FMU.
-    """
-    script = (
-        "import sys; from pathlib import Path\n"
-        f"sys.path[:0] = [{str(ROOT)!r}, {str(TICKER_SOURCE.parent)!r}]\n"
-        "from pythonfmu.builder import FmuBuilder\n"
-        "from tooling.model_description import rewrite_fmu\n"
-        "import cosim_ticker\n"
-        f"built = FmuBuilder.build_FMU(Path({str(TICKER_SOURCE)!r}),"
-        f" dest=Path({str(dest)!r}), project_files=[Path({str(ROOT / 'fmu_common')!r})],"
-        " needsExecutionTool=False)\n"
-        "rewrite_fmu(Path(built), cosim_ticker.Ticker(instance_name='build').variable_info)\n"
-        "from tooling import native\n"
-        "native.install(Path(built), native.compile_binary())\n"
-        "print(built)\n")
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         check=True, timeout=120)
-    return Path(out.stdout.strip().splitlines()[-1])
+    return fmu_writer.write_fmu(TICKER_SOURCE, dest, native.compile_binary(), [ROOT / "fmu_common"])
