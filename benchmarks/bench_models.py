@@ -38,7 +38,7 @@ modules), best of ``--runs``.  Instantiation and initialization are not timed.
 (builds the FMUs if needed).  ``--outer-loop-figures`` prints, instead, the
 figures quoted in ``docs/outer-loop.md``: what the paper's 2000 ft command
 asks of the vehicle, and the throttle a +100 ft/s velocity step needs for
-several ``tau_V`` (on the stand-in closed loop of ``tests/test_outer_loop.py``).
+several ``tau_V`` (on the stand-in closed loop of ``tests/models/test_outer_loop.py``).
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ import pytest
 
 from tooling import build, compiled, fmu_writer, native
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 MODELS = tuple(s.name for s in build.FMU_SOURCES)
 
 
@@ -219,7 +219,7 @@ def test_a_plain_pythonfmu_slave_is_described_as_pythonfmu_describes_it():
     project's binary does."""
     from tooling.model_description import FMI2_COSIMULATION, fmi2_description
 
-    cls = fmu_writer.load_class(ROOT / "tests" / "native_fmus" / "probe_native_fmu.py")
+    cls = fmu_writer.load_class(ROOT / "tests" / "runtime" / "native_fmus" / "probe_native_fmu.py")
     ours = ET.fromstring(fmi2_description(cls(instance_name="a"), "tool"))
     theirs = cls(instance_name="b").to_xml()
 
