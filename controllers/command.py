@@ -325,18 +325,63 @@ def initial_state(t0: float, p: CommandParameters) -> CommandState:
 
 
 def outputs(state: CommandState, t: float, p: CommandParameters) -> CommandOutputs:
-    """The command at time ``t`` from the filter state at ``t``."""
+    """The command at time ``t`` from the filter state at ``t`` (:func:`sample`)."""
+    y = sample(t, state, _NO_INPUTS, p)
+    return CommandOutputs(y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7])
+
+
+# ---------------------------------------------------------------------------
+# The model shape of the CommandGenerator FMU (fmu_common.adapter)
+
+
+class Inputs(NamedTuple):
+    """The CommandGenerator FMU has no inputs."""
+
+
+_NO_INPUTS: Final = Inputs()
+
+
+class Outputs(NamedTuple):
+    """The CommandGenerator FMU's outputs: :class:`CommandOutputs` and the time
+    at which they hold (``command_time``, t after doStep(t, dt))."""
+
+    h_c: float
+    h_d: float
+    h_d_dot: float
+    h_d_ddot: float
+    h_d_dddot: float
+    V_c: float
+    V_d: float
+    V_d_dot: float
+    command_time: float
+
+
+def initial(t0: float, u: Inputs, p: CommandParameters) -> CommandState:
+    """The filters at rest at ``t0`` (:func:`initial_state`)."""
+    return initial_state(t0, p)
+
+
+def sample(t: float, x: CommandState, u: Inputs, p: CommandParameters) -> Outputs:
+    """The command at time ``t`` from the filter state ``x`` at ``t``."""
     h_c = altitude_command(t, p)
     V_c = velocity_command(t, p)
     # positional (in field order): a keyword call of a named tuple costs more
-    return CommandOutputs(
-        h_c, state.h_d, state.h_d_dot, state.h_d_ddot,
-        altitude_filter_jerk(state.h_d, state.h_d_dot, state.h_d_ddot, h_c),
+    return Outputs(
+        h_c, x.h_d, x.h_d_dot, x.h_d_ddot,
+        altitude_filter_jerk(x.h_d, x.h_d_dot, x.h_d_ddot, h_c),
         V_c,
         # unfiltered (tau_V = 0): V_d is the raw command itself, its impulse
         # derivative is not representable and left out (module docstring)
-        V_c if p.tau_V == 0.0 else state.V_d,
-        0.0 if p.tau_V == 0.0 else state.V_d_dot)
+        V_c if p.tau_V == 0.0 else x.V_d,
+        0.0 if p.tau_V == 0.0 else x.V_d_dot,
+        t)
+
+
+def update(t: float, dt: float, x: CommandState, u: Inputs,
+           p: CommandParameters) -> tuple[CommandState, Outputs]:
+    """doStep(t, dt): the filter state at ``t + dt`` (:func:`advance`) and the
+    command at ``t`` (the sampled-data convention)."""
+    return advance(x, t, dt, p), sample(t, x, u, p)
 
 
 # The altitude filter forgets its state within FORGET_TIME [s]: its slowest

@@ -1,4 +1,4 @@
-"""FMU ``CommandGenerator``: a thin pythonfmu adapter over :mod:`controllers.command`.
+"""FMU ``CommandGenerator``: the adapter (``fmu_common.adapter``) of :mod:`controllers.command`.
 
 Altitude command (square wave or step) through the paper's third-order filter
 1/((s + 1)^2 (3 s + 1)) and the velocity command (Section 4).  Sampled-data
@@ -19,9 +19,9 @@ from pythonfmu.enums import Fmi2Status
 
 from controllers import command
 from controllers.command import PARAMETER_INFO, CommandParameters
-from fmu_common import BEFORE_INITIALIZATION_END, FmuBase
-from fmu_common.step_kernel import store
+from fmu_common.adapter import ModelFmu
 
+# The outputs: command.Outputs' fields, in this order (tests/test_command_fmu.py).
 _OUTPUTS = (
     ("h_c", "ft", "raw altitude command (square wave or step), before the filter"),
     ("h_d", "ft", "filtered altitude command, h_d/h_c = 1/((s+1)^2 (3s+1))"),
@@ -31,14 +31,12 @@ _OUTPUTS = (
     ("V_c", "ft/s", "raw velocity command (V_base, plus V_step from V_step_time on)"),
     ("V_d", "ft/s", "velocity command, V_c through 1/(tau_V s + 1)^2 (V_c itself if tau_V = 0)"),
     ("V_d_dot", "ft/s2", "derivative of V_d (filter state; 0 if tau_V = 0)"),
+    # After doStep(t, dt) the outputs hold for t (sampled-data convention).
+    ("command_time", "s", "time at which the outputs hold (t after doStep(t, dt))"),
 )
 
-# command.CommandOutputs' fields are these names in this order
-# (tests/test_command_fmu.py): _publish copies the tuple in one statement.
-_OUTPUT_NAMES = tuple(name for name, _, _ in _OUTPUTS)
 
-
-class CommandGenerator(FmuBase):
+class CommandGenerator(ModelFmu):
     """Pilot commands of Section 4: filtered altitude square wave or step, velocity."""
 
     description = ("Altitude command (square wave or step) through the third-order filter "
@@ -46,16 +44,14 @@ class CommandGenerator(FmuBase):
                    "units ft, s")
     # stepSize: the measured default of cosim/system.py (docs/cosimulation.md)
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=200.0, step_size=0.02)
+    model = command
+    state_key = "filters"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         defaults = CommandParameters()
         for name, unit, text in _OUTPUTS:
             self.add_real(name, "output", unit, text, start=0.0, dependencies=())
-        # After doStep(t, dt) the outputs hold for t (sampled-data convention).
-        self.add_real("command_time", "output", "s",
-                      "time at which the outputs hold (t after doStep(t, dt))",
-                      start=0.0, dependencies=())
         for f in fields(CommandParameters):
             if f.name in PARAMETER_INFO:
                 info = PARAMETER_INFO[f.name]
@@ -72,39 +68,18 @@ class CommandGenerator(FmuBase):
         self.add_boolean("filter_starts_at_command", "parameter",
                          "true: the altitude filter starts at rest at h_c(start time); "
                          "false: at rest at h_d0", start=defaults.filter_starts_at_command)
-        self.params = defaults
-        self.state = command.initial_state(0.0, defaults)
-        self._publish(0.0)
+        k = self.kernel
+        k.p, k.x = defaults, command.initial_state(0.0, defaults)
+        k.y = command.sample(0.0, k.x, k.u, defaults)
 
-    def _parameters(self) -> CommandParameters:
+    def parameters(self) -> CommandParameters:
         values = {f.name: getattr(self, f.name) for f in fields(CommandParameters)}
         return CommandParameters(**values)  # raises ValueError naming the parameter
 
-    # ------------------------------------------------------------------ FMI hooks
-    def initialize(self) -> None:
-        self.params = self._parameters()
-        if self.params.tau_V == 0.0 and self.params.V_step != 0.0:
+    def initial_state(self, p: CommandParameters) -> command.CommandState:
+        if p.tau_V == 0.0 and p.V_step != 0.0:
             self.log(f"{self.modelName} '{self.instance_name}': tau_V = 0: the velocity step of "
-                     f"{self.params.V_step:g} ft/s at t = {self.params.V_step_time:g} s reaches V_d "
+                     f"{p.V_step:g} ft/s at t = {p.V_step_time:g} s reaches V_d "
                      "unfiltered and V_d_dot stays 0 (its impulse is not representable)",
                      status=Fmi2Status.warning)
-        self.state = command.initial_state(self.time, self.params)
-        self._publish(self.time)
-
-    def step(self, t: float, dt: float) -> None:
-        self._publish(t)
-        self.state = command.advance(self.state, t, dt, self.params)
-
-    def _publish(self, t: float) -> None:
-        store(self.__dict__, _OUTPUT_NAMES, command.outputs(self.state, t, self.params))
-        self.command_time = t
-
-    # ------------------------------------------------------------------ FMU state
-    def internal_state(self) -> dict:
-        s = self.state
-        return {"filters": [s.h_d, s.h_d_dot, s.h_d_ddot, s.V_d, s.V_d_dot]}
-
-    def restore_internal_state(self, state: dict) -> None:
-        filters = self.state_numbers(state, "filters", 5)
-        params = self.params if self.phase in BEFORE_INITIALIZATION_END else self._parameters()
-        self.state, self.params = command.CommandState(*filters), params
+        return super().initial_state(p)

@@ -1,4 +1,4 @@
-"""FMU ``InnerLoop``: a thin pythonfmu adapter over :mod:`controllers.inner_loop`.
+"""FMU ``InnerLoop``: the adapter (``fmu_common.adapter``) of :mod:`controllers.inner_loop`.
 
 T-S fuzzy sliding mode control of the fast dynamics, Section 3.2,
 eqs. (9)-(20).  Sampled-data (``docs/architecture.md``): doStep(t, dt)
@@ -19,12 +19,10 @@ from pythonfmu.enums import Fmi2Status
 
 from controllers import inner_loop, smc
 from controllers.inner_loop import (COMMAND_NOT_CONNECTED, CONTROLLER_PARAMETER_INFO,
-                                    VEHICLE_PARAMETERS, CommandRateEstimator,
-                                    InnerLoopParameters)
+                                    VEHICLE_PARAMETERS, InnerLoopParameters)
 from controllers.smc import SlidingModeGains
 from controllers.ts_fuzzy import Membership
-from fmu_common import BEFORE_INITIALIZATION_END, FmuBase
-from fmu_common.step_kernel import store
+from fmu_common.adapter import ModelFmu
 from plant.fmu_interface import (MEASURED, add_measured_inputs, add_vehicle_parameters,
                                  vehicle_parameters)
 
@@ -65,9 +63,8 @@ _BOOLEAN_OUTPUTS = (
     ("gain_condition_failed", "true while rho_2 <= k <= 1/(||[CB]^-1|| ||C||) fails "
                               "(logged when it starts and ends to fail)"),
 )
-# inner_loop.InnerLoopOutputs' fields are these names in this order
-# (tests/test_inner_loop_fmu.py): _evaluate copies the tuple in one statement.
-_OUTPUT_NAMES = tuple(o[0] for o in _REAL_OUTPUTS) + tuple(o[0] for o in _BOOLEAN_OUTPUTS)
+# inner_loop.Outputs' fields are these outputs, Real then Boolean, in this
+# order (tests/test_inner_loop_fmu.py).
 _MEMBERSHIP_FIELDS = ("grid", "v_bar", "zeta_bar", "v")
 
 
@@ -75,7 +72,7 @@ def _membership_name(field: str, j: int) -> str:
     return f"e{j}_grid" if field == "grid" else f"{field}{j}"
 
 
-class InnerLoop(FmuBase):
+class InnerLoop(ModelFmu):
     """T-S fuzzy model (27 rules) of the fast dynamics with sliding mode control,
     eqs. (9)-(20)."""
 
@@ -83,6 +80,10 @@ class InnerLoop(FmuBase):
                    "T-S fuzzy model (13)-(14), sliding mode control (17)-(20) of the elevator; "
                    "sampled-data; units ft, s, rad, slug")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=200.0, step_size=0.01)
+    model = inner_loop
+    state_key = "estimator"
+    state_none = (0,)          # no sample taken yet
+    watched = ("gain_condition_failed",)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -123,8 +124,8 @@ class InnerLoop(FmuBase):
                          "true: estimate gamma_d''' by differencing successive gamma_d_ddot "
                          "samples; false: neglect it", start=defaults.estimate_gamma_d_dddot)
         add_vehicle_parameters(self, VEHICLE_PARAMETERS, flags=(), note=" (nominal model)")
-        self.params = defaults
-        self.estimator = CommandRateEstimator()
+        k = self.kernel
+        k.p, k.x = defaults, inner_loop.EstimatorState(None, 0.0, 0.0)
 
     def _add_parameter(self, name: str, start: float) -> None:
         info = CONTROLLER_PARAMETER_INFO[name]
@@ -132,7 +133,7 @@ class InnerLoop(FmuBase):
                       minimum=info.minimum, maximum=info.maximum)
 
     # ------------------------------------------------------------------ parameters
-    def _parameters(self) -> InnerLoopParameters:
+    def parameters(self) -> InnerLoopParameters:
         """InnerLoopParameters from the parameter variables (ValueError names a bad one)."""
         gains = SlidingModeGains(
             **{name: getattr(self, name) for name in
@@ -147,50 +148,16 @@ class InnerLoop(FmuBase):
                                    max_command_age=self.max_command_age,
                                    estimate_gamma_d_dddot=bool(self.estimate_gamma_d_dddot))
 
-    # ------------------------------------------------------------------ FMI hooks
-    def initialize(self) -> None:
-        self.params = self._parameters()
-        self.estimator = CommandRateEstimator()
-        self.gain_condition_failed = False
-        self._evaluate(self.time)
-
-    def step(self, t: float, dt: float) -> None:
-        self._evaluate(t)
-
-    def _evaluate(self, t: float) -> None:
-        """Outputs from the inputs held now, at time t."""
-        p = self.params
-        jerk = (self.estimator.update(self.gamma_d_time, self.gamma_d_ddot)
-                if p.estimate_gamma_d_dddot else 0.0)
-        out = inner_loop.inner_loop_control(t, self.V, self.h, self.gamma, self.alpha, self.q,
-                                            self.gamma_d, self.gamma_d_dot, self.gamma_d_ddot,
-                                            self.gamma_d_time, p, jerk)
-        was_failed = self.gain_condition_failed
-        store(self.__dict__, _OUTPUT_NAMES, out)
-        failed = out.gain_condition_failed
-        if failed != was_failed:
-            g = p.gains
-            if failed:
-                action = {smc.POLICY_ZERO: "eta2 = 0 while kappa >= 1",
-                          smc.POLICY_PRINTED: "eta2 as printed"}[g.policy]
-                self.log(f"{self.instance_name}: at t = {t:.6g} s the gain condition "
-                         f"rho_2 <= k <= 1/(||[CB]^-1|| ||C||) fails: rho_2 = {g.rho_2:g}, "
-                         f"k = {g.k:g}, 1/(||[CB]^-1|| ||C||) = {g.k / out.kappa:.6g} "
-                         f"(kappa = {out.kappa:.6g}); the controller continues with {action}",
-                         status=Fmi2Status.warning)
-            else:
-                self.log(f"{self.instance_name}: at t = {t:.6g} s the gain condition holds "
-                         f"again (kappa = {out.kappa:.6g})")
-
-    # ------------------------------------------------------------------ FMU state
-    def internal_state(self) -> dict:
-        est = self.estimator
-        return {"estimator": [est.time, est.value, est.rate]}
-
-    def restore_internal_state(self, state: dict) -> None:
-        # The registered variables (parameters included) are already restored:
-        # rebuild what derives from them.
-        time, value, rate = self.state_numbers(state, "estimator", 3, allow_none=(0,))
-        params = (InnerLoopParameters() if self.phase in BEFORE_INITIALIZATION_END
-                  else self._parameters())
-        self.estimator, self.params = CommandRateEstimator(time, value, rate), params
+    def outputs_changed(self, t: float, y: inner_loop.InnerLoopOutputs) -> None:
+        g = self.kernel.p.gains
+        if y.gain_condition_failed:
+            action = {smc.POLICY_ZERO: "eta2 = 0 while kappa >= 1",
+                      smc.POLICY_PRINTED: "eta2 as printed"}[g.policy]
+            self.log(f"{self.instance_name}: at t = {t:.6g} s the gain condition "
+                     f"rho_2 <= k <= 1/(||[CB]^-1|| ||C||) fails: rho_2 = {g.rho_2:g}, "
+                     f"k = {g.k:g}, 1/(||[CB]^-1|| ||C||) = {g.k / y.kappa:.6g} "
+                     f"(kappa = {y.kappa:.6g}); the controller continues with {action}",
+                     status=Fmi2Status.warning)
+        else:
+            self.log(f"{self.instance_name}: at t = {t:.6g} s the gain condition holds "
+                     f"again (kappa = {y.kappa:.6g})")

@@ -1,4 +1,4 @@
-"""FMU ``OuterLoop``: a thin pythonfmu adapter over :mod:`controllers.outer_loop`.
+"""FMU ``OuterLoop``: the adapter (``fmu_common.adapter``) of :mod:`controllers.outer_loop`.
 
 Dynamic inversion with PI control of the slow dynamics, Section 3.1,
 eqs. (6)-(8).  Sampled-data (``docs/architecture.md``): doStep(t, dt)
@@ -12,16 +12,12 @@ FMU into one interpreter).
 
 from __future__ import annotations
 
-import operator
-
 from pythonfmu import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
 from controllers import outer_loop
-from controllers.outer_loop import (GAIN_INFO, VEHICLE_PARAMETERS, Integrators, Measurement,
-                                    OuterLoopGains, Reference)
-from fmu_common import BEFORE_INITIALIZATION_END, FmuBase
-from fmu_common.step_kernel import store
+from controllers.outer_loop import GAIN_INFO, VEHICLE_PARAMETERS, OuterLoopGains, OuterLoopParameters
+from fmu_common.adapter import ModelFmu
 from plant.fmu_interface import (MEASURED, add_measured_inputs, add_vehicle_parameters,
                                  vehicle_parameters)
 from plant.model import CRUISE_H, CRUISE_V, VehicleParameters
@@ -66,15 +62,11 @@ _BOOLEAN_OUTPUTS = (
                         "gamma_d = +-pi/2, derivatives 0, altitude integrator held (logged)",
      _ALTITUDE),
 )
-# The outputs that are fields of outer_loop.OuterLoopOutputs, copied in one
-# statement by _evaluate; it sets the others (time, integrators, limit flags)
-# itself (tests/test_outer_loop_fmu.py checks that each output is one or the other).
-_COPIED = tuple(name for name, *_ in _REAL_OUTPUTS + _BOOLEAN_OUTPUTS
-                if name in outer_loop.OuterLoopOutputs._fields)
-_copied_values = operator.attrgetter(*_COPIED)
+# outer_loop.Outputs' fields are these outputs, Real then Boolean, in this
+# order (tests/test_outer_loop_fmu.py).
 
 
-class OuterLoop(FmuBase):
+class OuterLoop(ModelFmu):
     """Dynamic inversion with PI of the velocity and altitude subsystems, eqs. (6)-(8)."""
 
     description = ("Slow dynamics of the hypersonic vehicle: dynamic inversion with PI, "
@@ -82,10 +74,12 @@ class OuterLoop(FmuBase):
                    "derivatives; sampled-data; units ft, s, rad, slug")
     # stepSize: the measured default of cosim/system.py (docs/cosimulation.md)
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=200.0, step_size=0.02)
+    model = outer_loop
+    state_key = "integrators"
+    watched = ("gamma_d_limited",)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        vehicle = VehicleParameters()
         add_measured_inputs(self)
         for name, unit, text, start in _REFERENCE:
             self.add_real(name, "input", unit, text, start=start)
@@ -98,55 +92,22 @@ class OuterLoop(FmuBase):
             self.add_real(name, "parameter", info.unit, info.description,
                           start=getattr(gains, name), minimum=info.minimum, maximum=info.maximum)
         add_vehicle_parameters(self, VEHICLE_PARAMETERS, note=" (set equal to the plant's)")
-        self.gains, self.vehicle = gains, vehicle
-        self.integrators = Integrators()
+        k = self.kernel
+        k.p = OuterLoopParameters(gains, VehicleParameters())
+        k.x = outer_loop.Integrators(0.0, 0.0)
 
-    def _configuration(self) -> tuple[OuterLoopGains, VehicleParameters]:
+    def parameters(self) -> OuterLoopParameters:
         gains = OuterLoopGains(**{name: getattr(self, name) for name in GAIN_INFO})
-        return gains, vehicle_parameters(self, VEHICLE_PARAMETERS)  # ValueError names it
+        return OuterLoopParameters(gains, vehicle_parameters(self, VEHICLE_PARAMETERS))
 
-    # ------------------------------------------------------------------ FMI hooks
-    def initialize(self) -> None:
-        self.gains, self.vehicle = self._configuration()
-        self.integrators = Integrators()
-        # a provisional initialization (an output read in Initialization Mode,
-        # FmuBase) logs nothing: start the arcsin episode afresh so this one logs
-        self.gamma_d_limited = False
-        self._evaluate(self.time)
-
-    def step(self, t: float, dt: float) -> None:
-        out = self._evaluate(t)
-        self.integrators = outer_loop.advance_integrators(self.integrators, out, dt)
-
-    def _evaluate(self, t: float) -> outer_loop.OuterLoopOutputs:
-        meas = Measurement(self.V, self.h, self.gamma, self.alpha, self.q)
-        ref = Reference(self.h_d, self.h_d_dot, self.h_d_ddot, self.h_d_dddot,
-                        self.V_d, self.V_d_dot)
-        out = outer_loop.evaluate(meas, ref, self.integrators, self.gains, self.vehicle)
-        limited = out.gamma_limit != 0
-        if limited and not self.gamma_d_limited:
+    def outputs_changed(self, t: float, y: outer_loop.Outputs) -> None:
+        if y.gamma_d_limited:
             self.log(f"{self.modelName} '{self.instance_name}': at t = {t:.6g} s the arcsin "
-                     f"argument of eq. (8) is {out.arcsin_argument:.6g} (|.| > 1: commanded "
-                     f"climb rate {out.arcsin_argument * self.V:.6g} ft/s exceeds V = "
-                     f"{self.V:.6g} ft/s); gamma_d is held at {out.gamma_d:+.6g} rad with zero "
+                     f"argument of eq. (8) is {y.arcsin_argument:.6g} (|.| > 1: commanded "
+                     f"climb rate {y.arcsin_argument * self.V:.6g} ft/s exceeds V = "
+                     f"{self.V:.6g} ft/s); gamma_d is held at {y.gamma_d:+.6g} rad with zero "
                      "derivatives and gamma_d_limited = true until it returns inside [-1, 1]",
                      status=Fmi2Status.warning)
-        elif self.gamma_d_limited and not limited:
+        else:
             self.log(f"{self.modelName} '{self.instance_name}': at t = {t:.6g} s the arcsin "
-                     f"argument of eq. (8) is back inside [-1, 1] ({out.arcsin_argument:.6g})")
-        store(self.__dict__, _COPIED, _copied_values(out))
-        self.gamma_d_time = t
-        self.int_e_V, self.int_e_h = self.integrators
-        self.throttle_limited = out.throttle_limit != 0
-        self.gamma_d_limited = limited
-        return out
-
-    # ------------------------------------------------------------------ FMU state
-    def internal_state(self) -> dict:
-        return {"integrators": [self.integrators.int_e_V, self.integrators.int_e_h]}
-
-    def restore_internal_state(self, state: dict) -> None:
-        integrators = Integrators(*self.state_numbers(state, "integrators", 2))
-        if self.phase not in BEFORE_INITIALIZATION_END:
-            self.gains, self.vehicle = self._configuration()
-        self.integrators = integrators
+                     f"argument of eq. (8) is back inside [-1, 1] ({y.arcsin_argument:.6g})")

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Final, NamedTuple
+from typing import Final, NamedTuple, Optional
 
 from controllers import regular_form, smc, ts_fuzzy
 from controllers.smc import SlidingModeGains
@@ -219,15 +219,37 @@ class CommandRateEstimator:
         ValueError
             If ``gamma_d_time`` went backwards.
         """
-        if self.time is None:
-            self.time, self.value = gamma_d_time, gamma_d_ddot
-        elif gamma_d_time != self.time:
-            if gamma_d_time < self.time:
-                raise ValueError(f"gamma_d_time went backwards, from {self.time!r} s to "
-                                 f"{gamma_d_time!r} s: the command samples are out of order")
-            self.rate = (gamma_d_ddot - self.value) / (gamma_d_time - self.time)
-            self.time, self.value = gamma_d_time, gamma_d_ddot
-        return self.rate
+        x = estimate(EstimatorState(self.time, self.value, self.rate), gamma_d_time, gamma_d_ddot)
+        self.time, self.value, self.rate = x.time, x.value, x.rate
+        return x.rate
+
+
+class EstimatorState(NamedTuple):
+    """The state of :class:`CommandRateEstimator` (its attributes), as one value."""
+
+    time: Optional[float]
+    value: float
+    rate: float
+
+
+def estimate(x: EstimatorState, gamma_d_time: float, gamma_d_ddot: float) -> EstimatorState:
+    """The estimator ``x`` after taking the sample now held (its ``rate``: the
+    estimate of gamma_d''' [rad/s^3]).
+
+    Raises
+    ------
+    ValueError
+        If ``gamma_d_time`` went backwards.
+    """
+    if x.time is None:
+        return EstimatorState(gamma_d_time, gamma_d_ddot, x.rate)
+    if gamma_d_time != x.time:
+        if gamma_d_time < x.time:
+            raise ValueError(f"gamma_d_time went backwards, from {x.time!r} s to "
+                             f"{gamma_d_time!r} s: the command samples are out of order")
+        return EstimatorState(gamma_d_time, gamma_d_ddot,
+                              (gamma_d_ddot - x.value) / (gamma_d_time - x.time))
+    return x
 
 
 class InnerLoopOutputs(NamedTuple):
@@ -346,3 +368,54 @@ def inner_loop_control(t: float, V: float, h: float, gamma: float, alpha: float,
                             control.eta2, control.kappa, ts.drift(e) - drift, drift, ts.b,
                             gamma_d_dddot, y_fd[0], y_fd[1], y_fd[2], delta_e != u,
                             not control.condition_holds)
+
+
+# ---------------------------------------------------------------------------
+# The model shape of the InnerLoop FMU (fmu_common.adapter): the state is the
+# gamma_d''' estimator (EstimatorState), the outputs InnerLoopOutputs
+
+
+class Inputs(NamedTuple):
+    """The InnerLoop FMU's inputs: the measured state, the outer loop's command
+    sample and its time (:func:`inner_loop_control`)."""
+
+    V: float
+    h: float
+    gamma: float
+    alpha: float
+    q: float
+    gamma_d: float
+    gamma_d_dot: float
+    gamma_d_ddot: float
+    gamma_d_time: float
+
+
+Outputs = InnerLoopOutputs
+
+
+def initial(t0: float, u: Inputs, p: InnerLoopParameters) -> EstimatorState:
+    """The estimator, having taken the first command sample when it estimates."""
+    x = EstimatorState(None, 0.0, 0.0)
+    if p.estimate_gamma_d_dddot:
+        return estimate(x, u.gamma_d_time, u.gamma_d_ddot)
+    return x
+
+
+def _control(t: float, u: Inputs, p: InnerLoopParameters, x: EstimatorState) -> InnerLoopOutputs:
+    return inner_loop_control(t, u.V, u.h, u.gamma, u.alpha, u.q, u.gamma_d, u.gamma_d_dot,
+                              u.gamma_d_ddot, u.gamma_d_time, p,
+                              x.rate if p.estimate_gamma_d_dddot else 0.0)
+
+
+def sample(t: float, x: EstimatorState, u: Inputs, p: InnerLoopParameters) -> InnerLoopOutputs:
+    """The outputs at ``t`` with the estimator ``x`` (that has taken this sample)."""
+    return _control(t, u, p, x)
+
+
+def update(t: float, dt: float, x: EstimatorState, u: Inputs,
+           p: InnerLoopParameters) -> tuple[EstimatorState, InnerLoopOutputs]:
+    """doStep(t, dt): the estimator after the sample held at ``t`` and the
+    outputs at ``t``, held over [t, t + dt)."""
+    if p.estimate_gamma_d_dddot:
+        x = estimate(x, u.gamma_d_time, u.gamma_d_ddot)
+    return x, _control(t, u, p, x)

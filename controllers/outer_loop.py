@@ -316,3 +316,82 @@ def advance_integrators(integ: Integrators, out: OuterLoopOutputs, dt: float) ->
     if not (out.gamma_limit > 0 and out.e_h < 0.0 or out.gamma_limit < 0 and out.e_h > 0.0):
         int_h += out.e_h * dt
     return Integrators(int_v, int_h)
+
+
+# ---------------------------------------------------------------------------
+# The model shape of the OuterLoop FMU (fmu_common.adapter)
+
+
+class Inputs(NamedTuple):
+    """The OuterLoop FMU's inputs: :class:`Measurement`, then :class:`Reference`."""
+
+    V: float
+    h: float
+    gamma: float
+    alpha: float
+    q: float
+    h_d: float
+    h_d_dot: float
+    h_d_ddot: float
+    h_d_dddot: float
+    V_d: float
+    V_d_dot: float
+
+
+class Outputs(NamedTuple):
+    """The OuterLoop FMU's outputs, Real then Boolean, in its table's order
+    (``controllers/hsv_outer_loop_fmu.py``)."""
+
+    beta_c: float
+    gamma_d: float
+    gamma_d_dot: float
+    gamma_d_ddot: float
+    gamma_d_time: float     # t of the evaluation
+    beta_demand: float
+    arcsin_argument: float
+    e_V: float
+    e_h: float
+    int_e_V: float          # the integrators this evaluation used
+    int_e_h: float
+    V_dot_model: float
+    throttle_limited: bool  # throttle_limit != 0
+    thrust_high_branch: bool
+    gamma_d_limited: bool   # gamma_limit != 0
+
+
+class OuterLoopParameters(NamedTuple):
+    """The outer loop's ``p``: its gains and the vehicle of its model."""
+
+    gains: OuterLoopGains
+    vehicle: VehicleParameters
+
+
+def initial(t0: float, u: Inputs, p: OuterLoopParameters) -> Integrators:
+    """The PI integrators start at 0."""
+    return Integrators(0.0, 0.0)
+
+
+def _evaluate(x: Integrators, u: Inputs, p: OuterLoopParameters) -> OuterLoopOutputs:
+    return evaluate(Measurement(u.V, u.h, u.gamma, u.alpha, u.q),
+                    Reference(u.h_d, u.h_d_dot, u.h_d_ddot, u.h_d_dddot, u.V_d, u.V_d_dot),
+                    x, p.gains, p.vehicle)
+
+
+def _outputs(t: float, x: Integrators, out: OuterLoopOutputs) -> Outputs:
+    return Outputs(out.beta_c, out.gamma_d, out.gamma_d_dot, out.gamma_d_ddot, t,
+                   out.beta_demand, out.arcsin_argument, out.e_V, out.e_h, x.int_e_V,
+                   x.int_e_h, out.V_dot_model, out.throttle_limit != 0,
+                   out.thrust_high_branch, out.gamma_limit != 0)
+
+
+def sample(t: float, x: Integrators, u: Inputs, p: OuterLoopParameters) -> Outputs:
+    """The outputs at ``t`` (:func:`evaluate`) with the integrators ``x``."""
+    return _outputs(t, x, _evaluate(x, u, p))
+
+
+def update(t: float, dt: float, x: Integrators, u: Inputs,
+           p: OuterLoopParameters) -> tuple[Integrators, Outputs]:
+    """doStep(t, dt): the integrators at ``t + dt`` (:func:`advance_integrators`)
+    and the outputs at ``t`` (the sampled-data convention)."""
+    out = _evaluate(x, u, p)
+    return advance_integrators(x, out, dt), _outputs(t, x, out)

@@ -1,14 +1,15 @@
-"""The per-step work of the stepping protocol on plain values, compiled with mypyc.
+"""The per-step work of the stepping protocol, compiled with mypyc.
 
-:meth:`fmu_common.stepping.SteppingProtocol.binary_step` runs once per
-communication step of every FMU.  What it does there besides calling the
-FMU's ``step`` is plain data work: store the inputs the binary buffered,
-check the call's times, check the held outputs finite.  These functions
-do that work on plain values (the inputs go into the instance's attribute
-dictionary, ``slave.__dict__``: they are plain instance attributes, checked
-where the names are chosen), so mypyc compiles them into C loops on C
-doubles (``tooling/compiled.py``); interpreted they compute the same.  Every refusal is worded by the caller: these functions
-only say yes or no.
+The binary calls ``binary_step`` once per communication step of every FMU.
+For an FMU of the model shape (``fmu_common.adapter``) that is
+:meth:`StepKernel.step`: the whole plain step (store the inputs, check the
+call, step the model, check the outputs) in compiled code, on the numbers
+the kernel holds.  The functions beside it do the same plain data work for
+the interpreted protocol (``fmu_common.stepping``: inputs into the
+instance's attribute dictionary, the call's times, the held outputs), so
+mypyc compiles them into C loops on C doubles (``tooling/compiled.py``);
+interpreted they compute the same.  Every refusal is worded by the
+interpreted side: these functions only say yes or no.
 
 A float ``x`` is finite exactly when ``x - x == 0.0`` (IEEE 754: ``x - x``
 is +0 for every finite ``x``, NaN for an infinity or a NaN): the test
@@ -18,7 +19,8 @@ is +0 for every finite ``x``, NaN for an infinity or a NaN): the test
 from __future__ import annotations
 
 import math
-from typing import Optional
+import types
+from typing import Callable, Final, Optional
 
 
 def store(attributes: dict, names: tuple, values: tuple) -> None:
@@ -40,17 +42,13 @@ def step_accepted(t: float, dt: float, now: float, bound: float) -> bool:
 
 def all_finite(values: tuple) -> bool:
     """Every one of ``values`` finite, as ``math.isfinite`` says (Booleans and
-    ints are): their sum is finite (NaN and infinities propagate), or, when
-    it is not (also an overflow of large finite values), each one is."""
-    total = sum(values)
-    if isinstance(total, float):
-        x: float = total
-        if x - x == 0.0:             # finite (module docstring)
-            return True
-    elif math.isfinite(total):
-        return True
+    ints are): one loop, a float tested without a call (module docstring)."""
     for value in values:
-        if not math.isfinite(value):
+        if isinstance(value, float):
+            x: float = value
+            if x - x != 0.0:
+                return False
+        elif not isinstance(value, int) and not math.isfinite(value):
             return False
     return True
 
@@ -73,3 +71,108 @@ def held_values(attributes: dict, names: tuple) -> Optional[tuple]:
             return None                  # absent (None) or of another type
         values.append(value)
     return tuple(values)
+
+
+def _compiled() -> bool:
+    """This module runs compiled (mypyc): its functions are then builtins."""
+    return not isinstance(_compiled, types.FunctionType)
+
+
+COMPILED: Final = _compiled()
+
+
+class StepKernel:
+    """The numbers of one FMU of the model shape and its compiled communication step.
+
+    One truth: the FMU's inputs ``u`` (the model's ``Inputs``), state ``x``,
+    held outputs ``y`` (its ``Outputs``), parameters ``p`` and time live
+    here; the adapter's FMI getters, setters and FMU state read and write
+    them (``fmu_common.adapter``).  ``update(t, dt, x, u, p)`` is the model's
+    ``update``: the state at ``t + dt`` and the outputs held after the step.
+
+    :meth:`step` is the binary's ``binary_step(t, dt, names, values)``
+    (``fmu_common.stepping``): when the step is plain (``ready``: the FMU is
+    stepping with nothing pending; the times pass :func:`step_accepted`; the
+    model returns finite outputs whose ``watch`` fields did not change) it
+    stores the inputs, steps the model and returns the held outputs, all
+    compiled.  Anything else (a refusal to word, a message to log, an
+    exception) goes to ``slow``, the adapter's interpreted ``binary_step``,
+    before anything here changed: it computes the same, from the same numbers,
+    and words or logs what happened.
+    """
+
+    def __init__(self, inputs: type, fields: tuple, u: tuple, y: tuple, update: Callable,
+                 watch: tuple) -> None:
+        self.inputs = inputs            # the model's Inputs class
+        self.fields = fields            # its field names
+        self.u = u
+        self.y = y
+        self.x: object = None
+        self.p: object = None
+        self.time = 0.0
+        self.bound = math.inf           # the FMU's largest communication step
+        self.ready = False              # stepping, no tunable parameter pending
+        self.update = update
+        self.watch = watch              # indices of y whose change the adapter reports
+        self.slow: Callable = _no_slow_path
+        # Compiled, the models read a named tuple's field by its index, so the
+        # inputs stay the plain tuple of values; interpreted, they are Inputs.
+        self.plain = COMPILED
+        self._names: object = None      # the last tuple of input names stored ...
+        self._gather: list[int] = []    # ... where each field is in it (-1: not; []: all, in order)
+
+    def take(self, names: tuple, values: tuple) -> tuple:
+        """The inputs with ``values`` stored under ``names`` (field names; a new tuple)."""
+        if names is not self._names:
+            self._gather = self.gather(names)
+            self._names = names
+        gather = self._gather
+        if gather:
+            held = self.u
+            merged = []
+            for i in range(len(gather)):
+                j = gather[i]
+                merged.append(values[j] if j >= 0 else held[i])
+            values = tuple(merged)
+        return values if self.plain else tuple.__new__(self.inputs, values)
+
+    def gather(self, names: tuple) -> list[int]:
+        """For each field, its position in ``names`` (-1: not there); [] when
+        ``names`` are the fields in order."""
+        if names == self.fields:
+            return []
+        return [names.index(f) if f in names else -1 for f in self.fields]
+
+    def step(self, t: float, dt: float, names: Optional[tuple], values: Optional[tuple]) -> object:
+        """fmi2DoStep(t, dt) with the inputs ``values`` under ``names`` (None: none
+        buffered): the held outputs, or what ``slow`` returns (class docstring)."""
+        if not (self.ready and step_accepted(t, dt, self.time, self.bound)):
+            return self.slow(t, dt, names, values)
+        if names is None or values is None:
+            u = self.u
+        else:
+            u = self.take(names, values)
+        try:
+            result: tuple = self.update(t, dt, self.x, u, self.p)
+        except Exception:               # the interpreted path words the refusal
+            return self.slow(t, dt, names, values)
+        y: tuple = result[1]
+        if not all_finite(y) or self.changed(y):
+            return self.slow(t, dt, names, values)
+        self.u = u
+        self.x = result[0]
+        self.y = y
+        self.time = t + dt
+        return y
+
+    def changed(self, y: tuple) -> bool:
+        """A ``watch`` field of ``y`` differs from the held outputs'."""
+        held = self.y
+        for i in self.watch:
+            if y[i] != held[i]:
+                return True
+        return False
+
+
+def _no_slow_path(t: float, dt: float, names: object, values: object) -> object:
+    raise RuntimeError("StepKernel.slow is not set: the adapter hands it its interpreted step")

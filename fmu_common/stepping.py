@@ -54,9 +54,7 @@ class SteppingProtocol:
                     by_name = {v.name: vr for vr, v in self.vars.items()}
                     self.set_real(tuple(by_name[n] for n in names), values)
                 else:
-                    # plain instance attributes (binary_inputs checked): the
-                    # setattr of each
-                    store(self.__dict__, names, values)
+                    self._store_inputs(names, values)
                     self._initial_outputs_stale = True
             if self.phase != PHASE_STEPPING:    # the one state allowing it: as _begin
                 self._begin("fmi2DoStep")
@@ -81,23 +79,32 @@ class SteppingProtocol:
                 raise
             except ValueError as exc:
                 self.fail(str(exc))
-            # the held outputs, then the time, all finite (else, or before
-            # the first check, _check_outputs refuses or builds the getter)
-            plain = self._held_names
-            if plain is not None:       # plain instance attributes: read and checked at once
-                held = held_values(self.__dict__, plain)
-            else:
-                getter = self._held_getter
-                held = getter(self) if getter is not None else None
-                if held is not None and not all_finite(held):
-                    held = None
-            if held is None:
-                held = self._check_outputs("fmi2DoStep")
+            held = self._held_after_step()
             self.time = t + dt
             return held
         except BaseException as exc:    # see states.SELF_GUARDED
             callback_failed(self, "do_step", exc)
             raise
+
+    def _store_inputs(self, names: tuple, values: tuple) -> None:
+        """Store the inputs the binary buffered (``names`` from :meth:`binary_inputs`):
+        plain instance attributes, the setattr of each."""
+        store(self.__dict__, names, values)
+
+    def _held_after_step(self) -> tuple:
+        """The held outputs' values after a step, then the time, all finite (else,
+        or before the first check, :meth:`_check_outputs` refuses or builds the getter)."""
+        plain = self._held_names
+        if plain is not None:       # plain instance attributes: read and checked at once
+            held = held_values(self.__dict__, plain)
+        else:
+            getter = self._held_getter
+            held = getter(self) if getter is not None else None
+            if held is not None and not all_finite(held):
+                held = None
+        if held is None:
+            held = self._check_outputs("fmi2DoStep")
+        return held
 
     def _refuse_step(self, t: float, dt: float) -> NoReturn:
         """Refuse fmi2DoStep(t, dt) with the message of its first failed check."""
@@ -131,10 +138,14 @@ class SteppingProtocol:
                for name in ("get_real", "set_real", "get_boolean", "do_step", "binary_step",
                             "_check_outputs")):
             return (), ()
-        names = self._held_output_getter()
+        names, booleans = self.binary_outputs()
         by_name = {v.name: vr for vr, v in self.vars.items()}
-        return (tuple(by_name[n] for n in names),
-                tuple(by_name[n] for n in self._held_booleans))
+        return tuple(by_name[n] for n in names), tuple(by_name[n] for n in booleans)
+
+    def binary_outputs(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The names of the held Real and Boolean outputs, in the order of the
+        values :meth:`binary_step` returns (:meth:`_held_output_getter`)."""
+        return self._held_output_getter(), self._held_booleans
 
     def binary_inputs(self, vrs) -> tuple | None:
         """``(names, minima, maxima)`` of the Real inputs ``vrs`` when an

@@ -1,9 +1,10 @@
-"""FMU ``HypersonicVehicle``: a thin pythonfmu adapter over :mod:`plant.model`.
+"""FMU ``HypersonicVehicle``: the adapter (``fmu_common.adapter``) of :mod:`plant.model`.
 
 The module name is unique across the project's FMUs because pythonfmu loads
 every FMU into one interpreter, where equal module names collide.
 
-What the adapter adds to the model, and nothing more: variables with units,
+Its model shape is :mod:`plant.integration` (``Inputs``, ``Outputs``,
+``sample``, ``update``).  What the adapter adds to the model, and nothing more: variables with units,
 the actuator limits applied to the inputs (flagged by ``elevator_limited``,
 ``throttle_limited``), the trim at initialization, the FMU state, and for
 FMI 2.0 Model Exchange (:mod:`fmu_common.model_exchange`) the states, their
@@ -18,10 +19,10 @@ from __future__ import annotations
 from pythonfmu import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
 
-from fmu_common import BEFORE_INITIALIZATION_END, PHASE_INSTANTIATED, PHASE_SET_UP
+from fmu_common import PHASE_INSTANTIATED, PHASE_SET_UP
+from fmu_common.adapter import ModelFmu
 from fmu_common.model_exchange import ModelExchangeFmu
-from fmu_common.step_kernel import store
-from plant import model
+from plant import integration, model
 from plant.fmu_interface import TUNABLE_IN_FLIGHT, add_vehicle_parameters, vehicle_parameters
 from plant.model import VehicleParameters
 
@@ -35,7 +36,8 @@ DEFAULT_MAX_STEP = 0.01
 # waiting for hours (1e6 s took 50 min); docs/plant.md.
 MAX_SUBSTEPS = 100_000
 
-# Outputs that are functions of the state alone: set by each step.
+# Outputs that are functions of the state alone, held after each step (with
+# theta: plant.integration.Outputs).
 _STATE_OUTPUTS = (
     ("V", "ft/s", "airspeed"),
     ("h", "ft", "altitude"),
@@ -84,7 +86,7 @@ _KNOWNS = model.STATE_NAMES + model.INPUT_NAMES
 assert tuple(o[0] for o in _COMPUTED_OUTPUTS[:5]) == model.Forces._fields == model.FORCE_NAMES
 
 
-class HypersonicVehicle(ModelExchangeFmu):
+class HypersonicVehicle(ModelExchangeFmu, ModelFmu):
     """Longitudinal dynamics of NASA Langley's generic hypersonic vehicle,
     eqs. (1)-(5), with the engine's second-order throttle dynamics, eq. (21)."""
 
@@ -92,6 +94,7 @@ class HypersonicVehicle(ModelExchangeFmu):
                    "with second-order engine dynamics (eq. (21)); units ft, s, rad, slug")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=200.0, step_size=0.01)
     state_names = model.STATE_NAMES
+    model = integration
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -153,22 +156,31 @@ class HypersonicVehicle(ModelExchangeFmu):
                           start=0.0, derivative=name, dependencies=deps,
                           initial_dependencies=tuple(d for d in deps if d in model.INPUT_NAMES),
                           getter=self._derivative_getter(i))
-        self.state: tuple[float, ...] = trim.state
-        self.params = defaults
+        self.kernel.x = trim.state
+        self.kernel.p = integration.StepSettings(defaults, DEFAULT_MAX_STEP)
         self._computed_key = self._applied_key = None
         self._computed_values = self._applied_values = ()
 
-    # ------------------------------------------------------------------ FMI hooks
-    def _parameters(self) -> VehicleParameters:
-        return vehicle_parameters(self)  # raises ValueError naming the parameter
+    # ------------------------------------------------------------------ the kernel's numbers
+    @property
+    def state(self) -> tuple[float, ...]:
+        return self.kernel.x
 
-    def initialize(self) -> None:
-        self.params = self._parameters()
+    @property
+    def params(self) -> VehicleParameters:
+        return self.kernel.p.vehicle
+
+    # ------------------------------------------------------------------ FMI hooks
+    def parameters(self) -> integration.StepSettings:
+        # raises ValueError naming the parameter
+        return integration.StepSettings(vehicle_parameters(self), float(self.max_step))
+
+    def initial_state(self, p: integration.StepSettings) -> tuple[float, ...]:
         if self.trim_at_start and (self.gamma0 != 0.0 or self.q0 != 0.0):
             self.fail(f"trim_at_start trims level flight, but gamma0 = {self.gamma0!r} rad "
                       f"and q0 = {self.q0!r} rad/s; set them to 0 or trim_at_start = false")
         try:
-            trim = model.trim(self.V0, self.h0, self.params)
+            trim = model.trim(self.V0, self.h0, p.vehicle)
         except ValueError as exc:
             if self.trim_at_start:
                 self.fail(f"trim_at_start: no trim at V0 = {self.V0!r} ft/s, "
@@ -190,15 +202,11 @@ class HypersonicVehicle(ModelExchangeFmu):
         violation = model.validity_violation(x)
         if violation:
             self.fail(f"initial state: {violation}")
-        self._set_state(x)
+        self._computed_key = self._applied_key = None
+        return x
 
-    def step(self, t: float, dt: float) -> None:
-        u, _, _ = model.apply_actuator_limits((self.delta_e, self.beta_c), self.params)
-        try:
-            x = model.integrate(self.state, u, dt, self.max_step, self.params)
-        except ValueError as exc:
-            self.fail(f"in the step of {dt:.6g} s, the state leaves the model's validity: {exc}")
-        self._set_state(x)
+    def step_refusal(self, t: float, dt: float, exc: ValueError) -> str:
+        return f"in the step of {dt:.6g} s, the state leaves the model's validity: {exc}"
 
     def max_communication_step(self) -> float:
         return self.max_step * MAX_SUBSTEPS
@@ -208,13 +216,8 @@ class HypersonicVehicle(ModelExchangeFmu):
 
     def apply_tuned_parameters(self) -> None:
         # m, Iyy, ce, rho0 changed between steps: the next step uses them.
-        self.params = self._parameters()
+        self.kernel.p = self.parameters()
         self._computed_key = self._applied_key = None
-
-    def _set_state(self, x: tuple[float, ...]) -> None:
-        self.state = x
-        store(self.__dict__, model.STATE_NAMES, x)    # the state outputs, by name
-        self.theta = x[model.ALPHA] + x[model.GAMMA]
 
     # ------------------------------------------------------------------ computed outputs
     def _computed(self) -> tuple:
@@ -262,7 +265,9 @@ class HypersonicVehicle(ModelExchangeFmu):
         return self.state
 
     def set_continuous_states(self, x: tuple[float, ...]) -> None:
-        self._set_state(x)
+        k = self.kernel
+        k.x = x
+        k.y = integration.sample(self.time, x, k.u, k.p)
 
     def _valid_state(self) -> None:
         violation = model.validity_violation(self.state)
@@ -309,20 +314,6 @@ class HypersonicVehicle(ModelExchangeFmu):
         return getter
 
     # ------------------------------------------------------------------ FMU state
-    def internal_state(self) -> dict:
-        return {"state": list(self.state)}
-
     def restore_internal_state(self, state: dict) -> None:
-        # The registered variables (parameters included) are already restored:
-        # rebuild what derives from them.  Parameters were validated when
-        # initialization ended; before that they may still be inconsistent
-        # (initialize() refuses them then), so the defaults stand in.
-        x = tuple(self.state_numbers(state, "state", len(model.STATE_NAMES)))
-        try:
-            params = self._parameters()
-        except ValueError:
-            if self.phase not in BEFORE_INITIALIZATION_END:
-                raise
-            params = VehicleParameters()
-        self.state, self.params = x, params
+        super().restore_internal_state(state)
         self._computed_key = self._applied_key = None

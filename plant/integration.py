@@ -1,15 +1,16 @@
 """Integration of the equations of motion with the inputs held: classical
 Runge-Kutta in equal substeps (:func:`integrate`, the plant FMU's doStep),
-and the actuator limits."""
+the actuator limits, and the plant's model shape (``fmu_common.adapter``):
+:class:`Inputs`, :class:`Outputs`, :func:`sample`, :func:`update`."""
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from plant.equations import rates
 from plant.parameters import VehicleParameters
-from plant.state import State, as_state, state_is_valid, validity_violation
+from plant.state import ALPHA, GAMMA, State, as_state, state_is_valid, validity_violation
 
 if TYPE_CHECKING:  # the array API's annotations; numpy is imported only by it (below)
     import numpy as np
@@ -112,3 +113,50 @@ def integrate(x, u, duration: float, max_step: float, p: VehicleParameters) -> S
         if not state_is_valid(s):
             raise ValueError(f"{(i + 1) * h:.6g} s into the step: {validity_violation(s)}")
     return s
+
+
+# ---------------------------------------------------------------------------
+# The model shape of the plant FMU (fmu_common.adapter)
+
+
+class Inputs(NamedTuple):
+    """The plant FMU's inputs: elevator deflection [rad] and throttle command [1]."""
+
+    delta_e: float
+    beta_c: float
+
+
+class Outputs(NamedTuple):
+    """The plant FMU's outputs held after a step: the state [ft/s, ft, rad, rad,
+    rad/s, 1, 1/s] and the pitch angle theta = alpha + gamma [rad]."""
+
+    V: float
+    h: float
+    gamma: float
+    alpha: float
+    q: float
+    beta: float
+    beta_dot: float
+    theta: float
+
+
+class StepSettings(NamedTuple):
+    """The plant's ``p``: the vehicle and the largest internal RK4 step [s]."""
+
+    vehicle: VehicleParameters
+    max_step: float
+
+
+def sample(t: float, x: State, u: Inputs, p: StepSettings) -> Outputs:
+    """The outputs of the state ``x`` (functions of the state alone)."""
+    return Outputs(x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[ALPHA] + x[GAMMA])
+
+
+def update(t: float, dt: float, x: State, u: Inputs,
+           p: StepSettings) -> tuple[State, Outputs]:
+    """doStep(t, dt): the state at ``t + dt`` (:func:`integrate`, the inputs
+    held within the actuator limits) and its outputs.  Raises ``ValueError``
+    as :func:`integrate`."""
+    applied, _, _ = apply_actuator_limits(u, p.vehicle)
+    x1 = integrate(x, applied, dt, p.max_step, p.vehicle)
+    return x1, sample(t + dt, x1, u, p)

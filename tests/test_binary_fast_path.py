@@ -1,4 +1,4 @@
-"""The binary's stepping fast path (fmu_common/native/fmi2_python.c, issue 11):
+"""The binary's stepping fast path (fmu_common/native/fast_path.c):
 buffered fmi2SetReal, held outputs answered from C, one Python call per doStep.
 
 Every check compares with the FMU's Python class called directly (the FMI
@@ -182,8 +182,9 @@ def test_after_terminate_and_reset_the_values_are_pythons(plant):
 
 
 def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
-    """The master's set/step/get of a step enters Python once (binary_step)."""
-    from fmu_common import base
+    """The master's set/step/get of a step enters Python once: the kernel's
+    compiled step (binary_step, an attribute of the instance)."""
+    from fmu_common import adapter, base
 
     calls = []
     for name in ("get_real", "set_real", "binary_step", "do_step"):
@@ -194,6 +195,18 @@ def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
                 calls.append(_name)
             return _original(self, *args)
         monkeypatch.setattr(base.FmuBase, name, counted)
+    init = adapter.ModelFmu.__init__
+
+    def counting_init(self, **kwargs):
+        init(self, **kwargs)
+        kernel_step = self.binary_step
+
+        def binary_step(*args, _self=self):
+            if getattr(_self, "_fmi2_native", False):
+                calls.append("kernel")
+            return kernel_step(*args)
+        self.binary_step = binary_step
+    monkeypatch.setattr(adapter.ModelFmu, "__init__", counting_init)
     # a new slave: the binary binds the slave's methods when it creates it
     plant.check("fmi2Reset", plant.call("fmi2Reset"))
     plant.setup_experiment(0.0)
@@ -203,8 +216,8 @@ def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
     _steps(fast, _python_plant("plant"), 10)
     # set_real: the first step's inputs (not known to be stepping yet) and the
     # second's (the tuple is learnt); then every set is buffered, every read
-    # of the held outputs answered from C
-    assert calls == ["set_real", "binary_step", "set_real"] + ["binary_step"] * 9
+    # of the held outputs answered from C, every step the kernel's alone
+    assert calls == ["set_real", "kernel", "set_real"] + ["kernel"] * 9
 
 
 def test_the_masters_step_with_wrapped_fmi_functions_equals_its_own_calls(built_fmus, monkeypatch):

@@ -127,8 +127,9 @@ def test_unfiltered_velocity_step_is_logged(fmu_path):
 
 
 def test_the_output_tuple_is_named_as_the_fmu_outputs():
-    """CommandOutputs' fields are the FMU's outputs, in its table's order: the
-    adapter copies the tuple by these names in one statement."""
+    """The model's Outputs are the FMU's outputs, in its table's order (the
+    adapter's held outputs, fmu_common.adapter); CommandOutputs are the same
+    without the time."""
     from controllers import hsv_command_fmu
-    assert cmd.CommandOutputs._fields == tuple(name for name, _, _ in hsv_command_fmu._OUTPUTS)
-    assert hsv_command_fmu._OUTPUT_NAMES == cmd.CommandOutputs._fields
+    assert cmd.Outputs._fields == tuple(name for name, _, _ in hsv_command_fmu._OUTPUTS)
+    assert cmd.CommandOutputs._fields + ("command_time",) == cmd.Outputs._fields

@@ -1,4 +1,4 @@
-"""FmuBase's per-reference fmi2GetReal/fmi2SetReal tables while stepping (issue 11)
+"""FmuBase's per-reference fmi2GetReal/fmi2SetReal tables while stepping
 refuse exactly what the generic path refuses, with the same messages, and
 return the same values."""
 
@@ -142,10 +142,9 @@ def test_held_values_reads_what_the_getter_reads_when_all_are_finite():
     assert held_values({"x": 1.0, "time": "0"}, ("x", "time")) is None  # not a number
 
 
-def test_every_fmu_reads_its_held_outputs_from_the_attribute_dictionary():
-    """The held outputs are plain instance attributes, so binary_step reads and
-    checks them in one compiled loop (step_kernel.held_values), not through
-    operator.attrgetter and a second pass."""
+def test_every_fmu_steps_through_its_compiled_kernel():
+    """binary_step, the binary's call, is the kernel's step (fmu_common.adapter):
+    it returns the held outputs, which the FMI getters read too."""
     from controllers.hsv_command_fmu import CommandGenerator
     from controllers.hsv_inner_loop_fmu import InnerLoop
     from controllers.hsv_outer_loop_fmu import OuterLoop
@@ -160,9 +159,10 @@ def test_every_fmu_reads_its_held_outputs_from_the_attribute_dictionary():
         if cls is OuterLoop:
             fmu.V, fmu.h, fmu.V_d, fmu.h_d = 15060.0, 110000.0, 15060.0, 110000.0
         fmu.exit_initialization_mode()
-        assert fmu._held_names == fmu._checked_outputs + fmu._held_booleans + ("time",), cls
+        assert fmu.binary_step == fmu.kernel.step, cls
         held = fmu.binary_step(0.0, 0.01 if cls is not OuterLoop else 0.02, None, None)
-        assert held[:-1] == fmu._output_values(fmu)[:-1]
+        assert held is fmu.kernel.y
+        assert held == fmu._output_values(fmu)[:len(held)]
 
 
 def test_step_accepted_is_the_step_check():
@@ -182,9 +182,9 @@ def test_step_accepted_is_the_step_check():
 def test_store_sets_each_named_attribute():
     from fmu_common.step_kernel import store
 
-    fmu = _stepping()
-    store(fmu.__dict__, ("delta_e", "beta_c"), (0.01, 0.2))
-    assert (fmu.delta_e, fmu.beta_c) == (0.01, 0.2)
+    attributes = {"a": 0.0}
+    store(attributes, ("a", "b"), (0.01, 0.2))
+    assert attributes == {"a": 0.01, "b": 0.2}
 
 
 def test_a_class_that_checks_its_outputs_itself_is_asked_every_step():
@@ -210,6 +210,7 @@ def test_a_non_finite_output_after_a_step_is_refused_with_its_name():
     fmu = _stepping()
     fmu.do_step(0.0, 0.01)                         # the held-output getter is built
     fmu.step = lambda t, dt: setattr(fmu, "h", math.inf)
+    del fmu.binary_step                            # the interpreted step, which calls it
     message = _refusal(lambda: fmu.do_step(0.01, 0.01))
     assert "fmi2DoStep: h = inf is not finite (computed from" in message and message.endswith(
         "; refused")

@@ -205,7 +205,7 @@ def test_an_unexpected_exception_is_fatal_and_fail_logs_in_one_place():
     fmu.setup_experiment(0.0)
     fmu.enter_initialization_mode()
     fmu.exit_initialization_mode()
-    fmu.step = lambda t, dt: 1 / 0
+    fmu.kernel.update = lambda *args: 1 / 0      # the model's update (compiled step and interpreted)
     with pytest.raises(ZeroDivisionError):
         fmu.do_step(0.0, 0.01)
     assert fmu.phase == "fatal"

@@ -278,8 +278,8 @@ def test_stale_command_is_refused(make):
 
 
 def test_the_output_tuple_is_named_as_the_fmu_outputs():
-    """InnerLoopOutputs' fields are the FMU's outputs, Real then Boolean, in its
-    tables' order: the adapter copies the tuple by these names in one statement."""
+    """The model's Outputs (InnerLoopOutputs) are the FMU's outputs, Real then
+    Boolean, in its tables' order (the adapter's held outputs, fmu_common.adapter)."""
     from controllers import hsv_inner_loop_fmu as adapter
     table = tuple(o[0] for o in adapter._REAL_OUTPUTS + adapter._BOOLEAN_OUTPUTS)
-    assert inner_loop.InnerLoopOutputs._fields == table == adapter._OUTPUT_NAMES
+    assert inner_loop.Outputs._fields == inner_loop.InnerLoopOutputs._fields == table

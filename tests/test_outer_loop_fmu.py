@@ -184,14 +184,12 @@ def test_impossible_climb_rate_at_initialization_is_logged_once(fmu_path):
     inst.terminate_and_free()
 
 
-def test_every_output_is_copied_from_the_outputs_tuple_or_set_by_the_adapter():
-    """The adapter copies the outputs named as OuterLoopOutputs' fields; it sets
-    only the time, the integrators and the limit flags itself.  A renamed field
-    would drop out of the copy: this names it."""
+def test_the_output_tuple_is_named_as_the_fmu_outputs():
+    """The model's Outputs are the FMU's outputs, Real then Boolean, in its
+    tables' order (the adapter's held outputs, fmu_common.adapter); the fields
+    of OuterLoopOutputs the FMU does not publish are the limit directions and h_dot."""
     from controllers import hsv_outer_loop_fmu as adapter
-    names = [n for n, *_ in adapter._REAL_OUTPUTS + adapter._BOOLEAN_OUTPUTS]
-    assert set(names) - set(adapter._COPIED) == {
-        "gamma_d_time", "int_e_V", "int_e_h", "throttle_limited", "gamma_d_limited"}
-    assert set(adapter._COPIED) <= set(ol.OuterLoopOutputs._fields)
+    names = tuple(n for n, *_ in adapter._REAL_OUTPUTS + adapter._BOOLEAN_OUTPUTS)
+    assert ol.Outputs._fields == names
     assert set(ol.OuterLoopOutputs._fields) - set(names) == {"throttle_limit", "gamma_limit",
                                                              "h_dot"}

@@ -53,7 +53,8 @@ ROOT = Path(__file__).resolve().parent.parent
 TREE_DIR = ROOT / "fmus" / ".compiled"
 
 # The modules mypyc compiles: the pure mathematics of the hot path, and the
-# plain functions of the binary's stepping protocol (fmu_common/step_kernel.py).
+# binary's stepping protocol on plain values (fmu_common/step_kernel.py: the
+# StepKernel whose step the binary calls, a native class of its own).
 # FmuBase and the FMU adapters subclass pythonfmu's Fmi2Slave (interpreted
 # classes mypyc cannot derive from) and stay interpreted, like every package
 # __init__ (so a package imports the same submodules either way).
