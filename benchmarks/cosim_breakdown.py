@@ -6,12 +6,13 @@ runs the FMUs' Python in its own interpreter, so the layers can be timed
 from here), and one extra run of the direct loop with the same timers
 around the mathematics:
 
-* **mathematics**: the pure functions each FMU's ``step`` calls
-  (:data:`MATH`), summed;
-* **adapters**: ``FmuBase.binary_step`` (the project's binary's one Python
-  call per communication step: the inputs it buffered stored, the state and
-  argument checks, the adapter's ``step``, the output finiteness check) or
-  ``FmuBase.do_step`` (pythonfmu's binary) minus the mathematics inside it;
+* **mathematics**: the model functions each FMU's step calls (its model's
+  ``update``) and those the direct loop calls (:data:`MATH`), summed;
+* **adapters**: ``binary_step`` (the binary's one Python call per
+  communication step: the kernel's compiled step, ``fmu_common.adapter``,
+  or the interpreted ``FmuBase.binary_step``: the inputs stored, the checks,
+  the model's ``update``, the output finiteness check) or ``FmuBase.do_step``
+  minus the mathematics inside it;
 * **get/set (Python)**: ``FmuBase.get_real`` / ``set_real`` called by the
   master's hot loop (recording excluded): with the project's binary only the
   first calls of each tuple, before it is known to be stepping (the rest is
@@ -52,7 +53,10 @@ from collections import defaultdict
 MATH = (("controllers.command", "outputs"), ("controllers.command", "advance"),
         ("controllers.outer_loop", "evaluate"), ("controllers.outer_loop", "advance_integrators"),
         ("controllers.inner_loop", "inner_loop_control"), ("plant.model", "integrate"),
-        ("plant.model", "apply_actuator_limits"))
+        ("plant.model", "apply_actuator_limits"),
+        # the FMUs' model shape (fmu_common.adapter): what their kernels call
+        ("controllers.command", "update"), ("controllers.outer_loop", "update"),
+        ("controllers.inner_loop", "update"), ("plant.integration", "update"))
 
 
 class _Timers:
@@ -65,8 +69,9 @@ class _Timers:
         total, calls, stack, clock = self.total, self.calls, self.stack, time.perf_counter
 
         def timed(*args, **kwargs):
-            if stack and stack[-1] in ("recording",) and layer != "recording":
-                return function(*args, **kwargs)     # counted in recording
+            if stack and (stack[-1] in ("recording",) and layer != "recording"
+                          or stack[-1] == layer):
+                return function(*args, **kwargs)     # counted in recording, or already
             stack.append(layer)
             t0 = clock()
             try:
@@ -131,6 +136,15 @@ def breakdown(setup, scenario, params) -> dict:
         for name, layer in (("do_step", "python_step"), ("binary_step", "python_step"),
                             ("get_real", "python_get_set"), ("set_real", "python_get_set")):
             _patch(base.FmuBase, name, timers.wrap(layer, getattr(base.FmuBase, name)), undo)
+        # an FMU of the model shape steps through its kernel: the instance's binary_step
+        adapter = sys.modules["fmu_common.adapter"]
+        model_init = adapter.ModelFmu.__dict__["__init__"]
+
+        def timed_init(self, **kwargs):
+            model_init(self, **kwargs)
+            if "binary_step" in self.__dict__:
+                self.binary_step = timers.wrap("python_step", self.binary_step)
+        _patch(adapter.ModelFmu, "__init__", timed_init, undo)
         _patch(master.Recorder, "sample",
                timers.wrap("recording", master.Recorder.__dict__["sample"]), undo)
         init, step_call = instance.FastPath.__init__, instance.FastPath.__dict__["step_call"]

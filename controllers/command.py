@@ -365,8 +365,8 @@ def sample(t: float, x: CommandState, u: Inputs, p: CommandParameters) -> Output
     """The command at time ``t`` from the filter state ``x`` at ``t``."""
     h_c = altitude_command(t, p)
     V_c = velocity_command(t, p)
-    # positional (in field order): a keyword call of a named tuple costs more
-    return Outputs(
+    # tuple.__new__: the named tuple without its interpreted __new__ (a Python frame)
+    return tuple.__new__(Outputs, (
         h_c, x.h_d, x.h_d_dot, x.h_d_ddot,
         altitude_filter_jerk(x.h_d, x.h_d_dot, x.h_d_ddot, h_c),
         V_c,
@@ -374,7 +374,7 @@ def sample(t: float, x: CommandState, u: Inputs, p: CommandParameters) -> Output
         # derivative is not representable and left out (module docstring)
         V_c if p.tau_V == 0.0 else x.V_d,
         0.0 if p.tau_V == 0.0 else x.V_d_dot,
-        t)
+        t))
 
 
 def update(t: float, dt: float, x: CommandState, u: Inputs,

@@ -378,10 +378,12 @@ def _evaluate(x: Integrators, u: Inputs, p: OuterLoopParameters) -> OuterLoopOut
 
 
 def _outputs(t: float, x: Integrators, out: OuterLoopOutputs) -> Outputs:
-    return Outputs(out.beta_c, out.gamma_d, out.gamma_d_dot, out.gamma_d_ddot, t,
-                   out.beta_demand, out.arcsin_argument, out.e_V, out.e_h, x.int_e_V,
-                   x.int_e_h, out.V_dot_model, out.throttle_limit != 0,
-                   out.thrust_high_branch, out.gamma_limit != 0)
+    # tuple.__new__: the named tuple without its interpreted __new__ (a Python frame)
+    return tuple.__new__(Outputs, (out.beta_c, out.gamma_d, out.gamma_d_dot, out.gamma_d_ddot, t,
+                                   out.beta_demand, out.arcsin_argument, out.e_V, out.e_h,
+                                   x.int_e_V, x.int_e_h, out.V_dot_model,
+                                   out.throttle_limit != 0, out.thrust_high_branch,
+                                   out.gamma_limit != 0))
 
 
 def sample(t: float, x: Integrators, u: Inputs, p: OuterLoopParameters) -> Outputs:

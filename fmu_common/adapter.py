@@ -37,6 +37,7 @@ changes how values are read, set or stepped keeps the interpreted path only.
 
 from __future__ import annotations
 
+from importlib.machinery import EXTENSION_SUFFIXES
 from typing import Any
 
 from fmu_common.base import FmuBase
@@ -104,6 +105,9 @@ class ModelFmu(FmuBase):
             inputs, inputs._fields, tuple.__new__(inputs, (0.0,) * len(inputs._fields)),
             tuple.__new__(outputs, (0.0,) * len(outputs._fields)), model.update,
             tuple(outputs._fields.index(n) for n in self.watched))
+        # a model compiled by mypyc reads a field of a named tuple by its
+        # index: the inputs need not be built as Inputs
+        self.kernel.plain = model.__file__.endswith(tuple(EXTENSION_SUFFIXES))
         self._tuned_pending = False
         super().__init__(**kwargs)
         self.kernel.slow = type(self).binary_step.__get__(self)

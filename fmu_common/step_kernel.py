@@ -19,8 +19,7 @@ is +0 for every finite ``x``, NaN for an infinity or a NaN): the test
 from __future__ import annotations
 
 import math
-import types
-from typing import Callable, Final, Optional
+from typing import Callable, Optional
 
 
 def store(attributes: dict, names: tuple, values: tuple) -> None:
@@ -73,14 +72,6 @@ def held_values(attributes: dict, names: tuple) -> Optional[tuple]:
     return tuple(values)
 
 
-def _compiled() -> bool:
-    """This module runs compiled (mypyc): its functions are then builtins."""
-    return not isinstance(_compiled, types.FunctionType)
-
-
-COMPILED: Final = _compiled()
-
-
 class StepKernel:
     """The numbers of one FMU of the model shape and its compiled communication step.
 
@@ -115,9 +106,9 @@ class StepKernel:
         self.update = update
         self.watch = watch              # indices of y whose change the adapter reports
         self.slow: Callable = _no_slow_path
-        # Compiled, the models read a named tuple's field by its index, so the
-        # inputs stay the plain tuple of values; interpreted, they are Inputs.
-        self.plain = COMPILED
+        # The inputs as the plain tuple of values (not an Inputs): for a model
+        # compiled by mypyc, which reads a named tuple's field by its index.
+        self.plain = False
         self._names: object = None      # the last tuple of input names stored ...
         self._gather: list[int] = []    # ... where each field is in it (-1: not; []: all, in order)
 

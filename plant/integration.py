@@ -149,7 +149,9 @@ class StepSettings(NamedTuple):
 
 def sample(t: float, x: State, u: Inputs, p: StepSettings) -> Outputs:
     """The outputs of the state ``x`` (functions of the state alone)."""
-    return Outputs(x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[ALPHA] + x[GAMMA])
+    # tuple.__new__: the named tuple without its interpreted __new__ (a Python frame)
+    return tuple.__new__(Outputs, (x[0], x[1], x[2], x[3], x[4], x[5], x[6],
+                                   x[ALPHA] + x[GAMMA]))
 
 
 def update(t: float, dt: float, x: State, u: Inputs,

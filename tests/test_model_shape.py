@@ -120,10 +120,11 @@ def test_a_class_that_changes_the_step_keeps_the_interpreted_path():
     assert "binary_step" not in fmu.__dict__
 
 
-def test_the_kernel_is_compiled_exactly_when_its_module_is():
-    from fmu_common import step_kernel
-
-    assert step_kernel.COMPILED is step_kernel.__file__.endswith(".so")
-    assert step_kernel.StepKernel(outer_loop.Inputs, outer_loop.Inputs._fields,
-                                  outer_loop.Inputs(*[0.0] * 11), (), outer_loop.update,
-                                  ()).plain is step_kernel.COMPILED
+@pytest.mark.parametrize("cls, model, dt", FMUS, ids=IDS)
+def test_the_inputs_are_a_plain_tuple_exactly_for_a_compiled_model(cls, model, dt):
+    """A compiled model reads the fields by index; an interpreted one by name."""
+    fmu = _stepping(cls)
+    fmu.binary_step(0.0, dt, model.Inputs._fields, tuple(fmu.kernel.u))
+    compiled = not model.__file__.endswith(".py")
+    assert fmu.kernel.plain is compiled
+    assert type(fmu.kernel.u) is (tuple if compiled else model.Inputs)

@@ -192,9 +192,10 @@ def _interpreted_here(name, fresh):
     return spec is not None and not isinstance(spec.loader, importlib.machinery.ExtensionFileLoader)
 
 
-# Compiled modules that define no class (plain functions of plain values):
-# compiled or interpreted, beside either kind of the others, they hand no
-# object to code that checks its class, so they do not decide the mode.
+# Compiled modules that hand no object of theirs to code that checks its class
+# (plain functions of plain values; the StepKernel, used by its own methods
+# and the interpreted adapter only): compiled or interpreted, beside either
+# kind of the others, they do not decide the mode.
 CLASS_FREE = frozenset({"fmu_common.step_kernel"})
 
 
