@@ -36,9 +36,11 @@ Each timer's own cost is measured on a no-op (:func:`_calibrate`) and
 subtracted per call, from the layer it is counted in and from the layer
 around it.
 
-Run as a script it prints that breakdown and :func:`layer_alone`: the FMI
-run and the direct loop with the mathematics replayed from recorded answers,
-i.e. what everything but the mathematics costs, untimed::
+The breakdown is printed by ``benchmarks/bench_cosim.py`` (paper scenario),
+beside the untimed runs.  Run as a script this module prints
+:func:`layer_alone`: the FMI run and the direct loop with the mathematics
+replayed from recorded answers, i.e. what everything but the mathematics
+costs, untimed::
 
     python benchmarks/cosim_breakdown.py [SCENARIO] [--repeat 3] [--algorithm jacobi]
         [--loop python]
@@ -114,8 +116,9 @@ def _patch(obj, name, replacement, undo):
 
 def breakdown(setup, scenario, params) -> dict:
     """Seconds per layer (see the module docstring) for one run of ``setup``."""
-    from cosim import direct, instance, master
-    from cosim.runner import run
+    from study import direct
+    from cosim import instance, master
+    from study.runner import run
 
     added, inside = _calibrate()
     # the FMUs' modules: the first copy loaded in this process serves all FMUs
@@ -202,8 +205,8 @@ def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None, loop="
     of this process (``fmi_cpu``, ``direct_cpu``: steadier when other work
     loads the machine).
     """
-    from cosim import direct
-    from cosim.runner import run
+    from study import direct
+    from study.runner import run
 
     def run_fmi():
         result = run(setup, algorithm=algorithm, loop=loop)
@@ -277,13 +280,13 @@ def layer_alone(setup, scenario, params, repeat: int = 3, algorithm=None, loop="
 
 def main(argv=None) -> int:
     """``python benchmarks/cosim_breakdown.py [SCENARIO] [--repeat N] [--algorithm A]``:
-    the timed breakdown of one FMI run and the layer alone (:func:`layer_alone`)."""
+    the layer alone (:func:`layer_alone`; the timed breakdown is bench_cosim.py's)."""
     import argparse
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-    from cosim.runner import prepare
-    from cosim.scenario import load_scenario
+    from study.runner import prepare
+    from study.scenario import load_scenario
     from tooling.build import build_all
 
     parser = argparse.ArgumentParser(description=main.__doc__.split("\n")[0])
@@ -299,12 +302,6 @@ def main(argv=None) -> int:
     params = {c.name: dict(c.parameters) for c in setup.components}
     import os
     print(f"{args.scenario}: load average {os.getloadavg()[0]:.2f}")
-    if args.algorithm != "jacobi":
-        b = breakdown(setup, scenario, params)
-        print(f"  timed FMI run {b['fmi_wall']:.3f} s: " + ", ".join(
-            f"{k} {v:.3f}" for k, v in b["fmi"].items()))
-        print(f"  timed direct  {b['direct_wall']:.3f} s: " + ", ".join(
-            f"{k} {v:.3f}" for k, v in b["direct"].items()))
     alone = layer_alone(setup, scenario, params, args.repeat, args.algorithm, args.loop)
     print(f"  mathematics replayed ({alone['fmi_calls']} calls, {alone['replay_us']:.3f} us each "
           f"subtracted), best of {args.repeat}: FMI layer {alone['fmi']:.3f} s, "

@@ -1,6 +1,6 @@
 """Issue 6: the closed loop as SSP 1.0, read by fmpy.ssp, run by libcosim and ecos.
 
-The SSP is generated from cosim/system.py and carries the paper scenario's
+The SSP is generated from study/system.py and carries the paper scenario's
 parameter values; every comparison runs those values on both sides.  At
 equal steps libcosim and our master's Jacobi mode are the same algorithm
 (agreement to round-off).  At the default steps libcosim hands a slow FMU's
@@ -24,8 +24,8 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
-from cosim import system
-from cosim.system import Component, Connection
+from study import system
+from study.system import Component, Connection
 from interop import check, hosts, libcosim, ssp
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -255,14 +255,12 @@ class ProbeEcho(Fmi2Slave):
 
 @pytest.fixture(scope="module")
 def probes(tmp_path_factory):
-    from pythonfmu.builder import FmuBuilder
-    from tooling import native
+    from tooling import fmu_writer, native
 
     folder = tmp_path_factory.mktemp("probes")
     for name, text in (("probe_clock_fmu", CLOCK), ("probe_echo_fmu", ECHO)):
         (folder / f"{name}.py").write_text(text)
-        built = FmuBuilder.build_FMU(folder / f"{name}.py", dest=folder, needsExecutionTool=False)
-        native.install(built, native.compile_binary())  # our binary: ecos needs no environment
+        fmu_writer.write_fmu(folder / f"{name}.py", folder, native.compile_binary())
     comps = (Component("clock", "ProbeClock", 0.05, "slow source"),
              Component("echo", "ProbeEcho", 0.01, "fast consumer"))
     cons = (Connection("clock", "y", "echo", "u"),)

@@ -1,6 +1,6 @@
 """``python build.py campaign``: run a campaign's co-simulations on Dask distributed.
 
-The runs are :func:`cosim.campaign.run_one`, a plain function of its inputs;
+The runs are :func:`campaigns.run_one`, a plain function of its inputs;
 Dask only schedules them.  By default a local cluster with one worker
 process per core and one thread each (pythonfmu FMUs share their process's
 interpreter: never two simulations in one process at once); ``--scheduler
@@ -18,11 +18,11 @@ ADDRESS`` uses an existing cluster (the same code path).
 * **The runtime**: ``--runtime`` as for ``build`` (a rebuild over FMUs of
   the other runtime is said in one line); the FMU runs take the runtime
   their FMUs bundle, and so do ``--direct`` runs in the workers
-  (:func:`cosim.campaign.attach_direct_runtime`); each record says which ran,
+  (:func:`campaigns.attach_direct_runtime`); each record says which ran,
   ``summary.json`` counts them (``runtime``).
 * **Runs are submitted as workers free up** (a window of twice the
   workers' threads, :func:`run_campaign`), each built by the lazy plan
-  (:class:`cosim.campaign.Plan`) when it is submitted: the largest campaign
+  (:class:`campaigns.Plan`) when it is submitted: the largest campaign
   starts in seconds and holds a few runs in flight, whatever its size.
 * **Results stream back** in batches (``as_completed(with_results=True)``:
   fetched on the client's event loop as they finish, taken together) into
@@ -60,7 +60,7 @@ import time
 from pathlib import Path
 
 # The parts' names, re-exported: ``from tooling import campaign; campaign.X`` is the one import.
-from tooling.campaign_cluster import (  # noqa: F401
+from campaigns.cluster import (  # noqa: F401
     HOUSEKEEPING,
     PROJECT_PACKAGES,
     ROOT,
@@ -74,7 +74,7 @@ from tooling.campaign_cluster import (  # noqa: F401
     register_once,
     ship,
     start_cluster)
-from tooling.campaign_driver import (  # noqa: F401
+from campaigns.driver import (  # noqa: F401
     FolderLock,
     JournalError,
     LOCK,
@@ -88,7 +88,7 @@ from tooling.campaign_driver import (  # noqa: F401
     run_campaign,
     write_outputs)
 
-EXIT_OK, EXIT_ERRORS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+from tooling.cli_common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, err
 
 
 def add_campaign_parser(sub) -> None:
@@ -126,7 +126,7 @@ def add_campaign_parser(sub) -> None:
                         "(without it, the folder's previous outputs are moved into "
                         "previous-<UTC time>/ inside it)")
     p.add_argument("--direct", action="store_true",
-                   help="run the closed loop without FMI (cosim.direct), on the same workers")
+                   help="run the closed loop without FMI (study.direct), on the same workers")
     p.add_argument("--results", type=Path, metavar="DIR",
                    help="write DIR/<campaign>/ (created if needed) instead of "
                         "results/<campaign>/ in the project folder, which is used whatever "
@@ -142,31 +142,27 @@ def add_campaign_parser(sub) -> None:
     p.set_defaults(func=cmd_campaign)
 
 
-def _err(message: str) -> None:
-    print(f"error: {message}", file=sys.stderr)
-
-
 def cmd_campaign(args) -> int:
     # imported here: `build.py --help` and the other verbs do not pay for numpy and fmpy
-    from cosim import campaign as cmp
-    from cosim import results as res
-    from cosim.scenario import ScenarioError
+    import campaigns as cmp
+    from study import results as res
+    from study.scenario import ScenarioError
 
     try:
         campaign = cmp.load_campaign(args.campaign)
     except ScenarioError as exc:
-        _err(str(exc))
+        err(str(exc))
         return EXIT_USAGE
     if args.direct:
         campaign = cmp.for_direct_loop(campaign)
     if args.workers is not None and args.workers < 1:
-        _err(f"--workers {args.workers}: must be at least 1")
+        err(f"--workers {args.workers}: must be at least 1")
         return EXIT_USAGE
     if args.workers is not None and args.scheduler:
-        _err("--workers sizes the local cluster; with --scheduler the cluster has its own")
+        err("--workers sizes the local cluster; with --scheduler the cluster has its own")
         return EXIT_USAGE
     if args.runs is not None and args.runs < 1:
-        _err(f"--runs {args.runs}: must be at least 1")
+        err(f"--runs {args.runs}: must be at least 1")
         return EXIT_USAGE
     root = args.results if args.results else res.RESULTS_DIR
     folder = root / campaign.name
@@ -174,13 +170,13 @@ def cmd_campaign(args) -> int:
     try:   # before anything is built or run
         res.check_writable(folder)
     except res.ResultsError as exc:
-        _err(f"{'--results ' if args.results else ''}{exc}")
+        err(f"{'--results ' if args.results else ''}{exc}")
         return EXIT_USAGE
     lock = FolderLock(folder)
     try:
         lock.acquire()
     except RuntimeError as exc:
-        _err(str(exc))
+        err(str(exc))
         return EXIT_USAGE
     try:
         if lock.taken_over:
@@ -196,17 +192,17 @@ def cmd_campaign(args) -> int:
 
 def _campaign(args, campaign, folder: Path) -> int:
     """:func:`cmd_campaign` once the folder is checked and locked."""
-    from cosim import campaign as cmp
-    from cosim import results as res
-    from cosim.runner import FMU_DIR, prepare
-    from cosim.scenario import ScenarioError
+    import campaigns as cmp
+    from study import results as res
+    from study.runner import FMU_DIR, prepare
+    from study.scenario import ScenarioError
 
     from tooling import build as builder
 
     found = fmus_runtime()
     if args.no_build:
         if args.runtime and found not in (None, args.runtime):
-            _err(f"--runtime {args.runtime} --no-build: the FMUs in {FMU_DIR} are a {found} "
+            err(f"--runtime {args.runtime} --no-build: the FMUs in {FMU_DIR} are a {found} "
                  f"build; run without --no-build to rebuild them, or with --runtime {found}")
             return EXIT_USAGE
     else:
@@ -219,7 +215,7 @@ def _campaign(args, campaign, folder: Path) -> int:
         setup = prepare(campaign.scenario)
         specs = cmp.plan(campaign, setup.infos, runs=args.runs)
     except ScenarioError as exc:
-        _err(str(exc))
+        err(str(exc))
         return EXIT_USAGE
     fmu_paths = [c.path for c in setup.components]
     build = cmp.build_hashes(FMU_DIR)
@@ -233,7 +229,7 @@ def _campaign(args, campaign, folder: Path) -> int:
         for what, text in (("fingerprint", "campaign file or base scenario"),
                            ("direct", "loop (--direct differs)"), ("build", "build of the FMUs")):
             if old.get(what) != header[what]:
-                _err(f"--resume: {folder} holds runs of another {text}; run without --resume "
+                err(f"--resume: {folder} holds runs of another {text}; run without --resume "
                      "to start again (the previous outputs are then moved into "
                      f"{PREVIOUS}<UTC time>/)")
                 return EXIT_USAGE
@@ -259,7 +255,7 @@ def _campaign(args, campaign, folder: Path) -> int:
                 try:
                     client, cluster = start_cluster(args.workers, args.scheduler)
                 except OSError as exc:   # nothing in the folder was touched
-                    _err(f"cannot reach the Dask scheduler {args.scheduler}: {exc}")
+                    err(f"cannot reach the Dask scheduler {args.scheduler}: {exc}")
                     return EXIT_USAGE
                 if not resume:   # the new campaign can run: the old outputs go aside
                     moved = move_aside(folder)
@@ -302,20 +298,20 @@ def _campaign(args, campaign, folder: Path) -> int:
             s = write_outputs(campaign, list(records.values()), folder, len(specs), extra,
                               figures=not args.no_figures)
         except res.ResultsError as exc:
-            _err(f"{stopped or exc}: {len(records)} of {len(specs)} runs are kept in "
+            err(f"{stopped or exc}: {len(records)} of {len(specs)} runs are kept in "
                  f"{folder / 'journal.jsonl'}; free space and run again with --resume "
                  "to write the outputs")
-            return EXIT_ERRORS
+            return EXIT_FAILED
         _print_summary(s, folder)
         if stopped:
-            _err(f"{stopped}: stopped with {s['runs_done']} of {len(specs)} runs kept; free "
+            err(f"{stopped}: stopped with {s['runs_done']} of {len(specs)} runs kept; free "
                  "space and continue with --resume")
-            return EXIT_ERRORS
+            return EXIT_FAILED
         if interrupted:
             print(f"  interrupted: {s['runs_done']} of {len(specs)} runs kept; "
                   f"continue with --resume", flush=True)
             return EXIT_INTERRUPTED
-        return EXIT_ERRORS if s["status"]["error"] else EXIT_OK
+        return EXIT_FAILED if s["status"]["error"] else EXIT_OK
     finally:
         if client is not None or cluster is not None:
             close_quietly(client, cluster)
@@ -346,8 +342,8 @@ def preload_figures():
 def fmus_runtime() -> str | None:
     """``compiled`` or ``python``: the runtime the FMUs in ``fmus/`` bundle
     (``mixed`` when they differ), None when some are missing."""
-    from cosim import system
-    from cosim.runner import FMU_DIR
+    from study import system
+    from study.runner import FMU_DIR
     from tooling.build import runtime_kind
 
     paths = [FMU_DIR / f"{c.model}.fmu" for c in system.COMPONENTS]
@@ -384,7 +380,7 @@ def _print_summary(s: dict, folder: Path) -> None:
                            for k, v in w["values"].items())
         print(f"  worst: run {w['run']} ({w['why']}); {values}")
     if s.get("sensitivity"):
-        from cosim.sensitivity_report import ranking_lines
+        from campaigns.sensitivity_report import ranking_lines
         for line in ranking_lines(s["sensitivity"]):
             print(f"  {line}")
     try:
