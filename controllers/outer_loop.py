@@ -182,7 +182,7 @@ _INF: Final = math.inf
 
 
 def _check_inputs(meas: Measurement, ref: Reference, integ: Integrators) -> None:
-    # The cheap tests first (issue 11): the model's envelope test, then one
+    # The cheap tests first: the model's envelope test, then one
     # chain of comparisons (False for an infinite or NaN value); the messages
     # only when one fails.
     state = (meas.V, meas.h, meas.gamma, meas.alpha, meas.q, 0.0, 0.0)

@@ -3,7 +3,7 @@
 Each FMU alone with its defaults, the call order (one table of allowed
 states), time values, non-finite outputs, huge steps, FMU states that are not
 this FMU's, the InitialUnknowns' dependencies and the plant's tunable
-parameters (issue 10 items 2-8, issue 13).
+parameters.
 """
 
 import json

@@ -6,7 +6,7 @@ loaded copy of the library, outside any package, and then calls
 :func:`instantiate` for every ``fmi2Instantiate`` and ``fmi2Reset``.  It uses
 only the standard library until the FMU's own packages are in place.
 
-Load order, by construction (issue 10 item 1).  Every FMU bundles the whole
+Load order, by construction.  Every FMU bundles the whole
 runtime (``fmu_common``, ``plant``, ``controllers``) and its manifest
 ``resources/bundle.json`` (a hash per package).  All FMUs in a process share
 one interpreter and so one ``sys.modules``; for each bundled package
