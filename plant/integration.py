@@ -149,16 +149,20 @@ class StepSettings(NamedTuple):
 
 def sample(t: float, x: State, u: Inputs, p: StepSettings) -> Outputs:
     """The outputs of the state ``x`` (functions of the state alone)."""
-    # tuple.__new__: the named tuple without its interpreted __new__ (a Python frame)
-    return tuple.__new__(Outputs, (x[0], x[1], x[2], x[3], x[4], x[5], x[6],
-                                   x[ALPHA] + x[GAMMA]))
+    return _outputs(x)
+
+
+def _outputs(x: tuple) -> Outputs:
+    # the state's own float objects, then theta; tuple.__new__: the named
+    # tuple without its interpreted __new__ (a Python frame)
+    return tuple.__new__(Outputs, x + (x[ALPHA] + x[GAMMA],))
 
 
 def update(t: float, dt: float, x: State, u: Inputs,
-           p: StepSettings) -> tuple[State, Outputs]:
+           p: StepSettings) -> tuple[tuple, Outputs]:
     """doStep(t, dt): the state at ``t + dt`` (:func:`integrate`, the inputs
     held within the actuator limits) and its outputs.  Raises ``ValueError``
     as :func:`integrate`."""
     applied, _, _ = apply_actuator_limits(u, p.vehicle)
-    x1 = integrate(x, applied, dt, p.max_step, p.vehicle)
-    return x1, sample(t + dt, x1, u, p)
+    x1: tuple = integrate(x, applied, dt, p.max_step, p.vehicle)   # boxed once
+    return x1, _outputs(x1)
