@@ -73,7 +73,7 @@ def solve_3x3(m: tuple[tuple[float, float, float], tuple[float, float, float],
     column), including the fused multiply-adds of OpenBLAS's x86-64 FMA
     kernels (``gemv`` for U[2][2], ``axpy`` in both substitutions).  So the
     result is ``numpy.linalg.solve(m, rhs)`` bit for bit there
-    (``tests/test_plant_model.py``), without numpy.
+    (``tests/models/test_plant_model.py``), without numpy.
 
     Raises
     ------

@@ -6,7 +6,7 @@ loaded copy of the library, outside any package, and then calls
 :func:`instantiate` for every ``fmi2Instantiate`` and ``fmi2Reset``.  It uses
 only the standard library until the FMU's own packages are in place.
 
-Load order, by construction (issue 10 item 1).  Every FMU bundles the whole
+Load order, by construction.  Every FMU bundles the whole
 runtime (``fmu_common``, ``plant``, ``controllers``) and its manifest
 ``resources/bundle.json`` (a hash per package).  All FMUs in a process share
 one interpreter and so one ``sys.modules``; for each bundled package
@@ -192,9 +192,10 @@ def _interpreted_here(name, fresh):
     return spec is not None and not isinstance(spec.loader, importlib.machinery.ExtensionFileLoader)
 
 
-# Compiled modules that define no class (plain functions of plain values):
-# compiled or interpreted, beside either kind of the others, they hand no
-# object to code that checks its class, so they do not decide the mode.
+# Compiled modules that hand no object of theirs to code that checks its class
+# (plain functions of plain values; the StepKernel, used by its own methods
+# and the interpreted adapter only): compiled or interpreted, beside either
+# kind of the others, they do not decide the mode.
 CLASS_FREE = frozenset({"fmu_common.step_kernel"})
 
 

@@ -348,7 +348,7 @@ static int bind_python(void *handle, char *why, size_t why_size) {
 /* PyConfig's layout differs between minor versions: the offsets of the four
  * fields set here, per minor, for x86-64 Linux (default, non-debug builds),
  * measured with offsetof against each version's headers;
- * tests/test_portable.py checks them against every Python on the machine.
+ * tests/runtime/test_portable.py checks them against every Python on the machine.
  * Python 3.14 and newer are started through PEP 741's PyInitConfig. */
 typedef struct {
     int minor;

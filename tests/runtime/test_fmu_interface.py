@@ -3,7 +3,7 @@
 Each FMU alone with its defaults, the call order (one table of allowed
 states), time values, non-finite outputs, huge steps, FMU states that are not
 this FMU's, the InitialUnknowns' dependencies and the plant's tunable
-parameters (issue 10 items 2-8, issue 13).
+parameters.
 """
 
 import json
@@ -193,7 +193,7 @@ def test_an_unexpected_exception_is_fatal_and_fail_logs_in_one_place():
     fmu.setup_experiment(0.0)
     fmu.enter_initialization_mode()
     fmu.exit_initialization_mode()
-    fmu.step = lambda t, dt: 1 / 0
+    fmu.kernel.update = lambda *args: 1 / 0      # the model's update (compiled step and interpreted)
     with pytest.raises(ZeroDivisionError):
         fmu.do_step(0.0, 0.01)
     assert fmu.phase == "fatal"
