@@ -12,7 +12,8 @@ feet, seconds, radians, slugs.  This module re-exports, under one name
 :mod:`plant.equations`     atmosphere, coefficients, forces, :func:`rates`
                            (eqs. (1)-(5), (21))
 :mod:`plant.linearization` the analytic Jacobians, :data:`RATE_DEPENDENCIES`
-:mod:`plant.integration`   actuator limits, RK4, :func:`integrate` (the FMU's doStep)
+:mod:`plant.integration`   actuator limits, RK4, :func:`integrate`, the model
+                           shape (``Inputs``, ``Outputs``, ``update``: doStep)
 :mod:`plant.trim`          :func:`trim`, :func:`cruise_trim`, :func:`solve_3x3`
 =========================  ===================================================
 
@@ -66,6 +67,7 @@ from plant.equations import (air_density, air_density_slope, derivatives, drag_c
                              thrust_coefficient, thrust_coefficient_affine)  # noqa: F401
 from plant.linearization import (forces_linearization, jacobian, linearization, RATE_DEPENDENCIES,
                                  Rows)  # noqa: F401
-from plant.integration import (apply_actuator_limits, integrate, rk4_step, rk4_step_scalar,
-                               substeps)  # noqa: F401
+from plant.integration import (apply_actuator_limits, Inputs, integrate, Outputs, rk4_step,
+                               rk4_step_scalar, sample, StepSettings, substeps,
+                               update)  # noqa: F401
 from plant.trim import (cruise_trim, fma, solve_3x3, Trim, trim)  # noqa: F401
