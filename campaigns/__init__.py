@@ -116,6 +116,7 @@ from campaigns.run import (  # noqa: F401
     file_hash,
     journal_line,
     loaded_build,
+    run_batch_on_worker,
     run_on_worker,
     run_one,
     runtime_of_process)

@@ -51,9 +51,35 @@ HOUSEKEEPING = {
 }
 
 
+# How often the local cluster's workers report to its scheduler [s]: Dask asks
+# every 0.5 s of a cluster of up to 10 workers, which was 60 % of an idle
+# 2-worker cluster's CPU (15 ms per second, 6 ms at 5 s; issue 21).  Nothing of
+# a campaign waits on a heartbeat: tasks, results and a worker's death travel
+# on their own connections, and the scheduler's worker time-out is minutes.
+HEARTBEAT_S = 5.0
+
+
+def slow_heartbeats(scheduler, interval: float = HEARTBEAT_S) -> bool:
+    """Make the workers of ``scheduler`` (a local cluster's, in this process)
+    heartbeat every ``interval`` seconds, or as Dask says when it says longer
+    (a cluster of over 1,000 workers): the interval is the scheduler's answer
+    to each heartbeat, so its handler's answer is raised.  False when this
+    scheduler has no such handler (another version of Dask): nothing changed."""
+    handler = scheduler.handlers.get("heartbeat_worker")
+    if handler is None:
+        return False
+
+    def heartbeat_worker(**message):
+        reply = handler(**message)
+        if isinstance(reply, dict) and "heartbeat-interval" in reply:
+            reply["heartbeat-interval"] = max(reply["heartbeat-interval"], interval)
+        return reply
+
+    scheduler.handlers["heartbeat_worker"] = heartbeat_worker
+    return True
+
+
 @functools.cache
-
-
 def _plugins():
     """The Dask plugins of a campaign, defined here so that they pickle by value
     (cloudpickle: a class local to a function): a worker, nanny or scheduler
@@ -216,6 +242,7 @@ def start_cluster(workers: int | None = None, scheduler: str | None = None):
         client = Client(cluster)
     finally:
         signal.signal(signal.SIGINT, previous)
+    slow_heartbeats(cluster.scheduler)
     plugin = type("IgnoreSigint", (_IgnoreSigint, WorkerPlugin), {})()
     client.register_plugin(plugin)     # also in a worker its nanny restarts
     return client, cluster

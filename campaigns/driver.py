@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import datetime
 import errno
+import itertools
 import json
 import math
 import os
@@ -24,6 +25,8 @@ OUTPUTS = ("runs.csv", "summary.json", "journal.jsonl", "campaign.json", "figure
 LOCK = "campaign.lock"
 PREVIOUS = "previous-"   # + UTC time: the outputs a run without --resume moved aside
 THREADS_REFRESH_S = 5.0  # how often run_campaign asks the scheduler for the cluster's threads
+BATCH_CPU_S = 2.0        # the CPU seconds of runs a task carries, once the runs' cost is known
+BATCH_MAX = 64           # and at most this many runs
 
 
 class Progress:
@@ -234,19 +237,41 @@ class JournalError(OSError):
     """``journal.jsonl`` could not be written (a full disk): the campaign stops."""
 
 
+def batch_size(mean_cpu_s: float | None, unsubmitted: int, threads: int) -> int:
+    """How many runs the next task carries.
+
+    A task costs the scheduler, the driver and its worker some 7-10 ms of CPU
+    whatever it carries (``benchmarks/bench_campaign.py``: the engine per task),
+    3-4 % of a 200 s paper run; a task of several runs
+    (:func:`campaigns.run_batch_on_worker`) shares that cost.  One run per task
+    until a run's cost is known (``mean_cpu_s``: the mean ``cpu_s`` of the runs
+    returned so far, None before), then about :data:`BATCH_CPU_S` of CPU (at
+    most :data:`BATCH_MAX` runs), and never more than ``unsubmitted`` shared
+    over twice the ``threads``: towards the end the tasks shrink to one run, so
+    no worker waits long for another's last task.
+    """
+    if mean_cpu_s is None or mean_cpu_s <= 0:
+        return 1
+    by_cost = int(BATCH_CPU_S / mean_cpu_s)
+    return max(1, min(BATCH_MAX, by_cost, unsubmitted // (2 * max(1, threads))))
+
+
 def run_campaign(campaign, specs, folder: Path, client, build: dict,
                  direct: bool = False, progress: Progress | None = None,
                  done: dict | None = None) -> tuple[dict, bool]:
     """Submit the runs of ``specs`` (a :class:`campaigns.Plan`) not in ``done``,
-    a window of twice the cluster's threads at a time, and stream their records
-    into the journal.
+    a window of twice the cluster's threads of tasks at a time, each task of
+    :func:`batch_size` runs (:func:`campaigns.run_batch_on_worker`), and stream
+    their records into the journal.
 
     The results come back in batches: ``as_completed(..., with_results=True)``
-    fetches each result on the client's event loop as its run finishes, and the
-    loop here takes every result that has arrived at once (``batches``), writes
-    their journal lines and refills the window; the cluster's thread count is
-    asked for at most every :data:`THREADS_REFRESH_S` (workers may join or
-    leave), not once per result.
+    fetches each task's result on the client's event loop as it finishes, and
+    the loop here takes every result that has arrived at once (``batches``),
+    writes their journal lines and refills the window; the cluster's thread
+    count is asked for at most every :data:`THREADS_REFRESH_S` (workers may
+    join or leave), not once per result.  A run is in the journal once its
+    task has returned: an interruption or a worker that dies loses the runs of
+    the tasks in flight (``--resume`` makes them).
 
     Returns ({run: record}, interrupted).
 
@@ -274,37 +299,49 @@ def run_campaign(campaign, specs, folder: Path, client, build: dict,
             threads[:] = [max(1, sum(client.nthreads().values())), now]
         return 2 * threads[0]
 
+    unsubmitted = [len(specs) - len(records)]
+    cost = [0.0, 0]            # the CPU seconds and number of the runs returned
+
     def submit(n: int) -> None:
         for _ in range(n):
-            i = next(todo, None)
-            if i is None:
+            mean = cost[0] / cost[1] if cost[1] else None
+            size = batch_size(mean, unsubmitted[0], threads[0])
+            batch = [specs[i] for i in itertools.islice(todo, size)]
+            if not batch:
                 return
-            spec = specs[i]
-            f = client.submit(cmp.run_on_worker, spec, direct, build, pure=False)
-            futures[f] = spec
+            unsubmitted[0] -= len(batch)
+            f = client.submit(cmp.run_batch_on_worker, batch, direct, build, pure=False)
+            futures[f] = batch
             pending.add(f)
+
+    def outcomes(f, result, batch):
+        if f.status == "finished":
+            return result        # [(record, the journal line made on the worker)]
+        # "error": (type, exception, traceback); cancelled: the exception
+        exc = result[1] if isinstance(result, tuple) else result
+        message = " ".join(f"{type(exc).__name__}: {exc}".split())
+        return [(r, cmp.journal_line(r)) for r in
+                (cmp.error_record(spec, message) for spec in batch)]
 
     try:
         submit(window())
-        for batch in pending.batches():
-            for f, result in batch:
-                spec = futures.pop(f)
-                if f.status == "finished":
-                    r, line = result     # the journal line made on the worker
-                else:   # "error": (type, exception, traceback); cancelled: the exception
-                    exc = result[1] if isinstance(result, tuple) else result
-                    r = cmp.error_record(spec, " ".join(f"{type(exc).__name__}: {exc}".split()))
-                    line = cmp.journal_line(r)
-                records[spec.index] = r
-                try:
-                    journal.write(line)
-                    journal.flush()
-                except OSError as exc:
-                    client.cancel(list(futures))
-                    raise JournalError(f"cannot write {folder / 'journal.jsonl'} "
-                                       f"({exc.strerror or exc})") from None
-                if progress:
-                    progress.update(r)
+        for arrived in pending.batches():
+            for f, result in arrived:
+                batch = futures.pop(f)
+                for r, line in outcomes(f, result, batch):
+                    records[r["run"]] = r
+                    if r.get("cpu_s"):
+                        cost[0] += r["cpu_s"]
+                        cost[1] += 1
+                    try:
+                        journal.write(line)
+                        journal.flush()
+                    except OSError as exc:
+                        client.cancel(list(futures))
+                        raise JournalError(f"cannot write {folder / 'journal.jsonl'} "
+                                           f"({exc.strerror or exc})") from None
+                    if progress:
+                        progress.update(r)
             submit(window() - len(futures))
     except KeyboardInterrupt:
         interrupted = True

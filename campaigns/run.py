@@ -125,8 +125,10 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
         ``failed``: an FMU or the model stopped it, ``message`` says why and
         ``time_of_failure`` when; ``error``: the run could not be made),
         ``values``, ``criteria`` [(name, value, passed)], ``metrics``
-        (:func:`study.results.summary`), ``trajectory``, ``wall_s``, ``runtime``
-        (:func:`runtime_of_process` after the run: which runtime ran it).
+        (:func:`study.results.summary`), ``trajectory``, ``wall_s``, ``cpu_s``
+        (the CPU seconds of the thread that made the run: the run's own cost,
+        whatever else its process does), ``runtime`` (:func:`runtime_of_process`
+        after the run: which runtime ran it).
     """
     # The runtime (plant, controllers) is not imported here: the first FMU a
     # worker loads supplies it from its resources, compiled (docs/compiled-runtime.md),
@@ -140,8 +142,8 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
     s = spec.scenario
     record = {"run": spec.index, "seed": spec.seed, "status": "error", "message": "",
               "time_of_failure": None, "values": dict(spec.values), "criteria": [],
-              "metrics": {}, "trajectory": None, "wall_s": 0.0}
-    wall0 = _time.perf_counter()
+              "metrics": {}, "trajectory": None, "wall_s": 0.0, "cpu_s": 0.0}
+    wall0, cpu0 = _time.perf_counter(), _time.thread_time()
     result = None
     # pythonfmu adds one sys.path entry per FMU instance (4 per run, FIELD-NOTES);
     # in a long-lived worker they would pile up and slow every later import
@@ -185,6 +187,7 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
     finally:
         sys.path[:] = path_before
     record["wall_s"] = _time.perf_counter() - wall0
+    record["cpu_s"] = _time.thread_time() - cpu0
     record["runtime"] = runtime_of_process()
     return record
 
@@ -267,7 +270,7 @@ def error_record(spec: RunSpec, message: str) -> dict:
     """The record of a run whose task never returned (a worker died, ...)."""
     return {"run": spec.index, "seed": spec.seed, "status": "error", "message": message,
             "time_of_failure": None, "values": dict(spec.values), "criteria": [],
-            "metrics": {}, "trajectory": None, "wall_s": 0.0}
+            "metrics": {}, "trajectory": None, "wall_s": 0.0, "cpu_s": 0.0}
 
 
 def build_id(build: Mapping[str, str]) -> str:
@@ -307,4 +310,15 @@ def run_on_worker(spec: RunSpec, direct: bool,
             pass
     record = run_one(spec, fmu_dir, direct, expected_build)
     return record, journal_line(record)
+
+
+def run_batch_on_worker(specs, direct: bool,
+                        expected_build: Mapping[str, str]) -> list[tuple[dict, bytes]]:
+    """:func:`run_on_worker` for each of ``specs`` in turn, in one Dask task:
+    [(record, journal line)] in the order of ``specs``.  A task costs the
+    scheduler, the driver and the worker a few milliseconds of CPU whatever it
+    carries; several runs per task share that cost
+    (:func:`campaigns.driver.batch_size`).  Each run is :func:`run_one`, on
+    fresh FMU instances, as if it were alone in its task."""
+    return [run_on_worker(spec, direct, expected_build) for spec in specs]
 

@@ -103,18 +103,121 @@ def test_housekeeping_of_the_local_cluster_and_the_driver(built_fmus):
         server = dask_worker or dask_scheduler
         return {k: pc.callback_time for k, pc in server.periodic_callbacks.items()}
 
+    async def heartbeat_after_one(dask_worker=None, expected=None):
+        import asyncio
+        import time
+        pc = dask_worker.periodic_callbacks["heartbeat"]
+        deadline = time.monotonic() + 60       # a loaded machine: the first one can be late
+        while pc.callback_time != expected and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        return pc.callback_time
+
     client, cluster = driver.start_cluster(1)
     try:
         (worker,) = client.run(callbacks).values()
         scheduler = client.run_on_scheduler(callbacks)
         nanny = {k: pc.callback_time for k, pc in
                  next(iter(cluster.workers.values())).periodic_callbacks.items()}
+        (heartbeat,) = client.run(heartbeat_after_one,
+                                   expected=1000 * driver.HEARTBEAT_S).values()
     finally:
         driver.close_quietly(client, cluster)
     assert "profile" not in worker and "profile-cycle" not in worker
     for where in (worker, scheduler, nanny):
         assert where["tick"] == 1000 and where["monitor"] == 5000, where
     assert worker["memory_monitor"] == 1000 and nanny["memory_monitor"] == 1000
+    # the worker heartbeats every HEARTBEAT_S once the scheduler answered one heartbeat
+    assert heartbeat == 1000 * driver.HEARTBEAT_S, heartbeat
+
+
+class FakeScheduler:
+    """The part of a Dask scheduler :func:`campaigns.cluster.slow_heartbeats` uses."""
+
+    def __init__(self, interval):
+        self.calls = []
+        self.handlers = {"heartbeat_worker": self.heartbeat_worker}
+        self.interval = interval
+
+    def heartbeat_worker(self, **message):
+        self.calls.append(message)
+        return {"status": "OK", "heartbeat-interval": self.interval}
+
+
+def test_slow_heartbeats_raise_the_schedulers_answer_and_keep_a_longer_one():
+    from campaigns.cluster import HEARTBEAT_S, slow_heartbeats
+
+    s = FakeScheduler(0.5)
+    assert slow_heartbeats(s)
+    assert s.handlers["heartbeat_worker"](address="tcp://w:1", metrics={}) == \
+        {"status": "OK", "heartbeat-interval": HEARTBEAT_S}
+    assert s.calls == [{"address": "tcp://w:1", "metrics": {}}]   # the scheduler still sees it
+    s = FakeScheduler(6.0)          # Dask's own answer for 1,000 workers
+    slow_heartbeats(s)
+    assert s.handlers["heartbeat_worker"](address="a")["heartbeat-interval"] == 6.0
+    s.handlers = {}                 # another version of Dask: nothing changed
+    assert not slow_heartbeats(s) and s.handlers == {}
+
+
+def test_tasks_carry_about_two_seconds_of_runs_and_shrink_at_the_end():
+    from campaigns.driver import BATCH_CPU_S, BATCH_MAX, batch_size
+
+    assert batch_size(None, 1000, 2) == 1            # the cost of a run is not known yet
+    assert batch_size(0.25, 1000, 2) == int(BATCH_CPU_S / 0.25) == 8
+    assert batch_size(0.001, 10**6, 2) == BATCH_MAX
+    assert batch_size(5.0, 1000, 2) == 1             # a long run goes alone
+    assert batch_size(0.25, 12, 2) == 3              # the last runs: shared over the window
+    assert batch_size(0.25, 3, 2) == 1
+    assert batch_size(0.25, 1, 128) == 1
+
+
+SHORT = """\
+name = "short"
+description = "14 runs of 1 s: more runs than the first window"
+scenario = "paper_square_wave"
+stop_time = 1.0
+trajectory_interval = 0.5
+
+[monte_carlo]
+runs = 14
+seed = 5
+
+[[monte_carlo.dispersions]]
+target = "plant.m"
+distribution = "uniform"
+half_width = 0.03
+"""
+
+
+@pytest.mark.dask
+def test_tasks_of_several_runs_give_the_runs_made_one_by_one(tmp_path, infos, monkeypatch):
+    """Once a run's cost is known, a task carries several runs: fewer tasks than
+    runs, and the same runs.csv as the runs made one by one; every record says
+    the CPU its run took."""
+    import distributed
+
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    sizes = []
+    submit = distributed.Client.submit
+
+    def counted(self, func, *args, **kwargs):
+        sizes.append(len(args[0]))
+        return submit(self, func, *args, **kwargs)
+
+    monkeypatch.setattr(distributed.Client, "submit", counted)
+    assert cli(path, "--workers", 1, "--results", tmp_path, "--no-figures", "--no-build") == 0
+    monkeypatch.undo()
+    assert sum(sizes) == 14 and len(sizes) < 14 and max(sizes) > 1, sizes
+    assert sizes[:2] == [1, 1]           # the first window: one run each
+    journal = [json.loads(line) for line in
+               (tmp_path / "short" / "journal.jsonl").read_text().splitlines()]
+    assert sorted(r["run"] for r in journal) == list(range(14))
+    assert all(r["cpu_s"] > 0 for r in journal)
+    c = cmp.load_campaign(path)
+    here = [cmp.run_one(spec) for spec in cmp.plan(c, infos)]
+    (tmp_path / "here.csv").write_text(report.csv_text(c, here))
+    assert rows_without_wall(report.read_runs_csv(tmp_path / "short" / "runs.csv")) == \
+        rows_without_wall(report.read_runs_csv(tmp_path / "here.csv"))
 
 
 def test_campaign_takes_runtime_and_says_when_it_rebuilds_another(tmp_path, built_fmus,

@@ -21,9 +21,12 @@ ADDRESS`` uses an existing cluster (the same code path).
   (:func:`campaigns.attach_direct_runtime`); each record says which ran,
   ``summary.json`` counts them (``runtime``).
 * **Runs are submitted as workers free up** (a window of twice the
-  workers' threads, :func:`run_campaign`), each built by the lazy plan
-  (:class:`campaigns.Plan`) when it is submitted: the largest campaign
-  starts in seconds and holds a few runs in flight, whatever its size.
+  workers' threads of tasks, :func:`run_campaign`), each built by the lazy
+  plan (:class:`campaigns.Plan`) when it is submitted: the largest campaign
+  starts in seconds and holds a few runs in flight, whatever its size.  A
+  task carries one run until the runs' CPU cost is known, then about
+  :data:`BATCH_CPU_S` of runs (:func:`batch_size`, one run per task again
+  towards the end): Dask's cost per task is shared.
 * **Results stream back** in batches (``as_completed(with_results=True)``:
   fetched on the client's event loop as they finish, taken together) into
   ``journal.jsonl``; Ctrl-C cancels what is running and writes the outputs of what
@@ -41,8 +44,9 @@ ADDRESS`` uses an existing cluster (the same code path).
 * Dask's sampling profiler is switched off in every worker, hand-started
   ones included: it competes for the GIL with the simulation (FIELD-NOTES);
   the housekeeping of the driver and the local cluster runs at longer
-  intervals (:data:`HOUSEKEEPING`); the figures' matplotlib is imported while
-  the runs go (:func:`preload_figures`).
+  intervals (:data:`HOUSEKEEPING`, and the local workers' heartbeats every
+  :data:`HEARTBEAT_S`); the figures' matplotlib is imported while the runs go
+  (:func:`preload_figures`).
 
 Exit codes: 0 every run has a result (failed runs are results); 1 some runs
 could not be made (status ``error``: a worker died, a wrong build) or the
@@ -61,6 +65,7 @@ from pathlib import Path
 
 # The parts' names, re-exported: ``from tooling import campaign; campaign.X`` is the one import.
 from campaigns.cluster import (  # noqa: F401
+    HEARTBEAT_S,
     HOUSEKEEPING,
     PROJECT_PACKAGES,
     ROOT,
@@ -73,8 +78,11 @@ from campaigns.cluster import (  # noqa: F401
     project_archive,
     register_once,
     ship,
+    slow_heartbeats,
     start_cluster)
 from campaigns.driver import (  # noqa: F401
+    BATCH_CPU_S,
+    BATCH_MAX,
     FolderLock,
     JournalError,
     LOCK,
@@ -82,6 +90,7 @@ from campaigns.driver import (  # noqa: F401
     PREVIOUS,
     Progress,
     THREADS_REFRESH_S,
+    batch_size,
     move_aside,
     open_journal,
     read_journal,
