@@ -31,6 +31,8 @@ they are measured under the same load):
   and every process it started (``RUSAGE_CHILDREN``) per run, against the run
   alone measured again just before (the machine's speed drifts); with ``--before``
   also whether both checkouts' ``runs.csv`` are the same (but the wall column).
+  Where the journal has each run's own CPU (``cpu_s``, measured in its worker,
+  under the same load as the rest), also the CPU end to end against it.
 
 The machine is shared: read the figures side by side (they are measured in one
 run, under the same load).
@@ -205,8 +207,12 @@ def full_campaign(root: Path, results: Path, direct: bool) -> dict:
                          f"{done.stderr[-3000:]}")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     s = json.loads((results / "xu_uncertainty" / "summary.json").read_text())
+    journal = [json.loads(line) for line in
+               (results / "xu_uncertainty" / "journal.jsonl").read_text().splitlines()]
+    own = [r["cpu_s"] for r in journal if "cpu_s" in r]    # each run's thread, in its worker
     return {"wall": wall, "cpu": cpu, "runs": s["runs_done"],
-            "completed": s["status"]["completed"]}
+            "completed": s["status"]["completed"],
+            "own": sum(own) if len(own) == len(journal) else None}
 
 
 def runs_csv(path: Path) -> list[dict]:
@@ -294,6 +300,11 @@ def main() -> int:
                       f"({f['runs'] / f['wall'] * 60:.1f} runs/min), {f['cpu'] / f['runs']:.3f} "
                       f"s CPU per run end to end ({f['cpu'] / f['runs'] / here['cpu']:.2f} x the "
                       f"run alone just before: {here['cpu']:.3f} s), {f['completed']} completed")
+                if f["own"]:
+                    print(f"    against the runs' own CPU in the workers (journal cpu_s, the same "
+                          f"load): {f['own'] / f['runs']:.3f} s per run, end to end "
+                          f"{f['cpu'] / f['own']:.3f} x, {(f['cpu'] - f['own']) / f['runs'] * 1000:.1f}"
+                          f" ms per run beyond the runs")
             if len(full) == 2:
                 same = runs_csv(Path(tmp) / "before" / "xu_uncertainty" / "runs.csv") == \
                     runs_csv(Path(tmp) / "after" / "xu_uncertainty" / "runs.csv")
