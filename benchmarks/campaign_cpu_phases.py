@@ -67,14 +67,14 @@ if __name__ == "__main__":
                          (tc, "start_cluster"), (tc, "ship"), (tc, "run_campaign"),
                          (tc, "write_outputs"), (tc, "close_quietly")):
         wrap(module, name)
-    folder = tempfile.mkdtemp()
-    args = ["campaign", "xu_uncertainty", "--workers", workers, "--no-build", "--quiet",
-            "--results", folder] + (["--runs", runs] if runs != "0" else [])
-    k0, w0 = kids(), time.perf_counter()
-    code = cli.main(args)
-    wall = time.perf_counter() - w0
-    journal = [json.loads(line) for line in
-               open(f"{folder}/xu_uncertainty/journal.jsonl").read().splitlines()]
+    with tempfile.TemporaryDirectory() as folder:
+        args = ["campaign", "xu_uncertainty", "--workers", workers, "--no-build", "--quiet",
+                "--results", folder] + (["--runs", runs] if runs != "0" else [])
+        k0, w0 = kids(), time.perf_counter()
+        code = cli.main(args)
+        wall = time.perf_counter() - w0
+        journal = [json.loads(line) for line in
+                   open(f"{folder}/xu_uncertainty/journal.jsonl").read().splitlines()]
     print(json.dumps({"code": code, "boot": c_boot, "imports": c_imports, "phases": T,
                       "driver": time.process_time(), "workers": kids() - k0,
                       "own": sum(r["cpu_s"] for r in journal), "runs": len(journal),
