@@ -27,8 +27,8 @@ import pytest
 from study import system
 from study.system import Component, Connection
 from interop import check, hosts, libcosim, ssp
+from helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 HORIZON = 2.0
 
 

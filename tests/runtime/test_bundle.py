@@ -9,11 +9,10 @@ import shutil
 import subprocess
 import sys
 import zipfile
-from pathlib import Path
 
 from fmu_common import bundle
+from helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 
 # Simulates FMUs one after another in one process, as a user of fmpy's
 # simulate_fmu would; prints one line per FMU.

@@ -26,8 +26,8 @@ import pytest
 from study.direct import COLUMNS, run_direct
 from study.scenario import load_scenario
 from tooling import build, compiled
+from helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 SUFFIX = compiled.EXTENSION_SUFFIX
 
 

@@ -25,9 +25,7 @@ import pytest
 import portable_host
 from fmi_host import split_serialized_state
 from tooling import native
-
-ROOT = Path(__file__).resolve().parents[2]
-MODELS = ("HypersonicVehicle", "CommandGenerator", "OuterLoop", "InnerLoop")
+from helpers import FMU_NAMES, ROOT
 
 
 # ---------------------------------------------------------------- fixtures
@@ -43,7 +41,7 @@ _extract = portable_host.extract
 @pytest.fixture(scope="session")
 def extracted(built_fmus, tmp_path_factory):
     root = tmp_path_factory.mktemp("extracted")
-    return {name: _extract(built_fmus[name], root / name) for name in MODELS}
+    return {name: _extract(built_fmus[name], root / name) for name in FMU_NAMES}
 
 
 def build_probe(folder: Path) -> Path:
@@ -507,7 +505,7 @@ HOST_RUNS = {"HypersonicVehicle": (0.01, ("V", "h", "alpha")),
              "InnerLoop": (0.01, ("delta_e",))}
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_c_host_runs_each_fmu_20_times_with_clean_exits_and_no_environment(c_host, extracted, model):
     step, outputs = HOST_RUNS[model]
 
@@ -667,7 +665,7 @@ for path in sys.argv[1:]:
 def test_every_order_of_the_four_fmus_in_one_process_with_folders_deleted(built_fmus, tmp_path):
     script = tmp_path / "order.py"
     script.write_text(_ORDER)
-    orders = list(itertools.permutations(MODELS))
+    orders = list(itertools.permutations(FMU_NAMES))
     assert len(orders) == 24
 
     def run(order):

@@ -25,9 +25,8 @@ import pytest
 
 import portable_host as ph
 from tooling import native, self_contained
+from helpers import FMU_NAMES, ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
-MODELS = ("HypersonicVehicle", "CommandGenerator", "OuterLoop", "InnerLoop")
 HOST_RUNS = {"HypersonicVehicle": (0.01, ("V", "h", "alpha")),
              "CommandGenerator": (0.02, ("h_d", "V_d")),
              "OuterLoop": (0.02, ("beta_c", "gamma_d")),
@@ -46,7 +45,7 @@ def host(tmp_path_factory):
 @pytest.fixture(scope="module")
 def contained(built_fmus):
     """The self-contained FMUs and SSP (``build.py build --self-contained``)."""
-    fmus = [built_fmus[m] for m in MODELS]
+    fmus = [built_fmus[m] for m in FMU_NAMES]
     written = self_contained.build_system(fmus, log=lambda *_: None)
     return {p.stem: p for p in written}
 
@@ -55,7 +54,7 @@ def contained(built_fmus):
 def unzipped(built_fmus, contained, tmp_path_factory):
     root = tmp_path_factory.mktemp("portable")
     return {(kind, m): ph.extract(fmus[m], root / kind / m)
-            for kind, fmus in (("default", built_fmus), ("contained", contained)) for m in MODELS}
+            for kind, fmus in (("default", built_fmus), ("contained", contained)) for m in FMU_NAMES}
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +62,7 @@ def reference(host, unzipped):
     """Each FMU's results in the C host, run by the build's own Python."""
     env = {"HSV_FMU_PYTHON": str(self_contained.libpython())}
     out = {}
-    for m in MODELS:
+    for m in FMU_NAMES:
         step, outputs = HOST_RUNS[m]
         run = ph.run_host(host, unzipped["default", m], m, STEPS, step, outputs, env=env)
         assert run.returncode == 0, run.stdout + run.stderr
@@ -74,8 +73,8 @@ def reference(host, unzipped):
 def _archives(built_fmus, contained):
     from interop import ssp
 
-    default_ssp = ssp.ssp_path(Path(built_fmus[MODELS[0]]).parent)
-    contained_ssp = ssp.ssp_path(Path(contained[MODELS[0]]).parent)
+    default_ssp = ssp.ssp_path(Path(built_fmus[FMU_NAMES[0]]).parent)
+    contained_ssp = ssp.ssp_path(Path(contained[FMU_NAMES[0]]).parent)
     return [*built_fmus.values(), default_ssp, *contained.values(), contained_ssp]
 
 
@@ -167,7 +166,7 @@ def _others():
 
 @pytest.mark.hosts
 @needs_unshare
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_with_the_build_python_hidden_the_c_host_runs_each_fmu_with_every_other_python(
         host, unzipped, reference, model, tmp_path):
     """No setting: the loader's libpython (Debian's 3.11); then each other
@@ -245,11 +244,11 @@ def _fmpy_results(python: Path, fmus, hide=None, empty=None) -> dict:
 
 @pytest.fixture(scope="module")
 def fmpy_reference(built_fmus):
-    return _fmpy_results(Path(sys.executable), [built_fmus[m] for m in MODELS])
+    return _fmpy_results(Path(sys.executable), [built_fmus[m] for m in FMU_NAMES])
 
 
 def test_fmpy_in_the_build_python_says_it_runs_the_compiled_runtime(fmpy_reference):
-    for model in MODELS:
+    for model in FMU_NAMES:
         got = fmpy_reference[model]
         assert got["runtime"] and got["runtime"][0].startswith("runtime: compiled"), (model, got)
 
@@ -263,8 +262,8 @@ def test_fmpy_under_every_other_cpython_runs_each_fmu_bit_identically_with_the_b
         pytest.skip("no CPython 3.9+ other than the build's on this machine")
     minor = label.split("-")[0]
     python = _fmpy_venv(ph.other_pythons()[label])
-    got = _fmpy_results(python, [built_fmus[m] for m in MODELS], hide=[ph.BUILD_PYTHON], empty=tmp_path)
-    for model in MODELS:
+    got = _fmpy_results(python, [built_fmus[m] for m in FMU_NAMES], hide=[ph.BUILD_PYTHON], empty=tmp_path)
+    for model in FMU_NAMES:
         line = got[model]["runtime"]
         if minor == ph.build_minor():  # the compiled runtime's own minor: it loads there too
             assert line and line[0].startswith(f"runtime: compiled (mypyc extensions) in Python {minor}."), \
@@ -282,7 +281,7 @@ def test_fmpy_under_every_other_cpython_runs_each_fmu_bit_identically_with_the_b
 
 # ---------------------------------------------------------------- no Python at all
 @needs_unshare
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_self_contained_fmus_run_20_times_on_a_machine_with_no_python(host, unzipped, reference, model, tmp_path):
     step, outputs = HOST_RUNS[model]
     hide = ph.every_python()
@@ -374,7 +373,7 @@ def test_self_contained_ssp_runs_in_the_master_equal_to_the_default_build(built_
     from study.scenario import load_scenario
     from interop import ssp
 
-    with zipfile.ZipFile(ssp.ssp_path(Path(contained[MODELS[0]]).parent)) as zf:
+    with zipfile.ZipFile(ssp.ssp_path(Path(contained[FMU_NAMES[0]]).parent)) as zf:
         for name in zf.namelist():
             if name.endswith(".fmu"):
                 (tmp_path / Path(name).name).write_bytes(zf.read(name))

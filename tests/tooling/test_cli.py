@@ -7,14 +7,13 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tooling.cli import main, make_parser
+from helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 VERBS = ("build", "check", "run", "list", "plot", "ssp", "osp-scenario", "convergence", "docs",
          "figures")
 

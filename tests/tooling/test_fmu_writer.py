@@ -16,9 +16,7 @@ from xml.etree import ElementTree as ET
 import pytest
 
 from tooling import build, compiled, fmu_writer, native
-
-ROOT = Path(__file__).resolve().parents[2]
-MODELS = tuple(s.name for s in build.FMU_SOURCES)
+from helpers import FMU_NAMES, ROOT
 
 
 def _instance(source):
@@ -62,15 +60,15 @@ def test_fmus_built_after_the_compiled_runtime_fell_back_are_recorded_as_python(
     of them, not only the first, is recorded under the Python runtime's hash,
     so the next build does not take them for compiled ones."""
     hashes, built, lines = _fake_build(monkeypatch, tmp_path, "python")
-    assert hashes == {name: f"{name}/python" for name in MODELS}
-    assert [tree for _, tree in built] == [None] * len(MODELS)
+    assert hashes == {name: f"{name}/python" for name in FMU_NAMES}
+    assert [tree for _, tree in built] == [None] * len(FMU_NAMES)
     assert all("(python runtime)" in line for line in lines if ": built " in line)
 
 
 def test_fmus_built_with_the_compiled_runtime_are_recorded_as_compiled(monkeypatch, tmp_path):
     hashes, built, _ = _fake_build(monkeypatch, tmp_path, "compiled")
-    assert hashes == {name: f"{name}/compiled" for name in MODELS}
-    assert [tree for _, tree in built] == [tmp_path] * len(MODELS)
+    assert hashes == {name: f"{name}/compiled" for name in FMU_NAMES}
+    assert [tree for _, tree in built] == [tmp_path] * len(FMU_NAMES)
 
 
 def test_build_hash_covers_the_writer_and_pythonfmu(tmp_path, monkeypatch):
@@ -97,8 +95,8 @@ def test_up_to_date_fmus_are_kept(built_fmus):
     stamps = {name: (p.stat().st_mtime_ns, _description(p).get("guid")) for name, p in built_fmus.items()}
     lines = []
     build.build_all(log=lines.append)
-    assert [line for line in lines if line.split(":")[0] in MODELS] == [
-        f"{name}: up to date (fmus/{name}.fmu, compiled runtime)" for name in MODELS]
+    assert [line for line in lines if line.split(":")[0] in FMU_NAMES] == [
+        f"{name}: up to date (fmus/{name}.fmu, compiled runtime)" for name in FMU_NAMES]
     assert {name: (p.stat().st_mtime_ns, _description(p).get("guid"))
             for name, p in built_fmus.items()} == stamps
 
@@ -133,7 +131,7 @@ def test_each_fmu_holds_its_sources_the_binary_and_what_the_bootstrap_reads(buil
 
 
 # ---------------------------------------------------------------- the modelDescription
-@pytest.mark.parametrize("source", build.FMU_SOURCES, ids=MODELS)
+@pytest.mark.parametrize("source", build.FMU_SOURCES, ids=FMU_NAMES)
 def test_the_model_description_states_the_declarations_of_the_class(built_fmus, source):
     """Read with fmpy, every variable, attribute, value reference and the model
     structure of each FMU is what its class declares."""

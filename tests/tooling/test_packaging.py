@@ -13,8 +13,8 @@ import tomllib
 from pathlib import Path
 
 import conftest
+from helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 
 
