@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import shutil
-import subprocess
 import sys
 import zipfile
 from pathlib import Path
@@ -27,7 +26,7 @@ import pytest
 from study import system
 from study.system import Component, Connection
 from interop import check, hosts, libcosim, ssp
-from helpers import ROOT
+from helpers import ROOT, build_py
 
 HORIZON = 2.0
 
@@ -307,8 +306,7 @@ def test_slow_outputs_reach_a_fast_fmu_one_slow_step_late_in_libcosim(probes):
 
 @pytest.mark.hosts
 def test_build_py_check_prints_the_table_and_passes(built_fmus):
-    proc = subprocess.run([sys.executable, "build.py", "check", "--ecos-runs", "1", "--horizon", "0.5"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    proc = build_py("check", "--ecos-runs", "1", "--horizon", "0.5")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     lines = proc.stdout.splitlines()
     assert lines[0].split() == ["FMU", "problems", "fmpy", "libcosim", "ecos", "OMSimulator"]
@@ -342,8 +340,7 @@ def test_the_system_ssp_runs_the_paper_scenario_not_the_fmu_defaults(system_ssp,
 
 def test_build_py_writes_an_ssp_for_any_scenario(built_fmus, tmp_path):
     out = tmp_path / "velocity_step.ssp"
-    done = subprocess.run([sys.executable, str(ROOT / "build.py"), "ssp", "velocity_step",
-                           "-o", str(out)], capture_output=True, text=True, timeout=300)
+    done = build_py("ssp", "velocity_step", "-o", str(out))
     assert done.returncode == 0, done.stderr
     parameters, steps, start, stop = ssp.scenario_settings("velocity_step", ROOT / "fmus")
     root = _ssd(out)
@@ -419,9 +416,7 @@ def test_libcosim_runs_the_ssp_for_libcosim_at_its_step_hints(both_forms):
 
 def test_build_py_writes_the_ssp_for_omsimulator(built_fmus, tmp_path):
     out = tmp_path / "velocity_step.omsimulator.ssp"
-    done = subprocess.run([sys.executable, str(ROOT / "build.py"), "ssp", "velocity_step",
-                           "--for", "omsimulator", "-o", str(out), "--no-build"],
-                          capture_output=True, text=True, timeout=300)
+    done = build_py("ssp", "velocity_step", "--for", "omsimulator", "-o", str(out), "--no-build")
     assert done.returncode == 0, done.stderr
     assert "OMSimulator --stopTime=100 " in done.stdout
     assert set(_annotations_in_components(out).values()) == {0}

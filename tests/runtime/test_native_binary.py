@@ -25,7 +25,7 @@ import pytest
 import portable_host
 from fmi_host import split_serialized_state
 from tooling import native
-from helpers import FMU_NAMES, ROOT
+from helpers import FMU_NAMES, ROOT, build_py
 
 
 # ---------------------------------------------------------------- fixtures
@@ -182,11 +182,9 @@ def test_missing_compiler_and_headers_are_one_line(monkeypatch, tmp_path):
         native.compile_binary(tmp_path)
     assert str(info.value).startswith(f"no Python headers: {tmp_path / 'Python.h'} is missing")
     assert "\n" not in str(info.value)
-    done = subprocess.run([sys.executable, "build.py", "build"], cwd=ROOT, capture_output=True, text=True,
-                          env={**os.environ, "CC": "no-such-cc"})
+    done = build_py("build", env={**os.environ, "CC": "no-such-cc"})
     # up to date: no compiler needed; with --force the one line and exit 2
-    forced = subprocess.run([sys.executable, "build.py", "build", "--force"], cwd=ROOT, capture_output=True,
-                            text=True, env={**os.environ, "CC": "no-such-cc"})
+    forced = build_py("build", "--force", env={**os.environ, "CC": "no-such-cc"})
     assert done.returncode == 0, done.stderr
     assert forced.returncode == 2 and forced.stderr.strip().splitlines() == [
         "build: no C compiler: 'no-such-cc' is not on the PATH (install gcc, or set CC); "

@@ -12,15 +12,10 @@ import numpy as np
 import pytest
 
 from tooling.cli import main, make_parser
-from helpers import ROOT
+from helpers import ROOT, build_py
 
 VERBS = ("build", "check", "run", "list", "plot", "ssp", "osp-scenario", "convergence", "docs",
          "figures")
-
-
-def build_py(*args, cwd=ROOT, timeout=300):
-    return subprocess.run([sys.executable, str(ROOT / "build.py"), *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout)
 
 
 def short_scenario(tmp_path, name="short", start=0.0, stop=2.5, extra=""):
