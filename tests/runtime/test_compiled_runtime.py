@@ -14,11 +14,7 @@ compiled tree) supply it.
 
 import dataclasses
 import json
-import os
-import subprocess
-import sys
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,22 +22,13 @@ import pytest
 from study.direct import COLUMNS, run_direct
 from study.scenario import load_scenario
 from tooling import build, compiled
-from helpers import ROOT
+from helpers import ROOT, python_json
 
 SUFFIX = compiled.EXTENSION_SUFFIX
 
 
 def _extension(module_path: str) -> str:
     return module_path[:-3] + SUFFIX
-
-
-def _child(code: str, *args: str, cwd: Path) -> dict:
-    """Run ``code`` in a fresh interpreter (no PYTHONPATH); its last stdout line as JSON."""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    done = subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def test_every_fmu_bundles_each_compiled_module_beside_its_source(built_fmus):
@@ -91,7 +78,7 @@ def test_master_on_compiled_fmus_equals_the_interpreted_direct_loop(built_fmus, 
     their extraction folders; the run equals the interpreted direct loop bit for bit."""
     modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
     out = tmp_path / "master.npy"
-    child = _child(_MASTER, str(ROOT), name, str(stop), str(out), "", *modules, cwd=tmp_path)
+    child = python_json(_MASTER, str(ROOT), name, str(stop), str(out), "", *modules, cwd=tmp_path)
     assert child["complete"], child["error"]
     assert child["preloaded"] == []    # nothing of the runtime came from the source tree
     for module, file in child["files"].items():
@@ -133,7 +120,7 @@ def test_fmus_run_whatever_runtime_module_the_host_imported_first(built_fmus, tm
     else every module interpreted; the same bits as the direct loop either way."""
     modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES]
     out = tmp_path / "master.npy"
-    child = _child(_MASTER, str(ROOT), "paper_square_wave", "2.0", str(out), first, *modules,
+    child = python_json(_MASTER, str(ROOT), "paper_square_wave", "2.0", str(out), first, *modules,
                    cwd=tmp_path)
     assert child["complete"], child["error"]
     assert first in child["preloaded"]
@@ -169,7 +156,7 @@ def test_one_fmu_through_fmpy_gives_the_same_bits_whatever_the_host_imported(bui
     runs = {}
     for first in ("", "fmu_common", "plant.hsv_plant_fmu", "controllers.hsv_inner_loop_fmu"):
         out = tmp_path / f"fmpy-{first or 'none'}.npy"
-        child = _child(_FMPY, str(ROOT), str(built_fmus["HypersonicVehicle"]), first, str(out),
+        child = python_json(_FMPY, str(ROOT), str(built_fmus["HypersonicVehicle"]), first, str(out),
                        cwd=tmp_path)
         compiled_expected = first in ("", "fmu_common")
         assert child["file"].endswith(SUFFIX if compiled_expected else ".py"), (first, child)
@@ -199,7 +186,7 @@ print(json.dumps({"complete": result.complete, "error": str(result.error),
 
 def test_a_host_holding_compiled_and_interpreted_runtime_modules_is_refused(built_fmus, tmp_path):
     tree = compiled.compiled_tree(log=lambda *_: None)
-    child = _child(_MIXED, str(ROOT), str(tree), cwd=tmp_path)
+    child = python_json(_MIXED, str(ROOT), str(tree), cwd=tmp_path)
     assert child["files"][0].endswith(SUFFIX) and child["files"][1].endswith(".py"), child
     assert not child["complete"]
     assert ("module 'plant.equations' is loaded compiled and 'controllers.command' interpreted in "
@@ -229,7 +216,7 @@ print(json.dumps({"left": left, "path_restored": sys.path == path_before,
 def test_a_run_right_after_a_build_in_the_same_process_is_compiled(built_fmus, tmp_path):
     """``python build.py run`` after an edit builds, then runs in one process: the build
     forgets the sources it imported, so the FMUs supply their compiled modules."""
-    child = _child(_REBUILD_THEN_RUN, str(ROOT), str(tmp_path / "fmus"), cwd=tmp_path)
+    child = python_json(_REBUILD_THEN_RUN, str(ROOT), str(tmp_path / "fmus"), cwd=tmp_path)
     assert child["left"] == [] and child["path_restored"], child
     assert child["complete"]
     assert all(f.endswith(SUFFIX) and str(tmp_path) not in f for f in child["files"]), child
@@ -259,7 +246,7 @@ def test_compiled_tree_direct_loop_equals_the_interpreted_one(built_fmus, tmp_pa
     modules = [m[:-3].replace("/", ".") for m in compiled.COMPILED_MODULES
                if not m.startswith("fmu_common/")]
     out = tmp_path / "tree.npy"
-    files = _child(_TREE_DIRECT, str(ROOT), str(tree), name, str(stop), str(out), *modules,
+    files = python_json(_TREE_DIRECT, str(ROOT), str(tree), name, str(stop), str(out), *modules,
                    cwd=tmp_path)
     for module, file in files.items():
         assert file == str(tree / _extension(module.replace(".", "/") + ".py")), module
@@ -284,7 +271,7 @@ print(json.dumps({"problems": problems, "files": files}))
 def test_fmu_state_round_trips_with_the_compiled_classes(built_fmus, tmp_path):
     """Get/set and serialized FMU states hold the compiled (native) state classes:
     the continuations stay bit-identical (interop.check.state_problems)."""
-    child = _child(_STATE, str(ROOT), *(str(p) for p in built_fmus.values()), cwd=tmp_path)
+    child = python_json(_STATE, str(ROOT), *(str(p) for p in built_fmus.values()), cwd=tmp_path)
     assert all(f.endswith(SUFFIX) for f in child["files"].values()), child["files"]
     assert child["problems"] == {name: [] for name in built_fmus}
 
@@ -312,7 +299,7 @@ def test_compiled_adapters_register_the_variables_of_the_model_description(built
 
     tree = compiled.compiled_tree(log=lambda *_: None)
     args = [a for s in build.FMU_SOURCES for a in (s.script, s.name)]
-    found = _child(_INTERFACE, str(tree), SUFFIX, *args, cwd=tmp_path)
+    found = python_json(_INTERFACE, str(tree), SUFFIX, *args, cwd=tmp_path)
     for name, path in built_fmus.items():
         md = read_model_description(str(path))
         assert found[name] == [[v.valueReference, v.name] for v in
@@ -461,8 +448,8 @@ print(json.dumps({"file": k.__file__, "finite": finite, "steps": steps,
 
 def test_the_compiled_step_kernel_answers_as_its_source(built_fmus, tmp_path):
     tree = compiled.compiled_tree(log=lambda *_: None)
-    fast = _child(_KERNEL, str(tree), cwd=tmp_path)
-    source = _child(_KERNEL, str(ROOT), cwd=tmp_path)
+    fast = python_json(_KERNEL, str(tree), cwd=tmp_path)
+    source = python_json(_KERNEL, str(ROOT), cwd=tmp_path)
     assert fast.pop("file").endswith(SUFFIX) and source.pop("file").endswith(".py")
     assert fast == source
 
@@ -484,7 +471,7 @@ print(json.dumps({"complete": result.complete,
 def test_a_run_after_the_build_runs_the_fmus_own_compiled_modules(built_fmus, tmp_path):
     """The build's hashes import fmu_common from the source tree; it forgets it
     afterwards, so the FMUs loaded next bring their own runtime, compiled."""
-    child = _child(_BUILD_THEN_RUN, str(ROOT), cwd=tmp_path)
+    child = python_json(_BUILD_THEN_RUN, str(ROOT), cwd=tmp_path)
     assert child["complete"]
     for file in child["files"]:
         assert file.endswith(SUFFIX) and "/resources/" in file, file
