@@ -1,6 +1,7 @@
 """What several test files share, defined once: where the project is, its FMUs'
 names, scenario files and their one-line refusals, ``python build.py`` and fresh
-interpreters run as the tests run them, the Ticker pair of the master's tests.
+interpreters run as the tests run them, the Ticker pair of the master's tests,
+the references that tests of the mathematics and of the FMUs both use.
 
 Imported as ``helpers``: pytest puts ``tests/`` (the folder of
 ``tests/conftest.py``) on ``sys.path``, as for ``fmi_host`` and
@@ -11,13 +12,16 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from plant import model
 from study.scenario import ScenarioError, load_scenario
 from study.system import Connection
 from tooling.build import FMU_SOURCES
@@ -103,3 +107,30 @@ def build_ticker(dest: Path) -> Path:
     from tooling import fmu_writer, native
 
     return fmu_writer.write_fmu(TICKER_SOURCE, dest, native.compile_binary(), [ROOT / "fmu_common"])
+
+
+# ---------------------------------------------------------------- references of the mathematics
+
+def analytic_step(t):
+    """Unit-step response of the command filter 1/((s+1)^2 (3s+1)) by partial
+    fractions, and its first three derivatives (tests/models/test_command.py
+    checks it against scipy.signal)."""
+    t = np.asarray(t, dtype=float)
+    e1, e3 = np.exp(-t), np.exp(-t / 3)
+    y = 1 - 9 / 4 * e3 + (5 / 4 + t / 2) * e1
+    y1 = 3 / 4 * e3 - (3 / 4 + t / 2) * e1
+    y2 = -1 / 4 * e3 + (1 / 4 + t / 2) * e1
+    y3 = 1 / 12 * e3 + (1 / 4 - t / 2) * e1
+    return y, y1, y2, y3
+
+
+def random_states(n: int, seed: int = 19):
+    """``n`` pairs (valid vehicle state around the cruise point, off trim; delta_e),
+    the same for a given ``seed``."""
+    rng = random.Random(seed)
+    trim = model.cruise_trim()
+    for _ in range(n):
+        v, h, _, alpha, _, beta, _ = trim.state
+        yield ((v * rng.uniform(0.8, 1.2), h * rng.uniform(0.8, 1.2), rng.uniform(-0.2, 0.2),
+                alpha + rng.uniform(-0.1, 0.1), rng.uniform(-0.2, 0.2), beta * rng.uniform(0.2, 8.0),
+                rng.uniform(-1.0, 1.0)), rng.uniform(-0.2, 0.2))

@@ -9,7 +9,7 @@ from fmpy.validation import validate_fmu
 
 from controllers import command as cmd
 from cosim.instance import FmuCallError, FmuInstance
-from tests.models.test_command import analytic_step
+from helpers import analytic_step
 
 OUTPUTS = ("command_time", "h_c", "h_d", "h_d_dot", "h_d_ddot", "h_d_dddot", "V_c", "V_d", "V_d_dot")
 

@@ -21,7 +21,7 @@ import pytest
 
 from plant import model
 from tooling.build import FMI3_DIR
-from tests.models.test_plant_model import random_states
+from helpers import random_states
 
 STATES = model.STATE_NAMES
 DERIVATIVES = tuple(f"der({n})" for n in STATES)

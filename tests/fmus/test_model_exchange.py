@@ -19,7 +19,7 @@ import portable_host
 from plant import model
 from plant.hsv_plant_fmu import HypersonicVehicle
 from fmu_common.base import FmuError
-from tests.models.test_plant_model import random_states
+from helpers import random_states
 
 STATES = model.STATE_NAMES
 

@@ -8,21 +8,11 @@ import scipy.linalg
 import scipy.signal
 
 from controllers import command as cmd
+from helpers import analytic_step
 
 # h_d/h_c = 1/((s+1)^2 (3s+1)) = 1/(3 s^3 + 7 s^2 + 5 s + 1), companion form.
 A_FILTER = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1 / 3, -5 / 3, -7 / 3]])
 B_FILTER = np.array([0.0, 0.0, 1 / 3])
-
-
-def analytic_step(t):
-    """Unit-step response of 1/((s+1)^2 (3s+1)) by partial fractions (and derivatives)."""
-    t = np.asarray(t, dtype=float)
-    e1, e3 = np.exp(-t), np.exp(-t / 3)
-    y = 1 - 9 / 4 * e3 + (5 / 4 + t / 2) * e1
-    y1 = 3 / 4 * e3 - (3 / 4 + t / 2) * e1
-    y2 = -1 / 4 * e3 + (1 / 4 + t / 2) * e1
-    y3 = 1 / 12 * e3 + (1 / 4 - t / 2) * e1
-    return y, y1, y2, y3
 
 
 def test_analytic_step_response_is_that_of_the_transfer_function():

@@ -1,14 +1,13 @@
 """Tests of the pure vehicle model, plant/model.py (eqs. (1)-(5), (21), trim, Jacobian, RK4)."""
 
 import math
-import random
 
 import numpy as np
 import pytest
 
 from plant import model
 from plant.model import VehicleParameters
-from helpers import ROOT
+from helpers import ROOT, random_states
 
 V_CRUISE, H_CRUISE = model.CRUISE_V, model.CRUISE_H
 
@@ -486,18 +485,6 @@ def test_the_cruise_point_is_the_papers_and_defined_once():
 
 
 # ---------------------------------------------------------------- the Jacobian's structure, the forces' Jacobian
-def random_states(n: int, seed: int = 19):
-    """Valid states around the cruise point, off trim."""
-    rng = random.Random(seed)
-    trim = model.cruise_trim()
-    for _ in range(n):
-        v, h, _, alpha, _, beta, _ = trim.state
-        yield ((v * rng.uniform(0.8, 1.2), h * rng.uniform(0.8, 1.2), rng.uniform(-0.2, 0.2),
-                alpha + rng.uniform(-0.1, 0.1), rng.uniform(-0.2, 0.2), beta * rng.uniform(0.2, 8.0),
-                rng.uniform(-1.0, 1.0)), rng.uniform(-0.2, 0.2))
-
-
-# ---------------------------------------------------------------- the Python layer, no binary
 
 
 @pytest.mark.parametrize("changes", [{}, {"atmosphere": "exponential"}, {"eq1_as_printed": True}])
