@@ -29,7 +29,7 @@ FIXTURE_MARKERS = {
     "leaky_fmu": ("fmu",),      # interop/test_interop_fmus.py: an FMU broken on purpose
     "probes": ("fmu",),         # interop/test_interop_ssp.py: the clock and echo FMUs
     "scratch_build": ("fmu",),  # runtime/test_compiled_runtime.py: a build into tmp_path
-    "c_host": ("hosts",),       # runtime/test_native_binary.py: the C test host
+    "c_host": ("hosts",),       # below: the C test host
     "host": ("hosts",),         # runtime/test_portable.py: the C host in a mount namespace
     "two_workers": ("dask",),   # campaigns/test_campaign.py: a campaign on 2 Dask workers
     "finished": ("dask",),      # campaigns/test_campaign_safety.py: a campaign on 2 Dask workers
@@ -77,3 +77,23 @@ def ticker(tmp_path_factory):
     from helpers import build_ticker
 
     return build_ticker(tmp_path_factory.mktemp("ticker"))
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory):
+    """tests/c_host/host.c compiled against fmpy's FMI 2.0 headers (run it with
+    ``portable_host.run_host``)."""
+    import portable_host
+
+    return portable_host.compile_c_host(tmp_path_factory.mktemp("c_host"))
+
+
+@pytest.fixture(scope="session")
+def extracted(built_fmus, tmp_path_factory):
+    """{model name: (folder, GUID, {variable: value reference})} of the four FMUs,
+    each unzipped once for the C host (``portable_host.extract``), which may
+    write in it (unlike ``unzipped_fmus``)."""
+    import portable_host
+
+    root = tmp_path_factory.mktemp("extracted")
+    return {name: portable_host.extract(path, root / name) for name, path in built_fmus.items()}

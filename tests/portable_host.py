@@ -19,6 +19,11 @@ from helpers import ROOT
 
 HOST_SOURCE = ROOT / "tests" / "c_host" / "host.c"
 PYENV_VERSIONS = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"
+# Each FMU's communication step and the outputs a C host run of it prints.
+HOST_RUNS = {"HypersonicVehicle": (0.01, ("V", "h", "alpha")),
+             "CommandGenerator": (0.02, ("h_d", "V_d")),
+             "OuterLoop": (0.02, ("beta_c", "gamma_d")),
+             "InnerLoop": (0.01, ("delta_e",))}
 # What the build's interpreter lives in (hidden to play "another machine").
 BUILD_PYTHON = Path(sys.base_prefix).resolve()
 

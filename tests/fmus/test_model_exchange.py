@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import portable_host
+from fmi_host import Probe
 from plant import model
 from plant.hsv_plant_fmu import HypersonicVehicle
 from fmu_common.base import FmuError
@@ -328,8 +329,6 @@ def test_model_exchange_refusals_through_the_binary(plant_fmu, built_fmus):
 
 
 def test_model_exchange_functions_on_a_co_simulation_instance_are_refused(plant_fmu):
-    from tests.runtime.test_native_binary import Probe
-
     p = Probe(plant_fmu, name="cs").start()
     fn = p.slave.dll.fmi2GetDerivatives
     fn.restype = ctypes.c_int

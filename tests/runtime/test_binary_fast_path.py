@@ -8,11 +8,10 @@ break them (a read after a set, an FMU state, terminate, reset).
 """
 
 import math
-import subprocess
 
 import pytest
 
-from test_native_binary import _host, c_host, extracted  # noqa: F401  (fixtures)
+from portable_host import run_host
 
 PLANT_INPUTS = {"delta_e": -0.012, "beta_c": 0.21}
 PLANT_HELD = ("V", "h", "alpha", "theta", "beta_dot")
@@ -52,10 +51,10 @@ def _host_trace(run):
 
 @pytest.mark.parametrize("outputs", [PLANT_HELD, PLANT_HELD + ("pitching_moment",)],
                          ids=["held outputs (from C)", "with an output computed on read (Python)"])
-def test_c_host_with_inputs_every_step_equals_the_python_class(c_host, extracted, outputs):  # noqa: F811
+def test_c_host_with_inputs_every_step_equals_the_python_class(c_host, extracted, outputs):
     folder, guid, vr = extracted["HypersonicVehicle"]
     inputs = ",".join(f"{vr[n]}={v!r}" for n, v in PLANT_INPUTS.items())
-    run = _host(c_host, extracted["HypersonicVehicle"], "HypersonicVehicle", 20, 0.01, outputs,
+    run = run_host(c_host, extracted["HypersonicVehicle"], "HypersonicVehicle", 20, 0.01, outputs,
                 "--inputs", inputs)
     assert run.returncode == 0, run.stdout + run.stderr
     got = _host_trace(run)
@@ -64,10 +63,10 @@ def test_c_host_with_inputs_every_step_equals_the_python_class(c_host, extracted
     assert [got[i] for i in range(20)] == expected  # bit-identical (%.17g round-trips)
 
 
-def test_c_host_a_buffered_tuple_with_a_bad_value_is_refused_by_python(c_host, extracted):  # noqa: F811
+def test_c_host_a_buffered_tuple_with_a_bad_value_is_refused_by_python(c_host, extracted):
     folder, guid, vr = extracted["HypersonicVehicle"]
     inputs = ",".join(f"{vr[n]}={v!r}" for n, v in PLANT_INPUTS.items())
-    run = _host(c_host, extracted["HypersonicVehicle"], "HypersonicVehicle", 6, 0.01, ("V",),
+    run = run_host(c_host, extracted["HypersonicVehicle"], "HypersonicVehicle", 6, 0.01, ("V",),
                 "--inputs", inputs, "--refuse", f"{vr['beta_c']}=nan")
     assert run.returncode == 0, run.stdout + run.stderr
     assert "refused" in run.stdout.splitlines()

@@ -23,27 +23,12 @@ from pathlib import Path
 import pytest
 
 import portable_host
-from fmi_host import split_serialized_state
+from fmi_host import Probe, split_serialized_state
 from tooling import native
 from helpers import FMU_NAMES, ROOT, build_py
 
 
 # ---------------------------------------------------------------- fixtures
-@pytest.fixture(scope="session")
-def c_host(tmp_path_factory):
-    """tests/c_host/host.c compiled against fmpy's FMI 2.0 headers."""
-    return portable_host.compile_c_host(tmp_path_factory.mktemp("c_host"))
-
-
-_extract = portable_host.extract
-
-
-@pytest.fixture(scope="session")
-def extracted(built_fmus, tmp_path_factory):
-    root = tmp_path_factory.mktemp("extracted")
-    return {name: _extract(built_fmus[name], root / name) for name in FMU_NAMES}
-
-
 def build_probe(folder: Path) -> Path:
     """tests/runtime/native_fmus/probe_native_fmu.py as an FMU (bundling fmu_common for FmuError)."""
     from tooling import fmu_writer
@@ -55,54 +40,6 @@ def build_probe(folder: Path) -> Path:
 @pytest.fixture(scope="module")
 def probe(tmp_path_factory):
     return build_probe(tmp_path_factory.mktemp("probe"))
-
-
-class Probe:
-    """An fmpy FMU2Slave of the probe FMU, with a logger that records (status, category, message)."""
-
-    def __init__(self, fmu: Path, logging_on: bool = True, name: str = "probe", unzip: str | None = None):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-        from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, calloc, free
-
-        md = read_model_description(str(fmu))
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.messages: list[tuple[int, str, str]] = []
-
-        def logger(env, instance, status, category, message):
-            self.messages.append((status, category.decode() if category else None, message.decode()))
-
-        # our own callbacks (not fmpy's logger proxy): messages arrive as passed
-        self._logger = fmi2CallbackLoggerTYPE(logger)
-        self.callbacks = fmi2CallbackFunctions(logger=self._logger,
-                                               allocateMemory=fmi2CallbackAllocateMemoryTYPE(calloc),
-                                               freeMemory=fmi2CallbackFreeMemoryTYPE(free))
-        self.unzip = unzip or extract(str(fmu))     # the same folder: the same loaded library
-        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip,
-                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.slave.instantiate(callbacks=self.callbacks, loggingOn=logging_on)
-
-    def start(self):
-        self.slave.setupExperiment(startTime=0.0)
-        self.slave.enterInitializationMode()
-        self.slave.exitInitializationMode()
-        return self
-
-    def status(self, function: str, *args) -> int:
-        """Call ``fmi2<function>`` directly; its status (no exception)."""
-        fn = getattr(self.slave.dll, f"fmi2{function}")
-        fn.restype = ctypes.c_int
-        return fn(self.slave.component, *args)
-
-    def step(self, t: float, dt: float = 0.1) -> int:
-        return self.status("DoStep", ctypes.c_double(t), ctypes.c_double(dt), ctypes.c_int(1))
-
-    def set_int(self, name: str, value: int) -> int:
-        vr = (ctypes.c_uint * 1)(self.vr[name])
-        return self.status("SetInteger", vr, ctypes.c_size_t(1), (ctypes.c_int * 1)(value))
-
-    def x(self) -> float:
-        return self.slave.getReal([self.vr["x"]])[0]
 
 
 # ---------------------------------------------------------------- the binary itself
@@ -490,25 +427,14 @@ def test_calls_from_python_threads(probe):
 
 
 # ---------------------------------------------------------------- the C host, no environment
-def _host(c_host, extracted_fmu, model, steps, step, outputs, *extra, env=None):
-    folder, guid, vr = extracted_fmu
-    refs = ",".join(str(vr[o]) for o in outputs)
-    return subprocess.run([str(c_host), str(folder), model, guid, str(steps), repr(step), refs, *extra],
-                          env={} if env is None else env, capture_output=True, text=True, timeout=120)
-
-
-HOST_RUNS = {"HypersonicVehicle": (0.01, ("V", "h", "alpha")),
-             "CommandGenerator": (0.02, ("h_d", "V_d")),
-             "OuterLoop": (0.02, ("beta_c", "gamma_d")),
-             "InnerLoop": (0.01, ("delta_e",))}
 
 
 @pytest.mark.parametrize("model", FMU_NAMES)
 def test_c_host_runs_each_fmu_20_times_with_clean_exits_and_no_environment(c_host, extracted, model):
-    step, outputs = HOST_RUNS[model]
+    step, outputs = portable_host.HOST_RUNS[model]
 
     def one(_):
-        return _host(c_host, extracted[model], model, 20, step, outputs)
+        return portable_host.run_host(c_host, extracted[model], model, 20, step, outputs)
 
     with ThreadPoolExecutor(2) as pool:
         runs = list(pool.map(one, range(20)))
@@ -518,7 +444,7 @@ def test_c_host_runs_each_fmu_20_times_with_clean_exits_and_no_environment(c_hos
 
 
 def test_c_host_reloads_the_library_and_calls_from_new_threads(c_host, extracted):
-    run = _host(c_host, extracted["HypersonicVehicle"], "HypersonicVehicle", 20, 0.01, ("V", "h"),
+    run = portable_host.run_host(c_host, extracted["HypersonicVehicle"], "HypersonicVehicle", 20, 0.01, ("V", "h"),
                 "--reloads", "3", "--thread")
     assert run.returncode == 0, run.stdout + run.stderr
     lines = [l for l in run.stdout.splitlines() if l.startswith("result")]
@@ -526,7 +452,7 @@ def test_c_host_reloads_the_library_and_calls_from_new_threads(c_host, extracted
 
 
 def test_resources_found_without_a_uri_and_from_a_percent_encoded_one(c_host, extracted, probe, tmp_path):
-    run = _host(c_host, extracted["OuterLoop"], "OuterLoop", 4, 0.02, ("beta_c",), "--no-uri")
+    run = portable_host.run_host(c_host, extracted["OuterLoop"], "OuterLoop", 4, 0.02, ("beta_c",), "--no-uri")
     assert run.returncode == 0, run.stdout + run.stderr
     from fmpy import extract
 
@@ -552,7 +478,7 @@ def test_resources_found_without_a_uri_and_from_a_percent_encoded_one(c_host, ex
 def test_c_host_foreign_freed_and_stale_pointers_are_refused_not_a_crash(c_host, extracted):
     """Issue 23 item 14: foreign pointers as FMU states and instances, a freed
     state, calls after fmi2FreeInstance and a second fmi2FreeInstance."""
-    run = _host(c_host, extracted["HypersonicVehicle"], "HypersonicVehicle", 10, 0.01, ("V", "h"), "--misuse")
+    run = portable_host.run_host(c_host, extracted["HypersonicVehicle"], "HypersonicVehicle", 10, 0.01, ("V", "h"), "--misuse")
     assert run.returncode == 0, run.stdout + run.stderr
     assert "misuse refused" in run.stdout.splitlines()
     logged = [l for l in run.stdout.splitlines() if l.startswith("log ")]
@@ -566,9 +492,9 @@ def test_c_host_another_build_of_the_fmu_refuses_the_state_in_memory_and_seriali
         c_host, probe, other_probe, tmp_path):
     """One library copy, instances of two builds of the probe (the same
     variables, other GUIDs): neither the state pointer nor its bytes pass."""
-    a = _extract(probe, tmp_path / "a")
-    b = _extract(other_probe, tmp_path / "b")
-    run = _host(c_host, a, "ProbeNative", 4, 0.1, ("x",), "--other", str(b[0]), b[1])
+    a = portable_host.extract(probe, tmp_path / "a")
+    b = portable_host.extract(other_probe, tmp_path / "b")
+    run = portable_host.run_host(c_host, a, "ProbeNative", 4, 0.1, ("x",), "--other", str(b[0]), b[1])
     assert run.returncode == 0, run.stdout + run.stderr
     assert "other refused" in run.stdout.splitlines()
     logged = [l for l in run.stdout.splitlines() if l.startswith("log other status=3")]
@@ -593,7 +519,7 @@ def test_c_host_reports_a_wrong_record_in_one_line(c_host, extracted, tmp_path, 
     subprocess.run(["cp", "-r", str(folder), str(broken)], check=True)
     record = broken / "resources" / "fmi2_python.txt"
     record.write_text(re.sub(rf"^{key}=.*$", f"{key}={wrong}", record.read_text(), flags=re.M))
-    run = _host(c_host, (broken, guid, vr), "CommandGenerator", 2, 0.02, ("h_d",))
+    run = portable_host.run_host(c_host, (broken, guid, vr), "CommandGenerator", 2, 0.02, ("h_d",))
     assert run.returncode != 0
     logged = [l for l in run.stdout.splitlines() if l.startswith("log ")]
     assert len(logged) == 1 and "status=3 category=logStatusError" in logged[0], run.stdout

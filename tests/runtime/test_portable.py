@@ -27,10 +27,6 @@ import portable_host as ph
 from tooling import native, self_contained
 from helpers import FMU_NAMES, ROOT
 
-HOST_RUNS = {"HypersonicVehicle": (0.01, ("V", "h", "alpha")),
-             "CommandGenerator": (0.02, ("h_d", "V_d")),
-             "OuterLoop": (0.02, ("beta_c", "gamma_d")),
-             "InnerLoop": (0.01, ("delta_e",))}
 STEPS = 50
 NO_UNSHARE = ph.can_unshare()
 needs_unshare = pytest.mark.skipif(NO_UNSHARE is not None, reason=str(NO_UNSHARE))
@@ -63,7 +59,7 @@ def reference(host, unzipped):
     env = {"HSV_FMU_PYTHON": str(self_contained.libpython())}
     out = {}
     for m in FMU_NAMES:
-        step, outputs = HOST_RUNS[m]
+        step, outputs = ph.HOST_RUNS[m]
         run = ph.run_host(host, unzipped["default", m], m, STEPS, step, outputs, env=env)
         assert run.returncode == 0, run.stdout + run.stderr
         out[m] = ph.results(run)
@@ -171,7 +167,7 @@ def test_with_the_build_python_hidden_the_c_host_runs_each_fmu_with_every_other_
         host, unzipped, reference, model, tmp_path):
     """No setting: the loader's libpython (Debian's 3.11); then each other
     CPython through HSV_FMU_PYTHON (its executable): bit-identical results."""
-    step, outputs = HOST_RUNS[model]
+    step, outputs = ph.HOST_RUNS[model]
     hide = [ph.BUILD_PYTHON]
     runs = {"found by the loader": {}}
     runs.update({f"HSV_FMU_PYTHON={exe}": {"HSV_FMU_PYTHON": str(exe)} for _, exe in _others()})
@@ -283,7 +279,7 @@ def test_fmpy_under_every_other_cpython_runs_each_fmu_bit_identically_with_the_b
 @needs_unshare
 @pytest.mark.parametrize("model", FMU_NAMES)
 def test_self_contained_fmus_run_20_times_on_a_machine_with_no_python(host, unzipped, reference, model, tmp_path):
-    step, outputs = HOST_RUNS[model]
+    step, outputs = ph.HOST_RUNS[model]
     hide = ph.every_python()
     for i in range(20):
         run = ph.run_host(host, unzipped["contained", model], model, STEPS, step, outputs, hide=hide,
@@ -294,7 +290,7 @@ def test_self_contained_fmus_run_20_times_on_a_machine_with_no_python(host, unzi
 
 @needs_unshare
 def test_no_python_findable_is_one_fmi2error_line_naming_the_setting(host, unzipped, tmp_path):
-    step, outputs = HOST_RUNS["OuterLoop"]
+    step, outputs = ph.HOST_RUNS["OuterLoop"]
     run = ph.run_host(host, unzipped["default", "OuterLoop"], "OuterLoop", 2, step, outputs,
                       hide=ph.every_python(), empty=tmp_path)
     assert run.returncode != 0
@@ -305,7 +301,7 @@ def test_no_python_findable_is_one_fmi2error_line_naming_the_setting(host, unzip
 
 
 def test_a_setting_that_names_no_usable_python_is_one_line_naming_it(host, unzipped, tmp_path):
-    step, outputs = HOST_RUNS["CommandGenerator"]
+    step, outputs = ph.HOST_RUNS["CommandGenerator"]
     old = ph.PYENV_VERSIONS / "3.8.18" / "bin" / "python3.8"
     cases = {"/nowhere/libpython3.12.so.1.0": "HSV_FMU_PYTHON=/nowhere/libpython3.12.so.1.0 is not a usable Python",
              "/nowhere/python3": "HSV_FMU_PYTHON=/nowhere/python3 is not a usable Python: /nowhere/python3: "
@@ -360,7 +356,7 @@ def test_a_missing_module_is_one_line_naming_it(host, unzipped, tmp_path):
     subprocess.run(["cp", "-r", str(folder), str(broken)], check=True)
     subprocess.run(["rm", "-r", str(broken / "resources" / "pythonfmu")], check=True)
     minor, exe = others[-1]
-    step, outputs = HOST_RUNS["OuterLoop"]
+    step, outputs = ph.HOST_RUNS["OuterLoop"]
     run = ph.run_host(host, (broken, guid, vr), "OuterLoop", 2, step, outputs, env={"HSV_FMU_PYTHON": str(exe)})
     lines = ph.logged(run)
     assert run.returncode != 0 and len(lines) == 1, run.stdout
