@@ -70,6 +70,14 @@ def unzipped_fmus(built_fmus):
         shutil.rmtree(folder, ignore_errors=True)
 
 
+@pytest.fixture(scope="module")
+def fmu_path(built_fmus, request):
+    """The path of the built FMU that the test module names in ``FMU`` (a model name)."""
+    name = getattr(request.module, "FMU", None)
+    assert name in built_fmus, f"{request.module.__file__}: FMU = {name!r} names none of {sorted(built_fmus)}"
+    return built_fmus[name]
+
+
 @pytest.fixture(scope="session")
 def ticker(tmp_path_factory):
     """The Ticker test FMU (tests/engine/master_fmus/cosim_ticker.py), built once:

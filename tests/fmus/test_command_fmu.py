@@ -11,12 +11,8 @@ from controllers import command as cmd
 from cosim.instance import FmuCallError, FmuInstance
 from helpers import analytic_step
 
+FMU = "CommandGenerator"   # the FMU of conftest.py's fmu_path
 OUTPUTS = ("command_time", "h_c", "h_d", "h_d_dot", "h_d_ddot", "h_d_dddot", "V_c", "V_d", "V_d_dot")
-
-
-@pytest.fixture(scope="module")
-def fmu_path(built_fmus):
-    return built_fmus["CommandGenerator"]
 
 
 def start(path, parameters=None, name="command", log=None):

@@ -6,10 +6,8 @@ documented bad input is checked for its error status and logged message.
 """
 
 import math
-import shutil
 
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
@@ -37,23 +35,12 @@ class Instance(LoggedInstance):
         super().step(dt)
 
 
-@pytest.fixture(scope="module")
-def unzipped(built_fmus):
-    result = {}
-    for name in ("InnerLoop", "HypersonicVehicle"):
-        path = str(built_fmus[name])
-        result[name] = (path, read_model_description(path), extract(path))
-    yield result
-    for _, _, unzip in result.values():
-        shutil.rmtree(unzip, ignore_errors=True)
-
-
 @pytest.fixture
-def make(unzipped):
+def make(unzipped_fmus):
     instances = []
 
     def factory(name="InnerLoop"):
-        instance = Instance(*unzipped[name])
+        instance = Instance(*unzipped_fmus[name])
         instances.append(instance)
         return instance
     yield factory
@@ -91,9 +78,9 @@ HELD = {"extrapolate_command": False}
 # ---------------------------------------------------------------------------- interface
 
 
-def test_model_description_validates(unzipped):
-    assert validate_fmu(unzipped["InnerLoop"][0]) == []
-    md = unzipped["InnerLoop"][1]
+def test_model_description_validates(unzipped_fmus):
+    assert validate_fmu(unzipped_fmus["InnerLoop"][0]) == []
+    md = unzipped_fmus["InnerLoop"][1]
     variables = {v.name: v for v in md.modelVariables}
     for name in ("c1", "c2", "c3", "eta1", "k", "rho_0", "rho_1", "rho_2", "phi",
                  "v_bar1", "zeta_bar2", "v3", "e1_grid", "delta_e_min", "rho0"):

@@ -14,15 +14,11 @@ from plant import model
 
 MEASURED = ("V", "h", "gamma", "alpha", "q")
 REFERENCE = ("h_d", "h_d_dot", "h_d_ddot", "h_d_dddot", "V_d", "V_d_dot")
+FMU = "OuterLoop"   # the FMU of conftest.py's fmu_path
 OUTPUTS = ("beta_c", "gamma_d", "gamma_d_dot", "gamma_d_ddot", "gamma_d_time", "beta_demand",
            "int_e_V", "int_e_h", "throttle_limited", "gamma_d_limited")
 P = model.VehicleParameters()
 TRIM = model.cruise_trim(P)
-
-
-@pytest.fixture(scope="module")
-def fmu_path(built_fmus):
-    return built_fmus["OuterLoop"]
 
 
 def inputs_at(t):

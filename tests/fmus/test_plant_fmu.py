@@ -6,10 +6,8 @@ is checked for its error status and for the logged message naming it.
 """
 
 import math
-import shutil
 
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
@@ -21,20 +19,11 @@ from fmi_host import FMI2_ERROR_OR_FATAL, LoggedInstance
 STATE_OUTPUTS = model.STATE_NAMES  # V, h, gamma, alpha, q, beta, beta_dot
 
 
-@pytest.fixture(scope="module")
-def fmu(built_fmus):
-    path = str(built_fmus["HypersonicVehicle"])
-    md = read_model_description(path)
-    unzip = extract(path)
-    yield path, md, unzip
-    shutil.rmtree(unzip, ignore_errors=True)
-
-
 class Plant(LoggedInstance):
     """A plant instance, initialized on creation unless told otherwise."""
 
-    def __init__(self, fmu, parameters=None, booleans=None, initialize=True):
-        _, md, unzip = fmu
+    def __init__(self, unzipped, parameters=None, booleans=None, initialize=True):
+        _, md, unzip = unzipped
         super().__init__(md, unzip)
         if initialize:
             self.initialize(parameters, booleans)
@@ -44,11 +33,11 @@ class Plant(LoggedInstance):
 
 
 @pytest.fixture
-def plant(fmu):
+def plant(unzipped_fmus):
     instances = []
 
     def make(*args, **kwargs):
-        instance = Plant(fmu, *args, **kwargs)
+        instance = Plant(unzipped_fmus["HypersonicVehicle"], *args, **kwargs)
         instances.append(instance)
         return instance
     yield make
@@ -83,8 +72,8 @@ def input_sequence(n):
 # ---------------------------------------------------------------------------- interface
 
 
-def test_model_description_validates(fmu):
-    assert validate_fmu(fmu[0]) == []
+def test_model_description_validates(unzipped_fmus):
+    assert validate_fmu(unzipped_fmus["HypersonicVehicle"][0]) == []
 
 
 def test_initialization_trims_and_publishes_outputs(plant):
