@@ -121,3 +121,39 @@ def test_the_module_checker_sees_every_form_of_import(tmp_path):
                       "def f():\n    from study.scenario import load_scenario\n"
                       "    from study import not_a_module\n")
     assert imported_modules(sample, "study") == {"events", "system", "reader", "scenario"}
+
+
+# The tests share code through tests/helpers.py, conftest.py and the other
+# modules of tests/ that are not test files (tests/README.md): a test file
+# imports no other test file.  The campaign files are not checked yet.
+TESTS_SHARING_CODE = ("campaigns",)
+
+
+def imported_test_files(path: Path, test_files: set[str]) -> set[str]:
+    """The test files (by module name) that ``path`` imports, as ``test_x`` or
+    ``tests.<folder>.test_x``, deferred imports too."""
+    tree = ast.parse(path.read_text(), str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module)
+    return {name.rsplit(".", 1)[-1] for name in names} & test_files
+
+
+def test_no_test_file_imports_another_test_file():
+    paths = sorted((ROOT / "tests").rglob("test_*.py"))
+    test_files = {p.stem for p in paths}
+    wrong = [f"{p.relative_to(ROOT)} imports {sorted(imported_test_files(p, test_files))}"
+             for p in paths if p.parent.name not in TESTS_SHARING_CODE and imported_test_files(p, test_files)]
+    assert not wrong, wrong
+
+
+def test_the_test_file_checker_sees_both_forms_and_deferred_imports(tmp_path):
+    sample = tmp_path / "sample.py"
+    sample.write_text("from test_native_binary import Probe\nimport helpers\n"
+                      "def f():\n    from tests.models.test_plant_model import random_states\n"
+                      "    import tests.fmus.test_fmi3\n")
+    assert imported_test_files(sample, {"test_native_binary", "test_plant_model", "test_fmi3", "test_cli"}) == {
+        "test_native_binary", "test_plant_model", "test_fmi3"}
