@@ -339,14 +339,13 @@ def test_model_exchange_functions_on_a_co_simulation_instance_are_refused(plant_
 
 
 # ---------------------------------------------------------------- a C host, no Python in the process
-def test_c_host_integrates_the_model_exchange_fmu_with_a_clean_exit(plant_fmu, tmp_path):
+def test_c_host_integrates_the_model_exchange_fmu_with_a_clean_exit(c_host, extracted):
     """Off trim (elevator and throttle steps): the host's explicit Euler through
     fmi2GetDerivatives equals the same Euler on plant.model.rates bit for bit."""
-    host = portable_host.compile_c_host(tmp_path)
-    extracted = portable_host.extract(plant_fmu, tmp_path / "fmu")
-    vr = extracted[2]
+    vehicle = extracted["HypersonicVehicle"]
+    vr = vehicle[2]
     steps, h, delta_e, beta_c = 50, 0.01, -0.02, 0.5
-    run = portable_host.run_host(host, extracted, "HypersonicVehicle", steps, h, STATES, "--model-exchange", "7",
+    run = portable_host.run_host(c_host, vehicle, "HypersonicVehicle", steps, h, STATES, "--model-exchange", "7",
                                  "--inputs", f"{vr['delta_e']}={delta_e!r},{vr['beta_c']}={beta_c!r}",
                                  "--reloads", "1")
     assert run.returncode == 0, run.stdout + run.stderr
@@ -365,14 +364,13 @@ def test_c_host_integrates_the_model_exchange_fmu_with_a_clean_exit(plant_fmu, t
 
 
 @pytest.mark.parametrize("label", sorted(portable_host.other_pythons()))
-def test_c_host_model_exchange_in_every_other_python_gives_the_same_numbers(plant_fmu, tmp_path, label):
+def test_c_host_model_exchange_in_every_other_python_gives_the_same_numbers(c_host, extracted, label):
     """CPython 3.9-3.13 (HSV_FMU_PYTHON; the bundled compiled runtime is the
     build's, so the others run the sources): the same derivatives and states."""
-    host = portable_host.compile_c_host(tmp_path)
-    extracted = portable_host.extract(plant_fmu, tmp_path / "fmu")
-    vr = extracted[2]
+    vehicle = extracted["HypersonicVehicle"]
+    vr = vehicle[2]
     extra = ("--model-exchange", "7", "--inputs", f"{vr['delta_e']}=-0.02,{vr['beta_c']}=0.5")
-    runs = [portable_host.run_host(host, extracted, "HypersonicVehicle", 20, 0.01, STATES, *extra, env=env)
+    runs = [portable_host.run_host(c_host, vehicle, "HypersonicVehicle", 20, 0.01, STATES, *extra, env=env)
             for env in ({}, {"HSV_FMU_PYTHON": str(portable_host.other_pythons()[label])})]
     assert [r.returncode for r in runs] == [0, 0], runs[1].stdout + runs[1].stderr
     assert portable_host.results(runs[1]) == portable_host.results(runs[0])
