@@ -30,7 +30,6 @@ FIXTURE_MARKERS = {
     "probes": ("fmu",),         # interop/test_interop_ssp.py: the clock and echo FMUs
     "scratch_build": ("fmu",),  # runtime/test_compiled_runtime.py: a build into tmp_path
     "c_host": ("hosts",),       # below: the C test host
-    "host": ("hosts",),         # runtime/test_portable.py: the C host in a mount namespace
     "two_workers": ("dask",),   # campaigns/test_campaign.py: a campaign on 2 Dask workers
     "finished": ("dask",),      # campaigns/test_campaign_safety.py: a campaign on 2 Dask workers
 }

@@ -34,11 +34,6 @@ needs_unshare = pytest.mark.skipif(NO_UNSHARE is not None, reason=str(NO_UNSHARE
 
 # ---------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
-def host(tmp_path_factory):
-    return ph.compile_c_host(tmp_path_factory.mktemp("portable_host"))
-
-
-@pytest.fixture(scope="module")
 def contained(built_fmus):
     """The self-contained FMUs and SSP (``build.py build --self-contained``)."""
     fmus = [built_fmus[m] for m in FMU_NAMES]
@@ -54,13 +49,13 @@ def unzipped(built_fmus, contained, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def reference(host, unzipped):
+def reference(c_host, unzipped):
     """Each FMU's results in the C host, run by the build's own Python."""
     env = {"HSV_FMU_PYTHON": str(self_contained.libpython())}
     out = {}
     for m in FMU_NAMES:
         step, outputs = ph.HOST_RUNS[m]
-        run = ph.run_host(host, unzipped["default", m], m, STEPS, step, outputs, env=env)
+        run = ph.run_host(c_host, unzipped["default", m], m, STEPS, step, outputs, env=env)
         assert run.returncode == 0, run.stdout + run.stderr
         out[m] = ph.results(run)
     return out
@@ -164,7 +159,7 @@ def _others():
 @needs_unshare
 @pytest.mark.parametrize("model", FMU_NAMES)
 def test_with_the_build_python_hidden_the_c_host_runs_each_fmu_with_every_other_python(
-        host, unzipped, reference, model, tmp_path):
+        c_host, unzipped, reference, model, tmp_path):
     """No setting: the loader's libpython (Debian's 3.11); then each other
     CPython through HSV_FMU_PYTHON (its executable): bit-identical results."""
     step, outputs = ph.HOST_RUNS[model]
@@ -172,7 +167,7 @@ def test_with_the_build_python_hidden_the_c_host_runs_each_fmu_with_every_other_
     runs = {"found by the loader": {}}
     runs.update({f"HSV_FMU_PYTHON={exe}": {"HSV_FMU_PYTHON": str(exe)} for _, exe in _others()})
     for label, env in runs.items():
-        run = ph.run_host(host, unzipped["default", model], model, STEPS, step, outputs, env=env,
+        run = ph.run_host(c_host, unzipped["default", model], model, STEPS, step, outputs, env=env,
                           hide=hide, empty=tmp_path)
         if label == "found by the loader" and "no Python 3.9 or newer found" in run.stdout:
             continue  # a machine with no system libpython: the pyenv ones below still run
@@ -278,20 +273,20 @@ def test_fmpy_under_every_other_cpython_runs_each_fmu_bit_identically_with_the_b
 # ---------------------------------------------------------------- no Python at all
 @needs_unshare
 @pytest.mark.parametrize("model", FMU_NAMES)
-def test_self_contained_fmus_run_20_times_on_a_machine_with_no_python(host, unzipped, reference, model, tmp_path):
+def test_self_contained_fmus_run_20_times_on_a_machine_with_no_python(c_host, unzipped, reference, model, tmp_path):
     step, outputs = ph.HOST_RUNS[model]
     hide = ph.every_python()
     for i in range(20):
-        run = ph.run_host(host, unzipped["contained", model], model, STEPS, step, outputs, hide=hide,
+        run = ph.run_host(c_host, unzipped["contained", model], model, STEPS, step, outputs, hide=hide,
                           empty=tmp_path)
         assert run.returncode == 0, (i, run.stdout[-2000:], run.stderr[-2000:])
         assert ph.results(run) == reference[model], i
 
 
 @needs_unshare
-def test_no_python_findable_is_one_fmi2error_line_naming_the_setting(host, unzipped, tmp_path):
+def test_no_python_findable_is_one_fmi2error_line_naming_the_setting(c_host, unzipped, tmp_path):
     step, outputs = ph.HOST_RUNS["OuterLoop"]
-    run = ph.run_host(host, unzipped["default", "OuterLoop"], "OuterLoop", 2, step, outputs,
+    run = ph.run_host(c_host, unzipped["default", "OuterLoop"], "OuterLoop", 2, step, outputs,
                       hide=ph.every_python(), empty=tmp_path)
     assert run.returncode != 0
     lines = ph.logged(run)
@@ -300,7 +295,7 @@ def test_no_python_findable_is_one_fmi2error_line_naming_the_setting(host, unzip
     assert "tried:" in lines[0]
 
 
-def test_a_setting_that_names_no_usable_python_is_one_line_naming_it(host, unzipped, tmp_path):
+def test_a_setting_that_names_no_usable_python_is_one_line_naming_it(c_host, unzipped, tmp_path):
     step, outputs = ph.HOST_RUNS["CommandGenerator"]
     old = ph.PYENV_VERSIONS / "3.8.18" / "bin" / "python3.8"
     cases = {"/nowhere/libpython3.12.so.1.0": "HSV_FMU_PYTHON=/nowhere/libpython3.12.so.1.0 is not a usable Python",
@@ -309,7 +304,7 @@ def test_a_setting_that_names_no_usable_python_is_one_line_naming_it(host, unzip
     if old.is_file():
         cases[str(old)] = "Python 3.8 (3.9 or newer needed)"
     for setting, expected in cases.items():
-        run = ph.run_host(host, unzipped["default", "CommandGenerator"], "CommandGenerator", 2, step, outputs,
+        run = ph.run_host(c_host, unzipped["default", "CommandGenerator"], "CommandGenerator", 2, step, outputs,
                           env={"HSV_FMU_PYTHON": setting})
         lines = ph.logged(run)
         assert run.returncode != 0 and len(lines) == 1, (setting, run.stdout)
@@ -347,7 +342,7 @@ print(repr((c, lines)))
     assert "the process runs Python 3.8" in lines[0][1] and "needs CPython 3.9 or newer" in lines[0][1], lines
 
 
-def test_a_missing_module_is_one_line_naming_it(host, unzipped, tmp_path):
+def test_a_missing_module_is_one_line_naming_it(c_host, unzipped, tmp_path):
     others = _others()
     if not others:
         pytest.skip("no CPython other than the build's (the build's has pythonfmu installed)")
@@ -357,7 +352,7 @@ def test_a_missing_module_is_one_line_naming_it(host, unzipped, tmp_path):
     subprocess.run(["rm", "-r", str(broken / "resources" / "pythonfmu")], check=True)
     minor, exe = others[-1]
     step, outputs = ph.HOST_RUNS["OuterLoop"]
-    run = ph.run_host(host, (broken, guid, vr), "OuterLoop", 2, step, outputs, env={"HSV_FMU_PYTHON": str(exe)})
+    run = ph.run_host(c_host, (broken, guid, vr), "OuterLoop", 2, step, outputs, env={"HSV_FMU_PYTHON": str(exe)})
     lines = ph.logged(run)
     assert run.returncode != 0 and len(lines) == 1, run.stdout
     assert "status=3" in lines[0] and f"module 'pythonfmu' not found in Python {minor}." in lines[0], lines
