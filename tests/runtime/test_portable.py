@@ -25,13 +25,8 @@ import pytest
 
 import portable_host as ph
 from tooling import native, self_contained
+from helpers import FMU_NAMES, ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
-MODELS = ("HypersonicVehicle", "CommandGenerator", "OuterLoop", "InnerLoop")
-HOST_RUNS = {"HypersonicVehicle": (0.01, ("V", "h", "alpha")),
-             "CommandGenerator": (0.02, ("h_d", "V_d")),
-             "OuterLoop": (0.02, ("beta_c", "gamma_d")),
-             "InnerLoop": (0.01, ("delta_e",))}
 STEPS = 50
 NO_UNSHARE = ph.can_unshare()
 needs_unshare = pytest.mark.skipif(NO_UNSHARE is not None, reason=str(NO_UNSHARE))
@@ -39,14 +34,9 @@ needs_unshare = pytest.mark.skipif(NO_UNSHARE is not None, reason=str(NO_UNSHARE
 
 # ---------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
-def host(tmp_path_factory):
-    return ph.compile_c_host(tmp_path_factory.mktemp("portable_host"))
-
-
-@pytest.fixture(scope="module")
 def contained(built_fmus):
     """The self-contained FMUs and SSP (``build.py build --self-contained``)."""
-    fmus = [built_fmus[m] for m in MODELS]
+    fmus = [built_fmus[m] for m in FMU_NAMES]
     written = self_contained.build_system(fmus, log=lambda *_: None)
     return {p.stem: p for p in written}
 
@@ -55,17 +45,17 @@ def contained(built_fmus):
 def unzipped(built_fmus, contained, tmp_path_factory):
     root = tmp_path_factory.mktemp("portable")
     return {(kind, m): ph.extract(fmus[m], root / kind / m)
-            for kind, fmus in (("default", built_fmus), ("contained", contained)) for m in MODELS}
+            for kind, fmus in (("default", built_fmus), ("contained", contained)) for m in FMU_NAMES}
 
 
 @pytest.fixture(scope="module")
-def reference(host, unzipped):
+def reference(c_host, unzipped):
     """Each FMU's results in the C host, run by the build's own Python."""
     env = {"HSV_FMU_PYTHON": str(self_contained.libpython())}
     out = {}
-    for m in MODELS:
-        step, outputs = HOST_RUNS[m]
-        run = ph.run_host(host, unzipped["default", m], m, STEPS, step, outputs, env=env)
+    for m in FMU_NAMES:
+        step, outputs = ph.HOST_RUNS[m]
+        run = ph.run_host(c_host, unzipped["default", m], m, STEPS, step, outputs, env=env)
         assert run.returncode == 0, run.stdout + run.stderr
         out[m] = ph.results(run)
     return out
@@ -74,8 +64,8 @@ def reference(host, unzipped):
 def _archives(built_fmus, contained):
     from interop import ssp
 
-    default_ssp = ssp.ssp_path(Path(built_fmus[MODELS[0]]).parent)
-    contained_ssp = ssp.ssp_path(Path(contained[MODELS[0]]).parent)
+    default_ssp = ssp.ssp_path(Path(built_fmus[FMU_NAMES[0]]).parent)
+    contained_ssp = ssp.ssp_path(Path(contained[FMU_NAMES[0]]).parent)
     return [*built_fmus.values(), default_ssp, *contained.values(), contained_ssp]
 
 
@@ -167,17 +157,17 @@ def _others():
 
 @pytest.mark.hosts
 @needs_unshare
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMU_NAMES)
 def test_with_the_build_python_hidden_the_c_host_runs_each_fmu_with_every_other_python(
-        host, unzipped, reference, model, tmp_path):
+        c_host, unzipped, reference, model, tmp_path):
     """No setting: the loader's libpython (Debian's 3.11); then each other
     CPython through HSV_FMU_PYTHON (its executable): bit-identical results."""
-    step, outputs = HOST_RUNS[model]
+    step, outputs = ph.HOST_RUNS[model]
     hide = [ph.BUILD_PYTHON]
     runs = {"found by the loader": {}}
     runs.update({f"HSV_FMU_PYTHON={exe}": {"HSV_FMU_PYTHON": str(exe)} for _, exe in _others()})
     for label, env in runs.items():
-        run = ph.run_host(host, unzipped["default", model], model, STEPS, step, outputs, env=env,
+        run = ph.run_host(c_host, unzipped["default", model], model, STEPS, step, outputs, env=env,
                           hide=hide, empty=tmp_path)
         if label == "found by the loader" and "no Python 3.9 or newer found" in run.stdout:
             continue  # a machine with no system libpython: the pyenv ones below still run
@@ -245,11 +235,11 @@ def _fmpy_results(python: Path, fmus, hide=None, empty=None) -> dict:
 
 @pytest.fixture(scope="module")
 def fmpy_reference(built_fmus):
-    return _fmpy_results(Path(sys.executable), [built_fmus[m] for m in MODELS])
+    return _fmpy_results(Path(sys.executable), [built_fmus[m] for m in FMU_NAMES])
 
 
 def test_fmpy_in_the_build_python_says_it_runs_the_compiled_runtime(fmpy_reference):
-    for model in MODELS:
+    for model in FMU_NAMES:
         got = fmpy_reference[model]
         assert got["runtime"] and got["runtime"][0].startswith("runtime: compiled"), (model, got)
 
@@ -263,8 +253,8 @@ def test_fmpy_under_every_other_cpython_runs_each_fmu_bit_identically_with_the_b
         pytest.skip("no CPython 3.9+ other than the build's on this machine")
     minor = label.split("-")[0]
     python = _fmpy_venv(ph.other_pythons()[label])
-    got = _fmpy_results(python, [built_fmus[m] for m in MODELS], hide=[ph.BUILD_PYTHON], empty=tmp_path)
-    for model in MODELS:
+    got = _fmpy_results(python, [built_fmus[m] for m in FMU_NAMES], hide=[ph.BUILD_PYTHON], empty=tmp_path)
+    for model in FMU_NAMES:
         line = got[model]["runtime"]
         if minor == ph.build_minor():  # the compiled runtime's own minor: it loads there too
             assert line and line[0].startswith(f"runtime: compiled (mypyc extensions) in Python {minor}."), \
@@ -282,21 +272,21 @@ def test_fmpy_under_every_other_cpython_runs_each_fmu_bit_identically_with_the_b
 
 # ---------------------------------------------------------------- no Python at all
 @needs_unshare
-@pytest.mark.parametrize("model", MODELS)
-def test_self_contained_fmus_run_20_times_on_a_machine_with_no_python(host, unzipped, reference, model, tmp_path):
-    step, outputs = HOST_RUNS[model]
+@pytest.mark.parametrize("model", FMU_NAMES)
+def test_self_contained_fmus_run_20_times_on_a_machine_with_no_python(c_host, unzipped, reference, model, tmp_path):
+    step, outputs = ph.HOST_RUNS[model]
     hide = ph.every_python()
     for i in range(20):
-        run = ph.run_host(host, unzipped["contained", model], model, STEPS, step, outputs, hide=hide,
+        run = ph.run_host(c_host, unzipped["contained", model], model, STEPS, step, outputs, hide=hide,
                           empty=tmp_path)
         assert run.returncode == 0, (i, run.stdout[-2000:], run.stderr[-2000:])
         assert ph.results(run) == reference[model], i
 
 
 @needs_unshare
-def test_no_python_findable_is_one_fmi2error_line_naming_the_setting(host, unzipped, tmp_path):
-    step, outputs = HOST_RUNS["OuterLoop"]
-    run = ph.run_host(host, unzipped["default", "OuterLoop"], "OuterLoop", 2, step, outputs,
+def test_no_python_findable_is_one_fmi2error_line_naming_the_setting(c_host, unzipped, tmp_path):
+    step, outputs = ph.HOST_RUNS["OuterLoop"]
+    run = ph.run_host(c_host, unzipped["default", "OuterLoop"], "OuterLoop", 2, step, outputs,
                       hide=ph.every_python(), empty=tmp_path)
     assert run.returncode != 0
     lines = ph.logged(run)
@@ -305,8 +295,8 @@ def test_no_python_findable_is_one_fmi2error_line_naming_the_setting(host, unzip
     assert "tried:" in lines[0]
 
 
-def test_a_setting_that_names_no_usable_python_is_one_line_naming_it(host, unzipped, tmp_path):
-    step, outputs = HOST_RUNS["CommandGenerator"]
+def test_a_setting_that_names_no_usable_python_is_one_line_naming_it(c_host, unzipped, tmp_path):
+    step, outputs = ph.HOST_RUNS["CommandGenerator"]
     old = ph.PYENV_VERSIONS / "3.8.18" / "bin" / "python3.8"
     cases = {"/nowhere/libpython3.12.so.1.0": "HSV_FMU_PYTHON=/nowhere/libpython3.12.so.1.0 is not a usable Python",
              "/nowhere/python3": "HSV_FMU_PYTHON=/nowhere/python3 is not a usable Python: /nowhere/python3: "
@@ -314,7 +304,7 @@ def test_a_setting_that_names_no_usable_python_is_one_line_naming_it(host, unzip
     if old.is_file():
         cases[str(old)] = "Python 3.8 (3.9 or newer needed)"
     for setting, expected in cases.items():
-        run = ph.run_host(host, unzipped["default", "CommandGenerator"], "CommandGenerator", 2, step, outputs,
+        run = ph.run_host(c_host, unzipped["default", "CommandGenerator"], "CommandGenerator", 2, step, outputs,
                           env={"HSV_FMU_PYTHON": setting})
         lines = ph.logged(run)
         assert run.returncode != 0 and len(lines) == 1, (setting, run.stdout)
@@ -352,7 +342,7 @@ print(repr((c, lines)))
     assert "the process runs Python 3.8" in lines[0][1] and "needs CPython 3.9 or newer" in lines[0][1], lines
 
 
-def test_a_missing_module_is_one_line_naming_it(host, unzipped, tmp_path):
+def test_a_missing_module_is_one_line_naming_it(c_host, unzipped, tmp_path):
     others = _others()
     if not others:
         pytest.skip("no CPython other than the build's (the build's has pythonfmu installed)")
@@ -361,8 +351,8 @@ def test_a_missing_module_is_one_line_naming_it(host, unzipped, tmp_path):
     subprocess.run(["cp", "-r", str(folder), str(broken)], check=True)
     subprocess.run(["rm", "-r", str(broken / "resources" / "pythonfmu")], check=True)
     minor, exe = others[-1]
-    step, outputs = HOST_RUNS["OuterLoop"]
-    run = ph.run_host(host, (broken, guid, vr), "OuterLoop", 2, step, outputs, env={"HSV_FMU_PYTHON": str(exe)})
+    step, outputs = ph.HOST_RUNS["OuterLoop"]
+    run = ph.run_host(c_host, (broken, guid, vr), "OuterLoop", 2, step, outputs, env={"HSV_FMU_PYTHON": str(exe)})
     lines = ph.logged(run)
     assert run.returncode != 0 and len(lines) == 1, run.stdout
     assert "status=3" in lines[0] and f"module 'pythonfmu' not found in Python {minor}." in lines[0], lines
@@ -374,7 +364,7 @@ def test_self_contained_ssp_runs_in_the_master_equal_to_the_default_build(built_
     from study.scenario import load_scenario
     from interop import ssp
 
-    with zipfile.ZipFile(ssp.ssp_path(Path(contained[MODELS[0]]).parent)) as zf:
+    with zipfile.ZipFile(ssp.ssp_path(Path(contained[FMU_NAMES[0]]).parent)) as zf:
         for name in zf.namelist():
             if name.endswith(".fmu"):
                 (tmp_path / Path(name).name).write_bytes(zf.read(name))

@@ -7,21 +7,15 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tooling.cli import main, make_parser
+from helpers import ROOT, build_py
 
-ROOT = Path(__file__).resolve().parents[2]
 VERBS = ("build", "check", "run", "list", "plot", "ssp", "osp-scenario", "convergence", "docs",
          "figures")
-
-
-def build_py(*args, cwd=ROOT, timeout=300):
-    return subprocess.run([sys.executable, str(ROOT / "build.py"), *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout)
 
 
 def short_scenario(tmp_path, name="short", start=0.0, stop=2.5, extra=""):
