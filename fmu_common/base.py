@@ -75,7 +75,6 @@ class FmuBase(Variables, FmuState, SteppingProtocol, FmiStates, Fmi2Slave):
         # Initialization Mode: outputs are computed on read (see get_real).
         self._provisional = False
         self._initial_outputs_stale = True
-        self._describing = False       # pythonfmu's to_xml reads start values
         self._tuned = False            # a tunable parameter changed since the last step
         self._checked_outputs: tuple[str, ...] | None = None
         self._held_booleans: tuple[str, ...] = ()
@@ -97,15 +96,6 @@ class FmuBase(Variables, FmuState, SteppingProtocol, FmiStates, Fmi2Slave):
 
 
     # ------------------------------------------------------------------ FMI calls
-    def to_xml(self, *args, **kwargs):
-        # pythonfmu's build reads every start value through get_real & co.
-        # before any FMI call: allowed there only.
-        self._describing = True
-        try:
-            return super().to_xml(*args, **kwargs)
-        finally:
-            self._describing = False
-
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._begin("fmi2SetupExperiment")
         start = float(start_time)

@@ -142,7 +142,7 @@ class ModelExchangeFmu(FmuBase):
         # FmuBase's functions (fmi2SetupExperiment, fmi2GetReal ...): refused in
         # the Model Exchange state's own name, not in FmuBase's stepping phase's.
         if (self._me_instance and self.phase == PHASE_STEPPING
-                and PHASE_STEPPING not in ALLOWED_STATES[function] and not self._describing):
+                and PHASE_STEPPING not in ALLOWED_STATES[function]):
             self.fail(f"{function} is not allowed in state '{self._me_mode}'")
         super()._begin(function)
 

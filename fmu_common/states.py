@@ -100,12 +100,11 @@ class FmiStates:
     """The state machine's part of :class:`fmu_common.base.FmuBase`: the
     current ``phase``, :meth:`_begin` and :meth:`fail` (FmuBase sets the
     attributes they read: ``phase``, ``time``, ``_provisional``,
-    ``_describing``, ``_bundle_problem``)."""
+    ``_bundle_problem``)."""
 
     phase: str
     time: float
     _provisional: bool
-    _describing: bool
     _bundle_problem: str | None
     # callback_failed() logs the fatal "internal error" line while this is
     # set; a host that reports the exception itself sets it False.
@@ -132,8 +131,6 @@ class FmiStates:
     def _begin(self, function: str) -> None:
         """Refuse ``function`` unless :data:`ALLOWED_STATES` allows it now."""
         if self.phase not in ALLOWED_STATES[function]:
-            if self._describing:       # pythonfmu's to_xml reads the start values
-                return
             hint = _HINTS.get((function, self.phase))
             self.fail(f"{function} is not allowed in state '{self.phase}'"
                       + (f" ({hint})" if hint else ""))

@@ -287,7 +287,7 @@ class Variables:
         return read
 
     def _check_read(self, vrs, values):
-        if not all(map(math.isfinite, values)) and not self._describing:
+        if not all(map(math.isfinite, values)):
             # Outputs computed on read (FmuBase.add_real's getter) are checked here.
             bad = [f"{self.vars[vr].name} = {v!r}" for vr, v in zip(vrs, values)
                    if not math.isfinite(v)]

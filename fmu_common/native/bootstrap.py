@@ -26,9 +26,10 @@ one interpreter and so one ``sys.modules``; for each bundled package
   once any of the FMU's compiled modules is loaded interpreted (a host that
   imported the sources), every module comes from the ``.py`` files.
 
-The FMU's adapter script (``resources/<slavemodule>.py``) is imported under
-its own name when that name is free or holds the same file, else under a
-name carrying the file's hash, so a rebuilt adapter is never replaced by a
+The FMU's adapter script (``resources/<module>.py``, ``module=`` of the
+build's record ``resources/fmi2_python.txt``) is imported under its own name
+when that name is free or holds the same file, else under a name carrying
+the file's hash, so a rebuilt adapter is never replaced by a
 stale one.  ``sys.path`` is extended only while a module is imported (no
 growth per instance).  Nothing here needs a package outside the standard
 library and the FMU's resources (pythonfmu's pure-Python part included).
