@@ -118,7 +118,10 @@ def _start_text(var) -> str | None:
     """The ``start`` attribute of a pythonfmu variable, as pythonfmu writes it:
     the instance's value where FMI 2.0 requires a start (inputs, parameters,
     ``initial`` exact or approx, constants), else the variable's own start;
-    Reals with 16 significant digits."""
+    a Real as Python's ``repr``, the shortest text that reads back as the
+    same double (pythonfmu's 16 significant digits are one unit in the last
+    place off for some values: an importer setting the start would change
+    the parameter)."""
     from pythonfmu.variables import ScalarVariable
 
     kind = _kind(var)
@@ -129,7 +132,7 @@ def _start_text(var) -> str | None:
     if value is None:
         return None
     if kind == "Real":
-        return f"{value:.16g}"
+        return repr(float(value))
     return str(value).lower() if kind == "Boolean" else str(value)
 
 

@@ -167,8 +167,8 @@ def test_the_model_description_states_the_declarations_of_the_class(built_fmus, 
             assert (bound is None) == (value is None) and (value is None or float(bound) == value), var.name
         if i.causality in ("input", "parameter"):    # the start is the instance's value
             value = getattr(slave, var.name)
-            if i.type == "Real":      # to 16 significant digits, as pythonfmu writes it
-                assert v.start == f"{value:.16g}", var.name
+            if i.type == "Real":      # reads back as the same double, exactly
+                assert float(v.start) == value and v.start == repr(float(value)), var.name
             else:
                 assert v.start == (str(value).lower() if i.type == "Boolean" else str(value)), var.name
         else:
@@ -214,7 +214,8 @@ def test_a_plain_pythonfmu_slave_is_described_as_pythonfmu_describes_it():
     """For a slave with no declarations of ours (the binary's probe: every
     variable type), the description is pythonfmu's own ``to_xml`` but the
     GUID, date, tool and the CoSimulation element, which states what the
-    project's binary does."""
+    project's binary does, and the text of Real starts (the same numbers:
+    the probe's read back exactly in pythonfmu's 16 digits too)."""
     from tooling.model_description import FMI2_COSIMULATION, fmi2_description
 
     cls = fmu_writer.load_class(ROOT / "tests" / "runtime" / "native_fmus" / "probe_native_fmu.py")
@@ -224,6 +225,8 @@ def test_a_plain_pythonfmu_slave_is_described_as_pythonfmu_describes_it():
     def canon(element):
         attrib = {k: v for k, v in element.attrib.items()
                   if k not in ("guid", "generationDateAndTime", "generationTool")}
+        if element.tag == "Real" and "start" in attrib:    # ours: repr; pythonfmu: 16 digits
+            attrib["start"] = float(attrib["start"])
         return element.tag, sorted(attrib.items()), [canon(c) for c in element if c.tag != "CoSimulation"]
     assert canon(ours) == canon(theirs)
     assert ours.find("CoSimulation").attrib == {"modelIdentifier": "ProbeNative", **FMI2_COSIMULATION}
