@@ -1,7 +1,8 @@
 """What several test files share, defined once: where the project is, its FMUs'
 names, scenario files and their one-line refusals, ``python build.py`` and fresh
 interpreters run as the tests run them, the Ticker pair of the master's tests,
-the references that tests of the mathematics and of the FMUs both use.
+the references that tests of the mathematics and of the FMUs both use, the
+campaign files and the campaign command of tests/campaigns/.
 
 Imported as ``helpers``: pytest puts ``tests/`` (the folder of
 ``tests/conftest.py``) on ``sys.path``, as for ``fmi_host`` and
@@ -60,6 +61,75 @@ def one_error_line(stderr: str) -> str:
     assert len(lines) == 1 and lines[0].startswith("error: "), stderr
     assert "Traceback" not in stderr
     return lines[0]
+
+
+# ---------------------------------------------------------------- campaign files, the campaign command
+
+# The 4-run campaign of 10 s runs of the paper scenario (``{name}``: its name,
+# see :func:`write_campaign`) that the Dask tests of tests/campaigns/ run.
+SMALL_CAMPAIGN = """\
+name = "{name}"
+description = "4 runs of 10 s, plant mass and (both models') density dispersed"
+scenario = "paper_square_wave"
+stop_time = 10.0
+trajectory_interval = 0.5
+
+[monte_carlo]
+runs = 4
+seed = 11
+
+[[monte_carlo.dispersions]]
+target = "plant.m"
+distribution = "uniform"
+kind = "relative"
+half_width = 0.03
+
+[[monte_carlo.dispersions]]
+target = "vehicle.rho0"
+distribution = "normal"
+sigma = 0.02
+truncate = 3.0
+apply_to = "both"
+"""
+
+
+def write_campaign(folder: Path, text: str, name: str) -> Path:
+    """``text`` (``str.format``-ed with ``name``) as ``folder/<name>.toml``."""
+    path = folder / f"{name}.toml"
+    path.write_text(text.format(name=name))
+    return path
+
+
+def campaign_file(folder: Path, body: str, scenario: str = "paper_square_wave", name: str = "c",
+                  **fields) -> Path:
+    """``folder/<name>.toml``: a campaign of ``scenario`` (its name, a
+    description, the scenario) followed by ``body``; ``fields`` given, the
+    body is ``str.format``-ed with them first (``{axis}``, ``{dispersion}``)."""
+    if fields:
+        body = body.format(**fields)
+    path = folder / f"{name}.toml"
+    path.write_text(f'name = "{name}"\ndescription = "x"\nscenario = "{scenario}"\n{body}')
+    return path
+
+
+def campaign_cli(*args, build: bool = False) -> int:
+    """``python build.py campaign ARGS --quiet`` in this process, its exit code;
+    with ``--no-build`` unless ``build`` (the test sees the build or its refusal)."""
+    from tooling.cli import main
+
+    return main(["campaign", *map(str, args), *(() if build else ("--no-build",)), "--quiet"])
+
+
+def rows_without_wall(path: Path) -> list[dict]:
+    """The rows of a campaign's runs.csv without the wall-clock columns: the
+    columns that are the same whatever the workers and the order of the runs."""
+    from campaigns import report
+
+    rows = report.read_runs_csv(path)
+    for r in rows:
+        for c in report.WALL_COLUMNS:
+            r.pop(c)
+    return rows
 
 
 # ---------------------------------------------------------------- child processes

@@ -7,7 +7,6 @@ scenario (``stop_time`` override) to stay fast.
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,30 +15,7 @@ import campaigns as cmp
 from campaigns import report as report
 from study.scenario import ScenarioError
 
-SMALL = """\
-name = "{name}"
-description = "4 runs of 10 s, plant mass and (both models') density dispersed"
-scenario = "paper_square_wave"
-stop_time = 10.0
-trajectory_interval = 0.5
-
-[monte_carlo]
-runs = 4
-seed = 11
-
-[[monte_carlo.dispersions]]
-target = "plant.m"
-distribution = "uniform"
-kind = "relative"
-half_width = 0.03
-
-[[monte_carlo.dispersions]]
-target = "vehicle.rho0"
-distribution = "normal"
-sigma = 0.02
-truncate = 3.0
-apply_to = "both"
-"""
+from helpers import SMALL_CAMPAIGN, campaign_cli, campaign_file, rows_without_wall, write_campaign
 
 # Elevator effectiveness 7 % or more below nominal takes alpha out of the
 # fits' envelope in the first climb (measured: 0.9 ce stops at t = 1.34 s,
@@ -60,32 +36,6 @@ target = "plant.ce"
 distribution = "uniform"
 half_width = 0.2
 """
-
-
-def write(tmp_path: Path, text: str, name: str = "small") -> Path:
-    path = tmp_path / f"{name}.toml"
-    path.write_text(text.format(name=name))
-    return path
-
-
-def rows_without_wall(path: Path) -> list[dict]:
-    rows = report.read_runs_csv(path)
-    for r in rows:
-        for c in report.WALL_COLUMNS:
-            r.pop(c)
-    return rows
-
-
-def cli(*args) -> int:
-    from tooling.cli import main
-    return main(["campaign", *map(str, args), "--no-build", "--quiet"])
-
-
-@pytest.fixture(scope="module")
-def infos(built_fmus):
-    from study.runner import prepare
-    from study.scenario import load_scenario
-    return prepare(load_scenario("paper_square_wave")).infos
 
 
 # ---------------------------------------------------------------------------
@@ -119,7 +69,7 @@ BAD = [
 
 @pytest.mark.parametrize("old,new,key", BAD, ids=[b[2] + ":" + b[1].strip()[:20] for b in BAD])
 def test_malformed_campaign_refused_naming_the_key(tmp_path, old, new, key):
-    text = SMALL.format(name="small")
+    text = SMALL_CAMPAIGN.format(name="small")
     assert old in text
     path = tmp_path / "small.toml"
     path.write_text(text.replace(old, new, 1))
@@ -130,9 +80,6 @@ def test_malformed_campaign_refused_naming_the_key(tmp_path, old, new, key):
 
 
 SWEEP = """\
-name = "sw"
-description = "sweep"
-scenario = "paper_square_wave"
 stop_time = 10.0
 [sweep]
 [[sweep.axes]]
@@ -151,8 +98,7 @@ stop_time = 10.0
      "not both"),
 ])
 def test_malformed_sweep_refused(tmp_path, axis, key, words):
-    path = tmp_path / "sw.toml"
-    path.write_text(SWEEP.format(axis=axis))
+    path = campaign_file(tmp_path, SWEEP, axis=axis)
     with pytest.raises(ScenarioError) as info:
         cmp.load_campaign(path)
     assert info.value.key == key and words in str(info.value), str(info.value)
@@ -160,13 +106,13 @@ def test_malformed_sweep_refused(tmp_path, axis, key, words):
 
 def test_targets_and_values_checked_against_the_fmus(tmp_path, infos):
     path = tmp_path / "small.toml"
-    path.write_text(SMALL.format(name="small").replace('"plant.m"', '"plant.mass"'))
+    path.write_text(SMALL_CAMPAIGN.format(name="small").replace('"plant.m"', '"plant.mass"'))
     with pytest.raises(ScenarioError) as info:
         cmp.plan(cmp.load_campaign(path), infos)
     assert info.value.key == "monte_carlo.dispersions[0].target" and "mass" in str(info.value)
     # a draw that can leave the parameter's declared range is refused before anything runs
-    path.write_text(SWEEP.format(axis='target = "plant.rho0"\nvalues = [2e-5, 0.5]')
-                    .replace('name = "sw"', 'name = "small"'))
+    path = campaign_file(tmp_path, SWEEP, name="small",
+                         axis='target = "plant.rho0"\nvalues = [2e-5, 0.5]')
     with pytest.raises(ScenarioError) as info:
         cmp.plan(cmp.load_campaign(path), infos)
     assert info.value.key == "sweep.axes[0]" and "above the maximum" in str(info.value)
@@ -186,7 +132,7 @@ def test_shipped_campaigns_are_valid(infos):
 
 
 def test_draws_depend_on_the_run_index_only_and_model_mismatch(tmp_path, infos):
-    c = cmp.load_campaign(write(tmp_path, SMALL))
+    c = cmp.load_campaign(write_campaign(tmp_path, SMALL_CAMPAIGN, "small"))
     three, five = cmp.plan(c, infos, runs=3), cmp.plan(c, infos, runs=5)
     assert [s.values for s in three] == [s.values for s in five[:3]]
     assert len({s.seed for s in five}) == 5
@@ -225,7 +171,7 @@ def test_build_check(tmp_path, built_fmus):
 
 
 def test_direct_loop_run(tmp_path, infos):
-    c = cmp.load_campaign(write(tmp_path, SMALL))
+    c = cmp.load_campaign(write_campaign(tmp_path, SMALL_CAMPAIGN, "small"))
     spec = cmp.plan(c, infos, runs=1)[0]
     import sys
     entries = list(sys.path)
@@ -247,8 +193,8 @@ def test_direct_loop_run(tmp_path, infos):
 def two_workers(tmp_path_factory, infos):
     """The 4-run campaign on 2 workers, and the same runs made one by one without Dask."""
     folder = tmp_path_factory.mktemp("campaign")
-    path = write(folder, SMALL)
-    assert cli(path, "--workers", 2, "--results", folder / "dask", "--no-figures") == 0
+    path = write_campaign(folder, SMALL_CAMPAIGN, "small")
+    assert campaign_cli(path, "--workers", 2, "--results", folder / "dask", "--no-figures") == 0
     c = cmp.load_campaign(path)
     records = [cmp.run_one(s) for s in cmp.plan(c, infos)]
     (folder / "one_by_one.csv").write_text(report.csv_text(c, records))
@@ -275,15 +221,15 @@ def test_dask_runs_equal_the_runs_made_one_by_one(two_workers):
 
 def test_same_runs_csv_whatever_the_worker_count(two_workers):
     folder, path = two_workers
-    assert cli(path, "--workers", 1, "--results", folder / "one", "--no-figures") == 0
+    assert campaign_cli(path, "--workers", 1, "--results", folder / "one", "--no-figures") == 0
     assert rows_without_wall(folder / "one" / "small" / "runs.csv") == \
         rows_without_wall(folder / "dask" / "small" / "runs.csv")
 
 
 @pytest.mark.dask
 def test_failed_runs_are_results(tmp_path, built_fmus):
-    path = write(tmp_path, FAILING, "failing")
-    assert cli(path, "--workers", 2, "--results", tmp_path) == 0
+    path = write_campaign(tmp_path, FAILING, "failing")
+    assert campaign_cli(path, "--workers", 2, "--results", tmp_path) == 0
     rows = {int(r["run"]): r for r in report.read_runs_csv(tmp_path / "failing" / "runs.csv")}
     assert len(rows) == 4
     assert rows[0]["status"] == "completed"
@@ -312,11 +258,11 @@ def test_interrupted_campaign_resumes_with_the_missing_runs(tmp_path, two_worker
             raise KeyboardInterrupt
 
     monkeypatch.setattr(driver.Progress, "update", interrupt_after_two)
-    assert cli(path, "--workers", 2, "--results", tmp_path, "--no-figures") == 130
+    assert campaign_cli(path, "--workers", 2, "--results", tmp_path, "--no-figures") == 130
     kept = report.read_runs_csv(tmp_path / "small" / "runs.csv")
     assert len(kept) == 2
     monkeypatch.setattr(driver.Progress, "update", update)
-    assert cli(path, "--workers", 2, "--results", tmp_path, "--no-figures", "--resume") == 0
+    assert campaign_cli(path, "--workers", 2, "--results", tmp_path, "--no-figures", "--resume") == 0
     s = json.loads((tmp_path / "small" / "summary.json").read_text())
     assert s["runs_this_execution"] == 2 and s["runs_done"] == 4
     assert rows_without_wall(tmp_path / "small" / "runs.csv") == \
@@ -324,7 +270,7 @@ def test_interrupted_campaign_resumes_with_the_missing_runs(tmp_path, two_worker
     # a changed campaign file is not resumed
     path2 = tmp_path / "small.toml"
     path2.write_text(path.read_text().replace("seed = 11", "seed = 12"))
-    assert cli(path2, "--workers", 1, "--results", tmp_path, "--resume") == 2
+    assert campaign_cli(path2, "--workers", 1, "--results", tmp_path, "--resume") == 2
 
 
 def test_existing_cluster_without_the_project(tmp_path, two_workers):
@@ -375,7 +321,7 @@ def test_existing_cluster_without_the_project(tmp_path, two_workers):
         with Client(address, timeout="30s") as client:
             client.wait_for_workers(2, timeout=120)   # two processes to start on a loaded machine
         for results in ("remote", "again"):
-            assert cli(path, "--scheduler", address, "--results", tmp_path / results,
+            assert campaign_cli(path, "--scheduler", address, "--results", tmp_path / results,
                        "--no-figures") == 0
             assert rows_without_wall(tmp_path / results / "small" / "runs.csv") == \
                 rows_without_wall(folder / "dask" / "small" / "runs.csv")
@@ -396,10 +342,9 @@ def test_existing_cluster_without_the_project(tmp_path, two_workers):
 
 
 def test_two_axis_sweep_grid_and_report(tmp_path, infos):
-    path = tmp_path / "sw.toml"
-    path.write_text(SWEEP.format(axis='target = "inner.k"\nvalues = [0.01, 0.03]')
-                    + '[[sweep.axes]]\ntargets = ["step.command", "step.outer"]\n'
-                      'from = 0.02\nto = 0.05\ncount = 2\n')
+    path = campaign_file(tmp_path, SWEEP + '[[sweep.axes]]\ntargets = ["step.command", '
+                         '"step.outer"]\nfrom = 0.02\nto = 0.05\ncount = 2\n',
+                         axis='target = "inner.k"\nvalues = [0.01, 0.03]')
     c = cmp.load_campaign(path)
     specs = cmp.plan(c, infos)
     assert c.columns == ["inner.k", "step.command", "step.outer"]

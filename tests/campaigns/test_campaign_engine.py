@@ -7,26 +7,13 @@ The Dask tests use 10 s runs of the paper scenario (``stop_time``), as
 """
 
 import json
-from pathlib import Path
 
 import pytest
 
 import campaigns as cmp
 from campaigns import report as report
 
-from test_campaign import SMALL  # the 4-run campaign file those tests use
-
-
-def cli(*args) -> int:
-    from tooling.cli import main
-    return main(["campaign", *map(str, args), "--quiet"])
-
-
-def rows_without_wall(rows: list[dict]) -> list[dict]:
-    for r in rows:
-        for c in report.WALL_COLUMNS:
-            r.pop(c)
-    return rows
+from helpers import SMALL_CAMPAIGN, campaign_cli, rows_without_wall, write_campaign
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +23,7 @@ def direct_campaign(tmp_path_factory, built_fmus):
     import distributed
 
     folder = tmp_path_factory.mktemp("engine")
-    path = folder / "small.toml"
-    path.write_text(SMALL.format(name="small"))
+    path = write_campaign(folder, SMALL_CAMPAIGN, "small")
     calls = {"result": 0, "nthreads": 0}
     result, nthreads = distributed.Future.result, distributed.Client.nthreads
 
@@ -53,8 +39,7 @@ def direct_campaign(tmp_path_factory, built_fmus):
     mp.setattr(distributed.Future, "result", counted_result)
     mp.setattr(distributed.Client, "nthreads", counted_nthreads)
     try:
-        code = cli(path, "--workers", 2, "--results", folder, "--no-figures", "--no-build",
-                   "--direct")
+        code = campaign_cli(path, "--workers", 2, "--results", folder, "--no-figures", "--direct")
     finally:
         mp.undo()
     assert code == 0
@@ -77,8 +62,8 @@ def test_direct_workers_run_the_compiled_runtime_bit_for_bit(direct_campaign, in
     here = [cmp.run_one(spec, direct=True) for spec in cmp.plan(c, infos)]
     assert {r["runtime"] for r in here} == {"python"}
     (out.parent / "here.csv").write_text(report.csv_text(c, here))
-    assert rows_without_wall(report.read_runs_csv(out / "runs.csv")) == \
-        rows_without_wall(report.read_runs_csv(out.parent / "here.csv"))
+    assert rows_without_wall(out / "runs.csv") == \
+        rows_without_wall(out.parent / "here.csv")
 
 
 @pytest.mark.dask
@@ -86,13 +71,6 @@ def test_results_are_fetched_in_batches(direct_campaign):
     _, _, calls = direct_campaign
     assert calls["result"] == 0          # no blocking fetch per result in the driver's loop
     assert calls["nthreads"] <= 2        # the window's thread count: not asked per result
-
-
-@pytest.fixture(scope="module")
-def infos(built_fmus):
-    from study.runner import prepare
-    from study.scenario import load_scenario
-    return prepare(load_scenario("paper_square_wave")).infos
 
 
 @pytest.mark.dask
@@ -205,7 +183,7 @@ def test_tasks_of_several_runs_give_the_runs_made_one_by_one(tmp_path, infos, mo
         return submit(self, func, *args, **kwargs)
 
     monkeypatch.setattr(distributed.Client, "submit", counted)
-    assert cli(path, "--workers", 1, "--results", tmp_path, "--no-figures", "--no-build") == 0
+    assert campaign_cli(path, "--workers", 1, "--results", tmp_path, "--no-figures") == 0
     monkeypatch.undo()
     assert sum(sizes) == 14 and len(sizes) < 14 and max(sizes) > 1, sizes
     assert sizes[:2] == [1, 1]           # the first window: one run each
@@ -216,8 +194,8 @@ def test_tasks_of_several_runs_give_the_runs_made_one_by_one(tmp_path, infos, mo
     c = cmp.load_campaign(path)
     here = [cmp.run_one(spec) for spec in cmp.plan(c, infos)]
     (tmp_path / "here.csv").write_text(report.csv_text(c, here))
-    assert rows_without_wall(report.read_runs_csv(tmp_path / "short" / "runs.csv")) == \
-        rows_without_wall(report.read_runs_csv(tmp_path / "here.csv"))
+    assert rows_without_wall(tmp_path / "short" / "runs.csv") == \
+        rows_without_wall(tmp_path / "here.csv")
 
 
 def test_campaign_takes_runtime_and_says_when_it_rebuilds_another(tmp_path, built_fmus,
@@ -226,11 +204,10 @@ def test_campaign_takes_runtime_and_says_when_it_rebuilds_another(tmp_path, buil
     from study.scenario import ScenarioError
     from tooling import build, campaign as driver
 
-    path = tmp_path / "small.toml"
-    path.write_text(SMALL.format(name="small"))
+    path = write_campaign(tmp_path, SMALL_CAMPAIGN, "small")
     found = driver.fmus_runtime()
     other = {"compiled": "python", "python": "compiled"}[found]
-    assert cli(path, "--runtime", other, "--no-build", "--results", tmp_path) == 2
+    assert campaign_cli(path, "--runtime", other, "--results", tmp_path) == 2   # --no-build
     err = capsys.readouterr().err.strip()
     assert err == (f"error: --runtime {other} --no-build: the FMUs in {FMU_DIR} are a "
                    f"{found} build; run without --no-build to rebuild them, or with "
@@ -246,7 +223,7 @@ def test_campaign_takes_runtime_and_says_when_it_rebuilds_another(tmp_path, buil
         raise ScenarioError(path, "scenario", "stopped here by the test")
 
     monkeypatch.setattr("study.runner.prepare", stop)
-    assert cli(path, "--runtime", found, "--results", tmp_path) == 2
+    assert campaign_cli(path, "--runtime", found, "--results", tmp_path, build=True) == 2
     assert asked == [found]
     err = capsys.readouterr().err
     assert f"the {other}-runtime FMUs there were rebuilt with the {found} runtime" in err

@@ -15,32 +15,24 @@ import campaigns as cmp
 from study import events as ev
 from study.scenario import SCENARIO_DIR, ScenarioError, list_scenarios, load_scenario
 
+from helpers import campaign_cli, campaign_file, rows_without_wall
+
+INFOS_SCENARIO = "density_step"      # the infos fixture (conftest.py): its FMUs' information
+
+# Campaign bodies (helpers.campaign_file): a sweep of one axis, 5 runs of one dispersion.
 SWEEP = """\
-name = "ev"
-description = "event sweep"
-scenario = "{scenario}"
 [sweep]
 [[sweep.axes]]
 {axis}
 """
 
 MC = """\
-name = "ev"
-description = "event dispersion"
-scenario = "{scenario}"
 [monte_carlo]
 runs = 5
 seed = 3
 [[monte_carlo.dispersions]]
 {dispersion}
 """
-
-
-def campaign_file(tmp_path: Path, template: str, scenario: str = "elevator_effectiveness_loss",
-                  **fields) -> Path:
-    path = tmp_path / "ev.toml"
-    path.write_text(template.format(scenario=scenario, **fields))
-    return path
 
 
 def scenario_copy(tmp_path: Path, name: str, *replacements) -> str:
@@ -52,12 +44,6 @@ def scenario_copy(tmp_path: Path, name: str, *replacements) -> str:
         text = text.replace(old, new, 1)
     (tmp_path / f"{name}.toml").write_text(text)
     return str(tmp_path / f"{name}.toml")
-
-
-@pytest.fixture(scope="module")
-def infos(built_fmus):
-    from study.runner import prepare
-    return prepare(load_scenario("density_step")).infos
 
 
 # ---------------------------------------------------------------------------
@@ -170,7 +156,8 @@ def test_delay_must_stay_a_whole_number_of_the_receivers_steps(tmp_path):
 
 def test_dispersion_refusals_naming_the_key(tmp_path, infos):
     # a draw that can leave the run is refused on the dispersion's bound, before any run
-    path = campaign_file(tmp_path, MC, dispersion='target = "event.elevator_loss.time"\n'
+    path = campaign_file(tmp_path, MC, "elevator_effectiveness_loss",
+                         dispersion='target = "event.elevator_loss.time"\n'
                          'distribution = "uniform"\nkind = "absolute"\nhalf_width = 50.0')
     with pytest.raises(ScenarioError) as info:
         cmp.plan(cmp.load_campaign(path), infos)
@@ -184,7 +171,8 @@ def test_dispersion_refusals_naming_the_key(tmp_path, infos):
         cmp.plan(cmp.load_campaign(path), infos)
     assert info.value.key == "monte_carlo.dispersions[0]" and "events[0].noise" in str(info.value)
     # an unbounded draw is checked run by run: the message names the run
-    path = campaign_file(tmp_path, MC, dispersion='target = "event.elevator_loss.time"\n'
+    path = campaign_file(tmp_path, MC, "elevator_effectiveness_loss",
+                         dispersion='target = "event.elevator_loss.time"\n'
                          'distribution = "normal"\nkind = "absolute"\nsigma = 30.0')
     with pytest.raises(ScenarioError) as info:
         cmp.plan(cmp.load_campaign(path), infos)
@@ -205,7 +193,8 @@ def test_dispersion_refusals_naming_the_key(tmp_path, infos):
 
 
 def test_each_run_gets_its_drawn_event_and_window(tmp_path, infos):
-    path = campaign_file(tmp_path, MC, dispersion='target = "event.elevator_loss.time"\n'
+    path = campaign_file(tmp_path, MC, "elevator_effectiveness_loss", "ev",
+                         dispersion='target = "event.elevator_loss.time"\n'
                          'distribution = "uniform"\nkind = "absolute"\nhalf_width = 10.0') \
         .read_text() + ('[[monte_carlo.dispersions]]\ntarget = "event.elevator_loss.value"\n'
                         'distribution = "normal"\nsigma = 0.2\ntruncate = 2.0\n')
@@ -285,23 +274,17 @@ def test_event_campaign_runs_equal_hand_written_scenarios(tmp_path, built_fmus):
 
 @pytest.mark.dask
 def test_event_time_dispersion_same_runs_csv_on_1_and_2_workers(tmp_path, built_fmus):
-    from campaigns import report as report
-    from tooling.cli import main
-
     base = scenario_copy(tmp_path, "early_loss", ("stop_time = 100.0", "stop_time = 6.0"),
                          ("time = 60.0", "time = 3.0"), ("before = 60.0", "before = 2.0"))
-    path = campaign_file(tmp_path, MC, base, dispersion='target = "event.elevator_loss.time"\n'
+    path = campaign_file(tmp_path, MC, base, "ev", dispersion='target = "event.elevator_loss.time"\n'
                          'distribution = "uniform"\nkind = "absolute"\nhalf_width = 1.0')
     path.write_text(path.read_text().replace("runs = 5", "runs = 3"))
     rows = []
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
-        assert main(["campaign", str(path), "--direct", "--workers", str(workers), "--results",
-                     str(out), "--no-figures", "--no-build", "--quiet"]) == 0
-        rows.append(report.read_runs_csv(out / "ev" / "runs.csv"))
-        for r in rows[-1]:
-            for c in report.WALL_COLUMNS:
-                r.pop(c)
+        assert campaign_cli(path, "--direct", "--workers", workers, "--results", out,
+                            "--no-figures") == 0
+        rows.append(rows_without_wall(out / "ev" / "runs.csv"))
     assert rows[0] == rows[1] and len(rows[0]) == 3
     times = [float(r["event.elevator_loss.time"]) for r in rows[0]]
     assert len(set(times)) == 3 and all(2.0 <= t <= 4.0 for t in times)
@@ -313,8 +296,10 @@ def test_event_time_dispersion_same_runs_csv_on_1_and_2_workers(tmp_path, built_
 
 def test_time_and_until_dispersed_together_are_checked_jointly(tmp_path, infos):
     # stuck from 3 s to 5 s: time in [2.5, 3.5] and until in [4.5, 5.5] never cross
-    text = MC.format(scenario="stuck_elevator", dispersion='target = "event.elevator_stuck.time"\n'
-                     'distribution = "uniform"\nkind = "absolute"\nhalf_width = 0.5') + \
+    text = campaign_file(tmp_path, MC, "stuck_elevator", "ev",
+                         dispersion='target = "event.elevator_stuck.time"\n'
+                         'distribution = "uniform"\nkind = "absolute"\nhalf_width = 0.5') \
+        .read_text() + \
         ('[[monte_carlo.dispersions]]\ntarget = "event.elevator_stuck.until"\n'
          'distribution = "uniform"\nkind = "absolute"\nhalf_width = 0.5\n')
     (tmp_path / "ev.toml").write_text(text)

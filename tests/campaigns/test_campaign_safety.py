@@ -24,10 +24,10 @@ import pytest
 import campaigns as cmp
 from campaigns import report as report
 from study.scenario import ScenarioError
-from tests.study.test_results_safety import disk_fills, one_error_line, read_only
 from tooling import campaign as driver
 
-ROOT = Path(__file__).resolve().parents[2]
+from faults import disk_fills, read_only
+from helpers import ROOT, campaign_cli, campaign_file, one_error_line, rows_without_wall, write_campaign
 
 TWO = """\
 name = "{name}"
@@ -54,42 +54,16 @@ apply_to = "both"
 """
 
 
-def write(folder: Path, text: str = TWO, name: str = "two") -> Path:
-    path = folder / f"{name}.toml"
-    path.write_text(text.format(name=name))
-    return path
-
-
-def cli(*args) -> int:
-    from tooling.cli import main
-    return main(["campaign", *map(str, args), "--no-build", "--quiet"])
-
-
-def rows_without_wall(path: Path) -> list[dict]:
-    rows = report.read_runs_csv(path)
-    for r in rows:
-        for c in report.WALL_COLUMNS:
-            r.pop(c)
-    return rows
-
-
 def must_not_start(*args, **kwargs):
     raise AssertionError("a cluster was started")
-
-
-@pytest.fixture(scope="module")
-def infos(built_fmus):
-    from study.runner import prepare
-    from study.scenario import load_scenario
-    return prepare(load_scenario("paper_square_wave")).infos
 
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory, built_fmus):
     """A finished 2-run campaign: (campaign file, results root)."""
     folder = tmp_path_factory.mktemp("finished")
-    path = write(folder)
-    assert cli(path, "--workers", 2, "--results", folder / "results", "--no-figures") == 0
+    path = write_campaign(folder, TWO, "two")
+    assert campaign_cli(path, "--workers", 2, "--results", folder / "results", "--no-figures") == 0
     return path, folder / "results"
 
 
@@ -107,7 +81,7 @@ def test_a_campaign_into_a_read_only_folder_is_refused_before_anything_runs(
     ro.mkdir()
     monkeypatch.setattr(driver, "start_cluster", must_not_start)
     read_only(monkeypatch, ro)
-    assert cli(write(tmp_path), "--results", ro) == 2
+    assert campaign_cli(write_campaign(tmp_path, TWO, "two"), "--results", ro) == 2
     line = one_error_line(capsys.readouterr().err)
     assert f"{ro / 'two'}: cannot write results there (Read-only file system)" in line, line
 
@@ -121,7 +95,7 @@ def test_a_disk_full_at_the_outputs_keeps_the_previous_ones_and_the_journal(
     capsys.readouterr()
     disk_fills(monkeypatch, {"runs.csv"}, room=100)
     # every run is done: --resume only writes the outputs again
-    assert cli(path, "--results", root, "--no-figures", "--resume") == 1
+    assert campaign_cli(path, "--results", root, "--no-figures", "--resume") == 1
     line = one_error_line(capsys.readouterr().err)
     assert f"cannot write the outputs into {folder} (No space left on device)" in line \
         and "2 of 2 runs are kept in" in line, line
@@ -129,7 +103,7 @@ def test_a_disk_full_at_the_outputs_keeps_the_previous_ones_and_the_journal(
     assert [p.name for p in folder.iterdir() if p.name.startswith(".")] == []
     rows = rows_without_wall(folder / "runs.csv")
     monkeypatch.undo()
-    assert cli(path, "--results", root, "--no-figures", "--resume") == 0
+    assert campaign_cli(path, "--results", root, "--no-figures", "--resume") == 0
     assert rows_without_wall(folder / "runs.csv") == rows
 
 
@@ -137,19 +111,19 @@ def test_a_disk_full_at_the_journal_stops_with_one_line_and_resumes(tmp_path, fi
                                                                      monkeypatch, capsys):
     path, root = finished
     disk_fills(monkeypatch, {"journal.jsonl"}, room=0)
-    assert cli(path, "--workers", 1, "--results", tmp_path, "--no-figures") == 1
+    assert campaign_cli(path, "--workers", 1, "--results", tmp_path, "--no-figures") == 1
     err = capsys.readouterr().err
     line = one_error_line(err)
     assert "journal.jsonl (No space left on device)" in line and "--resume" in line, line
     monkeypatch.undo()
-    assert cli(path, "--workers", 1, "--results", tmp_path, "--no-figures", "--resume") == 0
+    assert campaign_cli(path, "--workers", 1, "--results", tmp_path, "--no-figures", "--resume") == 0
     assert rows_without_wall(tmp_path / "two" / "runs.csv") == \
         rows_without_wall(root / "two" / "runs.csv")
 
 
 def test_a_campaign_refused_by_its_plan_leaves_no_folder_behind(tmp_path, built_fmus, capsys):
-    path = write(tmp_path, TWO.replace('"plant.m"', '"plant.mass"'))
-    assert cli(path, "--results", tmp_path / "out") == 2
+    path = write_campaign(tmp_path, TWO.replace('"plant.m"', '"plant.mass"'), "two")
+    assert campaign_cli(path, "--results", tmp_path / "out") == 2
     assert "no parameter 'mass'" in one_error_line(capsys.readouterr().err)
     assert list((tmp_path / "out").iterdir()) == []
 
@@ -167,7 +141,7 @@ def test_a_rerun_that_cannot_start_leaves_the_finished_campaign_untouched(finish
         raise OSError(f"Timed out trying to connect to {scheduler} after 30 s")
 
     monkeypatch.setattr(driver, "start_cluster", unreachable)
-    assert cli(path, "--scheduler", "tcp://127.0.0.1:1", "--results", root) == 2
+    assert campaign_cli(path, "--scheduler", "tcp://127.0.0.1:1", "--results", root) == 2
     assert "cannot reach the Dask scheduler" in one_error_line(capsys.readouterr().err)
     assert outputs(root / "two") == before
 
@@ -183,7 +157,7 @@ def test_a_rerun_moves_the_previous_outputs_aside_and_takes_over_a_stale_lock(
     (tmp_path / "two" / driver.LOCK).write_text(json.dumps(
         {"pid": dead.pid, "host": socket.gethostname(), "started": "yesterday"}))
     capsys.readouterr()
-    assert cli(path, "--workers", 2, "--results", tmp_path, "--no-figures") == 0
+    assert campaign_cli(path, "--workers", 2, "--results", tmp_path, "--no-figures") == 0
     captured = capsys.readouterr()
     assert f"taking over the lock of pid {dead.pid} on {socket.gethostname()}" in captured.err
     (previous,) = [p for p in (tmp_path / "two").iterdir() if p.is_dir()]
@@ -200,11 +174,11 @@ def test_a_rerun_moves_the_previous_outputs_aside_and_takes_over_a_stale_lock(
 
 
 def test_a_second_campaign_into_a_locked_folder_is_refused(tmp_path, monkeypatch, capsys):
-    path = write(tmp_path)
+    path = write_campaign(tmp_path, TWO, "two")
     monkeypatch.setattr(driver, "start_cluster", must_not_start)
     (tmp_path / "two").mkdir()
     with driver.FolderLock(tmp_path / "two"):
-        assert cli(path, "--results", tmp_path) == 2
+        assert campaign_cli(path, "--results", tmp_path) == 2
         line = one_error_line(capsys.readouterr().err)
         assert f"another campaign is writing there (pid {os.getpid()} on " \
                f"{socket.gethostname()}" in line, line
@@ -246,12 +220,6 @@ def test_without_flock_the_pid_and_host_decide(tmp_path, monkeypatch):
 
 # ---------------------------------------------------------------------------
 # 4. Run limits, sizes, a lazy plan
-
-
-def campaign_file(tmp_path, body: str, name: str = "c", scenario="paper_square_wave") -> Path:
-    path = tmp_path / f"{name}.toml"
-    path.write_text(f'name = "{name}"\ndescription = "x"\nscenario = "{scenario}"\n{body}')
-    return path
 
 
 MC = ('[monte_carlo]\nruns = 2\nseed = 1\n[[monte_carlo.dispersions]]\ntarget = "plant.m"\n'
@@ -336,7 +304,7 @@ def test_an_unbounded_draw_is_still_checked_run_by_run_before_anything_runs(tmp_
 @pytest.mark.parametrize("truncate,refused", [(1e-300, True), (0.0125, True), (0.0126, False),
                                               (3.0, False)])
 def test_a_truncation_that_keeps_almost_no_mass_is_refused(tmp_path, truncate, refused):
-    path = write(tmp_path, TWO.replace("truncate = 3.0", f"truncate = {truncate!r}"))
+    path = write_campaign(tmp_path, TWO.replace("truncate = 3.0", f"truncate = {truncate!r}"), "two")
     if not refused:
         assert cmp.load_campaign(path).dispersions[1].truncate == truncate
         return
@@ -348,8 +316,8 @@ def test_a_truncation_that_keeps_almost_no_mass_is_refused(tmp_path, truncate, r
 
 
 def test_truncated_draws_are_the_rejection_samplers(tmp_path, infos):
-    c = cmp.load_campaign(write(tmp_path, TWO.replace("truncate = 3.0", "truncate = 0.5")
-                                .replace("runs = 2", "runs = 50")))
+    c = cmp.load_campaign(write_campaign(tmp_path, TWO.replace("truncate = 3.0", "truncate = 0.5")
+                                         .replace("runs = 2", "runs = 50"), "two"))
     nominal = float(infos["plant"].variables["rho0"].start)
     for s in cmp.plan(c, infos):
         rng = np.random.default_rng(s.seed)
@@ -370,7 +338,7 @@ def test_ctrl_c_in_a_terminal_is_one_line_and_exit_130(tmp_path, built_fmus):
     """SIGINT to the whole process group, as a terminal sends it, during a campaign
     of 200 000 runs (which also shows that it starts at once: the runs are
     submitted as workers free up)."""
-    path = write(tmp_path)
+    path = write_campaign(tmp_path, TWO, "two")
     proc = subprocess.Popen([sys.executable, str(ROOT / "build.py"), "campaign", str(path),
                              "--runs", "200000", "--workers", "2", "--no-build", "--no-figures",
                              "--results", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE,

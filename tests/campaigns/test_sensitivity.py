@@ -16,6 +16,8 @@ from campaigns import sensitivity as sens
 from campaigns import sensitivity_report
 from study.scenario import ScenarioError
 
+from helpers import campaign_cli, write_campaign
+
 MORRIS = """\
 name = "{name}"
 description = "Morris screening of 3 parameters, 16 runs of 5 s"
@@ -84,24 +86,6 @@ half_width = 3.141592653589793
 OUTPUT = "altitude within 160 ft of the filtered command"
 
 
-def write(folder: Path, text: str, name: str) -> Path:
-    path = folder / f"{name}.toml"
-    path.write_text(text.format(name=name))
-    return path
-
-
-def cli(*args) -> int:
-    from tooling.cli import main
-    return main(["campaign", *map(str, args), "--no-build", "--quiet"])
-
-
-@pytest.fixture(scope="module")
-def infos(built_fmus):
-    from study.runner import prepare
-    from study.scenario import load_scenario
-    return prepare(load_scenario("paper_square_wave")).infos
-
-
 def stand_in(plan, f):
     """The records of every run of ``plan``, the output ``f(offsets)`` instead of a
     co-simulation (the campaign's run record, as :func:`campaigns.run_one` makes it)."""
@@ -131,7 +115,7 @@ def ishigami_indices(a=7.0, b=0.1):
 
 
 def test_sobol_indices_of_the_ishigami_function_through_the_campaign(tmp_path, infos):
-    c = cmp.load_campaign(write(tmp_path, ISHIGAMI, "ishigami"))
+    c = cmp.load_campaign(write_campaign(tmp_path, ISHIGAMI, "ishigami"))
     plan = cmp.plan(c, infos)
     assert len(plan) == 1024 * (2 * 3 + 2)
     records = stand_in(plan, ishigami)
@@ -168,7 +152,7 @@ def test_morris_elementary_effects_of_a_linear_function_are_exact(tmp_path, info
     """f = sum c_j x_j: every elementary effect over a range of 2 pi is c_j 2 pi, sigma 0."""
     text = (ISHIGAMI.replace('method = "sobol"', 'method = "morris"')
             .replace("samples = 1024\nsecond_order = true\n", "trajectories = 10\n"))
-    c = cmp.load_campaign(write(tmp_path, text, "linear"))
+    c = cmp.load_campaign(write_campaign(tmp_path, text, "linear"))
     plan = cmp.plan(c, infos)
     assert len(plan) == 10 * 4
     coefficients = np.array([3.0, -1.0, 0.25])
@@ -185,7 +169,7 @@ def test_morris_elementary_effects_of_a_linear_function_are_exact(tmp_path, info
 
 def test_an_index_is_refused_when_a_run_has_no_value(tmp_path, infos):
     text = ISHIGAMI.replace("samples = 1024", "samples = 8")
-    c = cmp.load_campaign(write(tmp_path, text, "refused"))
+    c = cmp.load_campaign(write_campaign(tmp_path, text, "refused"))
     plan = cmp.plan(c, infos)
     records = stand_in(plan, ishigami)
     for i in (3, 17):
@@ -205,7 +189,7 @@ def test_an_index_is_refused_when_a_run_has_no_value(tmp_path, infos):
 
 def test_the_design_of_2n_starts_with_the_design_of_n(tmp_path):
     """The convergence check at N and 2N reads the first half of the 2N campaign."""
-    c = cmp.load_campaign(write(tmp_path, ISHIGAMI, "ishigami"))
+    c = cmp.load_campaign(write_campaign(tmp_path, ISHIGAMI, "ishigami"))
     small = sens.design(c.sensitivity, c.dispersions)
     big = sens.design(replace(c.sensitivity, samples=2048), c.dispersions)
     assert np.array_equal(big[:len(small)], small)
@@ -284,7 +268,7 @@ def test_outputs_and_ranges_checked_against_the_fmus(tmp_path, infos):
         cmp.plan(cmp.load_campaign(path), infos)
     assert info.value.key == "sensitivity.parameters[0].target"
     with pytest.raises(ScenarioError) as info:
-        cmp.plan(cmp.load_campaign(write(tmp_path, MORRIS, "small")), infos, runs=3)
+        cmp.plan(cmp.load_campaign(write_campaign(tmp_path, MORRIS, "small")), infos, runs=3)
     assert info.value.key == "sensitivity"
     # a criterion --direct cannot evaluate (it records no elevator flag)
     name = "elevator command on a limit at most 1 % of the time"
@@ -315,8 +299,8 @@ def sensitivity_studies(request, tmp_path_factory, built_fmus):
     """A small study through the FMUs on 2 workers: ``(folder, file, method)``."""
     method = request.param
     folder = tmp_path_factory.mktemp("sensitivity")
-    path = write(folder, MORRIS if method == "morris" else SOBOL, method)
-    assert cli(path, "--workers", 2, "--results", folder / "two") == 0
+    path = write_campaign(folder, MORRIS if method == "morris" else SOBOL, method)
+    assert campaign_cli(path, "--workers", 2, "--results", folder / "two") == 0
     return folder, path, method
 
 
@@ -368,7 +352,7 @@ def test_indices_identical_on_one_worker_and_after_resume(sensitivity_studies, t
 
     folder, path, method = sensitivity_studies
     expected = _indices(folder / "two" / method)
-    assert cli(path, "--workers", 1, "--results", tmp_path / "one", "--no-figures") == 0
+    assert campaign_cli(path, "--workers", 1, "--results", tmp_path / "one", "--no-figures") == 0
     assert _indices(tmp_path / "one" / method) == expected
 
     update = driver.Progress.update
@@ -379,14 +363,14 @@ def test_indices_identical_on_one_worker_and_after_resume(sensitivity_studies, t
             raise KeyboardInterrupt
 
     monkeypatch.setattr(driver.Progress, "update", interrupt)
-    assert cli(path, "--workers", 2, "--results", tmp_path, "--no-figures") == 130
+    assert campaign_cli(path, "--workers", 2, "--results", tmp_path, "--no-figures") == 130
     analysis, _ = _indices(tmp_path / method)
     entry = analysis["outputs"]["max_abs_alpha_rad"]
     assert entry["status"] == "refused" and analysis["missing_runs"] == RUNS[method] - 7
     out = capsys.readouterr().out
     assert "refused: " in out and "not run" in out
     monkeypatch.setattr(driver.Progress, "update", update)
-    assert cli(path, "--workers", 2, "--results", tmp_path, "--no-figures", "--resume") == 0
+    assert campaign_cli(path, "--workers", 2, "--results", tmp_path, "--no-figures", "--resume") == 0
     assert _indices(tmp_path / method) == expected
     out = capsys.readouterr().out
     assert "max_abs_altitude_error_ft:" in out and "1. plant.rho0" in out

@@ -125,8 +125,7 @@ def test_the_module_checker_sees_every_form_of_import(tmp_path):
 
 # The tests share code through tests/helpers.py, conftest.py and the other
 # modules of tests/ that are not test files (tests/README.md): a test file
-# imports no other test file.  The campaign files are not checked yet.
-TESTS_SHARING_CODE = ("campaigns",)
+# imports no other test file.
 
 
 def imported_test_files(path: Path, test_files: set[str]) -> set[str]:
@@ -146,7 +145,7 @@ def test_no_test_file_imports_another_test_file():
     paths = sorted((ROOT / "tests").rglob("test_*.py"))
     test_files = {p.stem for p in paths}
     wrong = [f"{p.relative_to(ROOT)} imports {sorted(imported_test_files(p, test_files))}"
-             for p in paths if p.parent.name not in TESTS_SHARING_CODE and imported_test_files(p, test_files)]
+             for p in paths if imported_test_files(p, test_files)]
     assert not wrong, wrong
 
 
