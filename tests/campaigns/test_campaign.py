@@ -6,7 +6,7 @@ scenario (``stop_time`` override) to stay fast.
 """
 
 import json
-import math
+from pathlib import Path
 
 import numpy as np
 import pytest
