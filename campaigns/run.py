@@ -215,7 +215,7 @@ def attach_direct_runtime(fmu_dir: Path) -> Optional[Path]:
     ``fmu_dir`` bundle, before :mod:`study.direct` is first imported in this process.
 
     A Dask worker would otherwise import the source tree's packages, interpreted
-    (1.1 s per paper run against 0.3 s compiled, issue 21).  The compiled
+    (several times slower than compiled: docs/compiled-runtime.md).  The compiled
     extension modules of a compiled build (``tooling.compiled``: the tree
     ``fmus/.compiled/<hash>/`` that the build copies into every FMU's
     ``resources/``) are extracted from :data:`RUNTIME_FMU` into

@@ -56,7 +56,8 @@ CRUISE_V = 15060.0     # ft/s
 CRUISE_H = 110000.0    # ft
 
 # Where the default values come from (docs/plant.md has the discussion).
-_REF5 = "not printed in the paper (Sec. 4 cites its ref. [5]); value of issue 2"
+_REF5 = ("not printed in the paper (Sec. 4 cites its ref. [5]); the generic hypersonic "
+         "vehicle's published value (Wang and Stengel 2000)")
 _PAPER = "paper Sec. 2"
 _OURS = "our choice, docs/plant.md"
 

@@ -100,7 +100,7 @@ static inline PyGILState_STATE enter_python(void) {
 typedef enum { TYPE_REAL = 'R', TYPE_INTEGER = 'I', TYPE_BOOLEAN = 'B', TYPE_STRING = 'S' } VarType;
 
 /* One tuple of Real value references an fmi2SetReal named (the stepping fast
- * path, issue 11).  names != NULL: the slave's binary_inputs accepted it, so
+ * path).  names != NULL: the slave's binary_inputs accepted it, so
  * while stepping a call whose values are all finite and inside [low, high]
  * is buffered here and handed to binary_step with the next doStep; names ==
  * NULL: refused, always set through set_real. */
@@ -147,7 +147,7 @@ typedef struct {
     PyObject *m_get_boolean, *m_set_boolean, *m_get_string, *m_set_string;
     char *types;                     /* type code per value reference */
     size_t n_vars;
-    /* The stepping fast path (issue 11; docs/fmi-notes.md).  m_fast_step NULL: none
+    /* The stepping fast path (docs/fmi-notes.md).  m_fast_step NULL: none
      * (a slave that is not an FmuBase, or one that changes how values are read). */
     PyObject *m_fast_step, *m_fast_inputs;   /* slave.binary_step, slave.binary_inputs */
     fmi2ValueReference *held_vrs;    /* the held Real outputs, in binary_step's order */
@@ -174,7 +174,7 @@ typedef struct {
 } State;
 
 /* ------------------------------------------------------------------ known pointers */
-/* Issue 23 item 14: a pointer the host passes as an fmi2Component or an
+/* A pointer the host passes as an fmi2Component or an
  * fmi2FMUstate is used only if this copy of the library made it and has not
  * freed it; anything else (a foreign pointer, a second fmi2FreeInstance, a
  * call after free) is answered with fmi2Error (logged where the instance is

@@ -4,9 +4,9 @@
  * An fmi2FMUstate is a State (known pointers, fmi2_python.h) holding the slave's
  * state object (its _get_fmu_state or _fmu_state_from_bytes).  A state is
  * used only by instances of its owner's FMU (the same GUID); any other, or a
- * pointer that is no live State, is refused with one line (issue 23 items 13
- * and 14).  Serialized, a state is a header naming the FMU and the build,
- * then the slave's bytes (_fmu_state_to_bytes):
+ * pointer that is no live State, is refused with one line.  Serialized, a
+ * state is a header naming the FMU and the build, then the slave's bytes
+ * (_fmu_state_to_bytes):
  *
  *     "fmi2_python FMU state 1\n" "guid=<GUID>\n" "build=<build hash>\n" "\n" <bytes>
  *
