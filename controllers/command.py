@@ -416,7 +416,8 @@ def advance(state: CommandState, t: float, dt: float, p: CommandParameters) -> C
         V_d, V_d_dot = velocity_filter_propagate(V_d, V_d_dot, velocity_command(start, p),
                                                  piece, p.tau_V)
         start = stop
-    return CommandState(h_d, h_d_dot, h_d_ddot, V_d, V_d_dot)
+    # tuple.__new__: the named tuple without its interpreted __new__ (a Python frame)
+    return tuple.__new__(CommandState, (h_d, h_d_dot, h_d_ddot, V_d, V_d_dot))
 
 
 def advance_long(state: CommandState, t: float, dt: float, p: CommandParameters) -> CommandState:
@@ -441,4 +442,5 @@ def advance_long(state: CommandState, t: float, dt: float, p: CommandParameters)
         V_d, V_d_dot = velocity_filter_propagate(V_d, V_d_dot, velocity_command(start, p),
                                                  stop - start, p.tau_V)
         start = stop
-    return CommandState(h_d, h_d_dot, h_d_ddot, V_d, V_d_dot)
+    # tuple.__new__: the named tuple without its interpreted __new__ (a Python frame)
+    return tuple.__new__(CommandState, (h_d, h_d_dot, h_d_ddot, V_d, V_d_dot))

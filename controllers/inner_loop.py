@@ -364,10 +364,11 @@ def inner_loop_control(t: float, V: float, h: float, gamma: float, alpha: float,
     u = control.u_eq + control.u_s
     vp = p.vehicle
     delta_e = min(max(u, vp.delta_e_min), vp.delta_e_max)
-    return InnerLoopOutputs(delta_e, control.s, e[0], e[1], e[2], control.u_eq, control.u_s,
-                            control.eta2, control.kappa, ts.drift(e) - drift, drift, ts.b,
-                            gamma_d_dddot, y_fd[0], y_fd[1], y_fd[2], delta_e != u,
-                            not control.condition_holds)
+    # tuple.__new__: the named tuple without its interpreted __new__ (a Python frame)
+    return tuple.__new__(InnerLoopOutputs, (
+        delta_e, control.s, e[0], e[1], e[2], control.u_eq, control.u_s, control.eta2,
+        control.kappa, ts.drift(e) - drift, drift, ts.b, gamma_d_dddot, y_fd[0], y_fd[1],
+        y_fd[2], delta_e != u, not control.condition_holds))
 
 
 # ---------------------------------------------------------------------------

@@ -277,9 +277,9 @@ def evaluate(meas: Measurement, ref: Reference, integ: Integrators, gains: Outer
     n = ref.h_d_dot - gains.k1h * e_h - gains.k2h * integ.int_e_h
     u = n / V
     if abs(u) > 1.0:
-        return OuterLoopOutputs(beta_c, beta, high, throttle_limit,
-                                math.copysign(0.5 * math.pi, u), 0.0, 0.0, u,
-                                1 if u > 0 else -1, e_v, e_h, v_dot, h_dot)
+        return tuple.__new__(OuterLoopOutputs, (beta_c, beta, high, throttle_limit,
+                                                math.copysign(0.5 * math.pi, u), 0.0, 0.0, u,
+                                                1 if u > 0 else -1, e_v, e_h, v_dot, h_dot))
     if throttle_limit == 0:
         v_ddot = -gains.k1V * (v_dot - ref.V_d_dot) - gains.k2V * e_v
     else:
@@ -296,8 +296,10 @@ def evaluate(meas: Measurement, ref: Reference, integ: Integrators, gains: Outer
     root = math.sqrt(1.0 - u * u)
     gamma_d_dot = u_dot / root
     gamma_d_ddot = (u_ddot + u * gamma_d_dot * gamma_d_dot) / root
-    return OuterLoopOutputs(beta_c, beta, high, throttle_limit, math.asin(u), gamma_d_dot,
-                            gamma_d_ddot, u, 0, e_v, e_h, v_dot, h_dot)
+    # tuple.__new__: the named tuple without its interpreted __new__ (a Python frame)
+    return tuple.__new__(OuterLoopOutputs, (beta_c, beta, high, throttle_limit, math.asin(u),
+                                            gamma_d_dot, gamma_d_ddot, u, 0, e_v, e_h, v_dot,
+                                            h_dot))
 
 
 def advance_integrators(integ: Integrators, out: OuterLoopOutputs, dt: float) -> Integrators:
@@ -315,7 +317,7 @@ def advance_integrators(integ: Integrators, out: OuterLoopOutputs, dt: float) ->
         int_v += out.e_V * dt
     if not (out.gamma_limit > 0 and out.e_h < 0.0 or out.gamma_limit < 0 and out.e_h > 0.0):
         int_h += out.e_h * dt
-    return Integrators(int_v, int_h)
+    return tuple.__new__(Integrators, (int_v, int_h))   # without the interpreted __new__
 
 
 # ---------------------------------------------------------------------------
@@ -372,8 +374,10 @@ def initial(t0: float, u: Inputs, p: OuterLoopParameters) -> Integrators:
 
 
 def _evaluate(x: Integrators, u: Inputs, p: OuterLoopParameters) -> OuterLoopOutputs:
-    return evaluate(Measurement(u.V, u.h, u.gamma, u.alpha, u.q),
-                    Reference(u.h_d, u.h_d_dot, u.h_d_ddot, u.h_d_dddot, u.V_d, u.V_d_dot),
+    # tuple.__new__: the named tuples without their interpreted __new__ (a Python frame)
+    return evaluate(tuple.__new__(Measurement, (u.V, u.h, u.gamma, u.alpha, u.q)),
+                    tuple.__new__(Reference, (u.h_d, u.h_d_dot, u.h_d_ddot, u.h_d_dddot, u.V_d,
+                                              u.V_d_dot)),
                     x, p.gains, p.vehicle)
 
 

@@ -24,9 +24,15 @@ def apply_actuator_limits(u, p: VehicleParameters) -> tuple[tuple[float, float],
     (delta_e, beta_c), elevator_limited, throttle_limited
     """
     delta_e_in, beta_c_in = float(u[0]), float(u[1])
-    delta_e = min(max(delta_e_in, p.delta_e_min), p.delta_e_max)
-    beta_c = min(max(beta_c_in, p.beta_c_min), p.beta_c_max)
+    delta_e, beta_c = _limited(delta_e_in, beta_c_in, p)
     return (delta_e, beta_c), delta_e != delta_e_in, beta_c != beta_c_in
+
+
+def _limited(delta_e: float, beta_c: float, p: VehicleParameters) -> tuple[float, float]:
+    """[delta_e, beta_c] saturated to the actuator limits (:func:`apply_actuator_limits`
+    on two floats: compiled, no object is built)."""
+    return (min(max(delta_e, p.delta_e_min), p.delta_e_max),
+            min(max(beta_c, p.beta_c_min), p.beta_c_max))
 
 
 def rk4_step_scalar(x: State, delta_e: float, beta_c: float, h: float,
@@ -101,9 +107,14 @@ def integrate(x, u, duration: float, max_step: float, p: VehicleParameters) -> S
         so the message names the variable and its value); the trajectory is
         checked at every substep, not only at the end.
     """
+    return _integrate_held(as_state(x), float(u[0]), float(u[1]), duration, max_step, p)
+
+
+def _integrate_held(s: State, delta_e: float, beta_c: float, duration: float, max_step: float,
+                   p: VehicleParameters) -> State:
+    """:func:`integrate` from the state ``s`` with ``delta_e``, ``beta_c`` held:
+    on floats only (compiled, the state unboxed), the same numbers and errors."""
     n, h = substeps(duration, max_step)
-    s = as_state(x)
-    delta_e, beta_c = float(u[0]), float(u[1])
     for i in range(n):
         try:
             s = rk4_step_scalar(s, delta_e, beta_c, h, p)
@@ -162,7 +173,13 @@ def update(t: float, dt: float, x: State, u: Inputs,
            p: StepSettings) -> tuple[tuple, Outputs]:
     """doStep(t, dt): the state at ``t + dt`` (:func:`integrate`, the inputs
     held within the actuator limits) and its outputs.  Raises ``ValueError``
-    as :func:`integrate`."""
-    applied, _, _ = apply_actuator_limits(u, p.vehicle)
-    x1: tuple = integrate(x, applied, dt, p.max_step, p.vehicle)   # boxed once
-    return x1, _outputs(x1)
+    as :func:`integrate`.
+
+    Compiled, ``x``, ``u`` and ``p`` arrive unboxed (their annotations) and
+    stay so into :func:`_integrate_held`; the new state is boxed once, and its
+    float objects are the outputs' (then theta)."""
+    vehicle = p.vehicle
+    delta_e, beta_c = _limited(u.delta_e, u.beta_c, vehicle)
+    s = _integrate_held(x, delta_e, beta_c, dt, p.max_step, vehicle)
+    x1: tuple = s                                                   # boxed once
+    return x1, tuple.__new__(Outputs, x1 + (s[3] + s[2],))         # theta = alpha + gamma
