@@ -1,27 +1,28 @@
-"""The closed loop without FMI: the same pure functions, called in one process.
+"""The closed loop without FMI: the same models, called in one process.
 
 The reference for what the FMI layer costs (``benchmarks/bench_cosim.py``)
 and for what the master computes: the same Gauss-Seidel multi-rate schedule
 (command -> outer -> inner -> plant at each base step, each component at its
-own step, sampled-data controllers), calling what each FMU's ``step``
-calls: :func:`controllers.command.outputs` / ``advance``,
-:func:`controllers.outer_loop.evaluate` / ``advance_integrators``,
-:func:`controllers.inner_loop.inner_loop_control` and
-:func:`plant.model.integrate`.  The master's result must equal it to
-rounding (``tests/study/test_master_direct.py``).
+own step, sampled-data controllers) as one loop over the system description
+(:data:`study.system.SIGNAL_FLOW_ORDER`, :data:`study.system.CONNECTIONS`),
+calling what each FMU's step calls: its model's ``initial`` and ``update``
+(the model shape, ``fmu_common/adapter.py``: :mod:`controllers.command`,
+:mod:`controllers.outer_loop`, :mod:`controllers.inner_loop`,
+:mod:`plant.integration`), each fed the outputs its connections carry.  The
+master's result must equal it bit for bit (``tests/study/test_master_direct.py``).
 
-Only the parameters the shipped scenarios set are mapped onto the pure
-functions' parameter objects; any other refuses with NotImplementedError
-rather than being silently ignored.
+Only the parameters the shipped scenarios set are mapped onto the models'
+parameter objects; any other refuses with NotImplementedError rather than
+being silently ignored.
 
 Events (``[[events]]``, :mod:`study.events`) are applied here too, with the
-same action objects the master uses (:func:`study.events.plan_events`), at
-this loop's explicit hand-overs (a controller's measurements and commands
-when it steps, the plant's elevator and throttle when it steps), so the
-bit-for-bit comparison covers the master's timing of every event: which
-step of which FMU gets the changed value.  Parameter events are mapped for
-the plant's :class:`plant.model.VehicleParameters` only (others refuse with
-NotImplementedError).  Without events the loop pays one test per step.
+same action objects the master uses (:func:`study.events.plan_events`), to
+the inputs a component receives when it steps, so the bit-for-bit
+comparison covers the master's timing of every event: which step of which
+FMU gets the changed value.  Parameter events are mapped for the plant's
+:class:`plant.model.VehicleParameters` only (others refuse with
+NotImplementedError).  Without events a component's inputs are slices of
+its sources' held outputs, nothing more.
 """
 
 from __future__ import annotations
@@ -30,18 +31,20 @@ import dataclasses
 import math
 import time as _time
 from dataclasses import fields
+from importlib.machinery import EXTENSION_SUFFIXES
+from math import gcd
 
 import numpy as np
 
 from controllers import command as cmd
 from controllers import inner_loop, outer_loop
 from controllers.inner_loop import InnerLoopParameters
-from controllers.outer_loop import Integrators, Measurement, OuterLoopGains, Reference
+from controllers.outer_loop import OuterLoopGains
+from cosim.timing import base_step, event_ticks, to_fraction
+from plant import integration, model
+from plant.model import VehicleParameters
 from study import system
 from study.signals import DIRECT_SIGNALS
-from cosim.timing import base_step, event_ticks, to_fraction
-from plant import model
-from plant.model import VehicleParameters
 
 COLUMNS = DIRECT_SIGNALS
 _VEHICLE = {f.name for f in fields(VehicleParameters)}
@@ -85,92 +88,167 @@ def parameters(scenario, parameters_by_component: dict | None = None):
     return command_p, vehicle_p, (V0, h0, max_step), gains, outer_vehicle, inner_p
 
 
+def models() -> dict:
+    """Each component's model module (its model shape, ``fmu_common/adapter.py``)."""
+    return {"command": cmd, "outer": outer_loop, "inner": inner_loop, "plant": integration}
+
+
+def wiring(modules: dict, names: tuple) -> list:
+    """For each component (in ``names`` order), where its inputs come from:
+    runs of consecutive outputs of one source, ``(source index, start, stop)``,
+    in the order of its ``Inputs`` fields (:data:`study.system.CONNECTIONS`).
+
+    Raises KeyError naming an input no connection feeds."""
+    feeds = {(c.target, c.target_variable): (c.source, c.source_variable)
+             for c in system.CONNECTIONS}
+    result = []
+    for name in names:
+        spans: list = []
+        for field in modules[name].Inputs._fields:
+            if (name, field) not in feeds:
+                raise KeyError(f"study.system.CONNECTIONS: no connection feeds {name}.{field}")
+            source, var = feeds[(name, field)]
+            i, j = names.index(source), modules[source].Outputs._fields.index(var)
+            if spans and spans[-1][0] == i and spans[-1][2] == j:
+                spans[-1] = (i, spans[-1][1], j + 1)
+            else:
+                spans.append((i, j, j + 1))
+        result.append(tuple(spans))
+    return result
+
+
+def _take(spans: tuple):
+    """``take(ys, k)``: the inputs, the sources' held outputs ``ys`` sliced by ``spans``."""
+    def take(ys, k):
+        u: tuple = ()
+        for src, lo, hi in spans:
+            u += ys[src][lo:hi]
+        return u
+    return take
+
+
+def _stepper(i: int, h: float, update, spans: tuple, gather, params: list, xs: list, ys: list):
+    """``step(t, k)``: component ``i`` steps its model by ``h`` at tick ``k``
+    (time ``t``), from its state ``xs[i]`` and its inputs, into ``xs[i]``,
+    ``ys[i]``; with ``params[i]``.
+
+    Its inputs are ``gather(ys, k)``; with ``gather`` None, the held outputs
+    ``spans`` names, read one by one into one tuple display: the function is
+    written for this component's connections (its source text below: one
+    Python frame, no slice, no concatenation per step), as
+    ``collections.namedtuple`` writes its ``__new__``."""
+    if gather is not None:
+        def step(t, k):
+            xs[i], ys[i] = update(t, h, xs[i], gather(ys, k), params[i])
+        return step
+    sources = sorted({src for src, _, _ in spans})
+    items = "".join(f"y{src}[{j}], " for src, lo, hi in spans for j in range(lo, hi))
+    source = ("def step(t, k):\n"
+              + "".join(f"    y{src} = ys[{src}]\n" for src in sources)
+              + f"    xs[{i}], ys[{i}] = update(t, h, xs[{i}], ({items}), params[{i}])\n")
+    namespace = {"update": update, "h": h, "xs": xs, "ys": ys, "params": params}
+    exec(compile(source, f"<study.direct step of component {i}>", "exec"), namespace)
+    return namespace["step"]
+
+
+def _gather(spans: tuple, named, acts: list, names: tuple):
+    """``gather(ys, k)``: a component's inputs at tick ``k``, each through its
+    event action in ``acts`` (``(input name, action)``) when it has one, as its
+    ``Inputs`` when ``named`` (an interpreted model reads them by name; a
+    compiled one by index); None when they are the plain values ``spans``
+    names (:func:`_stepper` reads them)."""
+    if not acts and named is None:
+        return None
+    take = _take(spans)
+    where = [(names.index(name), action) for name, action in acts]
+
+    def gather(ys, k):
+        u = take(ys, k)
+        if where:
+            values = list(u)
+            for j, action in where:
+                values[j] = action(k, values[j])
+            u = tuple(values)
+        return u if named is None else tuple.__new__(named, u)
+    return gather
+
+
+def _recorder(names: tuple, modules: dict, ys: list):
+    """``row(t)``: ``t`` and the values of :data:`COLUMNS` in the held outputs
+    ``ys``, one tuple display written for them (as :func:`_stepper`'s)."""
+    where = [(names.index(c), modules[c].Outputs._fields.index(v))
+             for c, _, v in (s.partition(".") for s in COLUMNS)]
+    source = ("def row(t):\n"
+              + "".join(f"    y{i} = ys[{i}]\n" for i in sorted({i for i, _ in where}))
+              + "    return (t, " + "".join(f"y{i}[{j}], " for i, j in where) + ")\n")
+    namespace = {"ys": ys}
+    exec(compile(source, "<study.direct row>", "exec"), namespace)
+    return namespace["row"]
+
+
 def run_direct(scenario, parameters_by_component: dict | None = None):
     """Co-simulate ``scenario`` with direct calls; return (structured array, wall seconds).
 
-    The array has a ``time`` column and :data:`COLUMNS`, at the scenario's
-    output interval, with the master's sampling convention.
+    One loop over the system's components (:data:`study.system.SIGNAL_FLOW_ORDER`),
+    each stepping its model's ``update`` at its own step with the inputs its
+    connections carry, as the master steps the FMUs.  The array has a
+    ``time`` column and :data:`COLUMNS`, at the scenario's output interval,
+    with the master's sampling convention.
     """
     command_p, vehicle_p, (V0, h0, max_step), gains, outer_vehicle, inner_p = parameters(
         scenario, parameters_by_component)
+    names = system.SIGNAL_FLOW_ORDER
+    modules = models()
+    p = {"command": command_p, "outer": outer_loop.OuterLoopParameters(gains, outer_vehicle),
+         "inner": inner_p, "plant": integration.StepSettings(vehicle_p, max_step)}
     steps = dict(scenario.steps)
     base, ratios = base_step(steps)
     acts, changes = _events(scenario, base, vehicle_p)
     base_f, t0 = float(base), scenario.start_time
     n_ticks = int((to_fraction(scenario.stop_time) - to_fraction(t0)) / base)
     every = int(to_fraction(scenario.output_interval) / base)
-    nc, no, ni, npl = (ratios[n] for n in ("command", "outer", "inner", "plant"))
-    Hc, Ho, Hi, Hp = (r * base_f for r in (nc, no, ni, npl))
+    spans = wiring(modules, names)
+    plant = names.index("plant")
 
     wall0 = _time.perf_counter()
     trim = model.trim(V0, h0, vehicle_p)
-    x = tuple(float(c) for c in trim.state)
-    state = cmd.initial_state(t0, command_p)
-    c_out = cmd.outputs(state, t0, command_p)
-    integ = Integrators()
-
-    outer_acts, inner_acts, plant_acts = acts["outer"], acts["inner"], acts["plant"]
-
-    def outer_eval(t, k=None):
-        if k is not None and outer_acts:
-            v = _handed(k, outer_acts, V=x[0], h=x[1], gamma=x[2], alpha=x[3], q=x[4],
-                        h_d=c_out.h_d, h_d_dot=c_out.h_d_dot, h_d_ddot=c_out.h_d_ddot,
-                        h_d_dddot=c_out.h_d_dddot, V_d=c_out.V_d, V_d_dot=c_out.V_d_dot)
-            meas = Measurement(v["V"], v["h"], v["gamma"], v["alpha"], v["q"])
-            ref = Reference(v["h_d"], v["h_d_dot"], v["h_d_ddot"], v["h_d_dddot"], v["V_d"],
-                            v["V_d_dot"])
-        else:
-            meas = Measurement(x[0], x[1], x[2], x[3], x[4])
-            ref = Reference(c_out.h_d, c_out.h_d_dot, c_out.h_d_ddot, c_out.h_d_dddot,
-                            c_out.V_d, c_out.V_d_dot)
-        return outer_loop.evaluate(meas, ref, integ, gains, outer_vehicle)
-
-    o_out = outer_eval(t0)
-    gd_time = t0
-
-    def inner_eval(t, k=None):
-        if k is not None and inner_acts:
-            v = _handed(k, inner_acts, V=x[0], h=x[1], gamma=x[2], alpha=x[3], q=x[4],
-                        gamma_d=o_out.gamma_d, gamma_d_dot=o_out.gamma_d_dot,
-                        gamma_d_ddot=o_out.gamma_d_ddot, gamma_d_time=gd_time)
-            return inner_loop.inner_loop_control(t, v["V"], v["h"], v["gamma"], v["alpha"],
-                                                 v["q"], v["gamma_d"], v["gamma_d_dot"],
-                                                 v["gamma_d_ddot"], v["gamma_d_time"],
-                                                 inner_p).delta_e
-        return inner_loop.inner_loop_control(t, x[0], x[1], x[2], x[3], x[4], o_out.gamma_d,
-                                             o_out.gamma_d_dot, o_out.gamma_d_ddot, gd_time,
-                                             inner_p).delta_e
-
-    delta_e = inner_eval(t0)
+    xs: list = [None] * len(names)
+    ys: list = [None] * len(names)
+    row = _recorder(names, modules, ys)
+    xs[plant] = tuple(float(c) for c in trim.state)
+    # the plant's outputs are its state's (study.system: initial_outputs_from_state)
+    ys[plant] = integration.sample(t0, xs[plant], integration.Inputs(0.0, 0.0), p["plant"])
+    params = [p[name] for name in names]
+    steppers = []           # (component, its step) in signal-flow order
+    for i, name in enumerate(names):
+        m = modules[name]
+        # a compiled model reads a named tuple's field by its index (fmu_common.adapter)
+        named = None if m.__file__.endswith(tuple(EXTENSION_SUFFIXES)) else m.Inputs
+        gather = _gather(spans[i], named, acts[name], m.Inputs._fields)
+        steppers.append((name, _stepper(i, ratios[name] * base_f, m.update, spans[i], gather,
+                                        params, xs, ys)))
+        if i != plant:
+            at_start = _gather(spans[i], named, [], ()) or _take(spans[i])   # no event acts here
+            u = at_start(ys, 0)
+            xs[i] = m.initial(t0, u, params[i])
+            ys[i] = m.sample(t0, xs[i], u, params[i])
+    # who steps at tick k: schedule[k % period], in signal-flow order
+    period = 1
+    for name in names:
+        period = period * ratios[name] // gcd(period, ratios[name])
+    schedule = [tuple(step for name, step in steppers if k % ratios[name] == 0)
+                for k in range(period)]
     rows = np.empty((n_ticks // every + 1, len(COLUMNS) + 1))
-
-    def record(i, t):
-        rows[i] = (t, x[1], x[0], x[2], x[3], x[4], c_out.h_d, c_out.V_d, o_out.gamma_d,
-                   o_out.beta_c, delta_e)
-
-    record(0, t0)
+    rows[0] = row(t0)
     for k in range(n_ticks):
         t = t0 + k * base_f
         if changes and k in changes:
             vehicle_p = dataclasses.replace(vehicle_p, **changes[k])
-        if k % nc == 0:
-            c_out = cmd.outputs(state, t, command_p)
-            state = cmd.advance(state, t, Hc, command_p)
-        if k % no == 0:
-            o_out = outer_eval(t, k)
-            gd_time = t
-            integ = outer_loop.advance_integrators(integ, o_out, Ho)
-        if k % ni == 0:
-            delta_e = inner_eval(t, k)
-        if k % npl == 0:
-            if plant_acts:
-                v = _handed(k, plant_acts, delta_e=delta_e, beta_c=o_out.beta_c)
-                u, _, _ = model.apply_actuator_limits((v["delta_e"], v["beta_c"]), vehicle_p)
-            else:
-                u, _, _ = model.apply_actuator_limits((delta_e, o_out.beta_c), vehicle_p)
-            x = model.integrate(x, u, Hp, max_step, vehicle_p)
+            params[plant] = integration.StepSettings(vehicle_p, max_step)
+        for step in schedule[k % period]:
+            step(t, k)
         if (k + 1) % every == 0:
-            record((k + 1) // every, t0 + (k + 1) * base_f)
+            rows[(k + 1) // every] = row(t0 + (k + 1) * base_f)
     wall = _time.perf_counter() - wall0
     data = np.empty(len(rows), dtype=[("time", float)] + [(c, float) for c in COLUMNS])
     for j, name in enumerate(data.dtype.names):
@@ -207,13 +285,6 @@ def _events(scenario, base, vehicle_p):
     changes = {k: {name: value for _, name, value in items}
                for k, items in plan.changes.items()}
     return acts, changes
-
-
-def _handed(k: int, acts, **values) -> dict:
-    """The values a component receives at tick ``k``, each through its event action."""
-    for name, action in acts:
-        values[name] = action(k, values[name])
-    return values
 
 
 def max_difference(a: np.ndarray, b: np.ndarray, column: str) -> float:
