@@ -38,11 +38,15 @@ two sides execute per simulated second.  Wall and CPU times on this shared
 2-core machine move by 30 % or more from one run to the next when other work
 runs; the number of instructions a run executes moves much less:
 ``valgrind --tool=callgrind`` counts them whatever else the machine is
-doing.  With ``PYTHONHASHSEED=0`` in the children, repeated runs on the same
-code still scatter (memory addresses and the garbage collector's timing
-vary), by a few per cent through the FMUs and by a larger share for the
-compiled direct loop, whose count is small: compare differences larger than
-the scatter of repeated runs only.  An instruction count is not a time
+doing.  Each child runs with ``PYTHONHASHSEED=0`` and one BLAS thread
+(``OPENBLAS_NUM_THREADS=1``: numpy's idle OpenBLAS threads spin, and
+callgrind counts them, 1 to 3 M per run at random), and freezes what its
+imports and set-up allocated (``gc.collect()``, then ``gc.freeze()``) before
+it runs: a full collection of the cyclic garbage collector then walks the
+objects the run made only, not the whole heap, so a collection landing in
+one of the two runs and not the other no longer weighs millions of
+instructions.  Both sides do the same.  Compare differences larger than the
+scatter of repeated runs only.  An instruction count is not a time
 (cache misses and branch mispredictions cost cycles that it does not see):
 it complements the wall and CPU times, it does not replace them.  For the
 paper scenario shortened to ``--seconds`` (default 5 s simulated) and to
@@ -137,7 +141,7 @@ def peak_memory(stop_time: float = 2000.0) -> tuple[float, int, float]:
 
 
 COUNT_CHILD = r"""
-import dataclasses, sys
+import dataclasses, gc, sys
 sys.path.insert(0, sys.argv[1])
 if sys.argv[4]:                  # the compiled runtime tree first, as choose_runtime does
     sys.path.insert(0, sys.argv[4])
@@ -145,12 +149,21 @@ from study.scenario import load_scenario
 scenario = dataclasses.replace(load_scenario("paper_square_wave"), stop_time=float(sys.argv[3]))
 if sys.argv[2] == "fmi":
     from study.runner import prepare, run
-    result = run(prepare(scenario))
+    setup = prepare(scenario)
+    gc.collect()
+    gc.freeze()                  # the set-up's objects out of the collector's reach (docstring)
+    result = run(setup)
     assert result.complete, result.error
 else:
     from study.direct import run_direct
+    gc.collect()
+    gc.freeze()
     run_direct(scenario)
 """
+
+# One BLAS thread in the children: numpy's OpenBLAS threads wait spinning,
+# and callgrind counts their instructions too (1 to 3 M per run, at random).
+COUNT_ENV = {"PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 
 
 def count_instructions(side: str, seconds: float, tree: str) -> int:
@@ -159,7 +172,7 @@ def count_instructions(side: str, seconds: float, tree: str) -> int:
     out = subprocess.run(
         ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
          sys.executable, "-c", COUNT_CHILD, str(ROOT), side, repr(seconds), tree],
-        capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "0"})
+        capture_output=True, text=True, env={**os.environ, **COUNT_ENV})
     if out.returncode != 0:
         raise SystemExit(f"bench_cosim --instructions: the {side} run to {seconds:g} s failed "
                          f"(exit {out.returncode}):\n{out.stderr[-2000:]}")
