@@ -19,7 +19,7 @@ this shared machine; the load average is printed):
   and the rest (their start, Dask's work per task, their idle housekeeping,
   their exit);
 * the whole against the runs' own CPU: ``end to end / runs' own``, the ratio
-  issue 21 bounds by 1.15 (the runs' own CPU is the run alone: the same
+  the project's target bounds by 1.15 (the runs' own CPU is the run alone: the same
   function on the same build, measured under the same load).
 
 ``--root DIR`` measures another checkout (its journal must have ``cpu_s``).

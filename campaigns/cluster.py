@@ -53,7 +53,7 @@ HOUSEKEEPING = {
 
 # How often the local cluster's workers report to its scheduler [s]: Dask asks
 # every 0.5 s of a cluster of up to 10 workers, which was 60 % of an idle
-# 2-worker cluster's CPU (15 ms per second, 6 ms at 5 s; issue 21).  Nothing of
+# 2-worker cluster's CPU (docs/campaigns.md, Throughput).  Nothing of
 # a campaign waits on a heartbeat: tasks, results and a worker's death travel
 # on their own connections, and the scheduler's worker time-out is minutes.
 HEARTBEAT_S = 5.0

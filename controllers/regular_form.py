@@ -212,9 +212,8 @@ def weighted_drift_and_gradient(fm: FastModel, e1_points: tuple[float, ...],
     or one point (:func:`drift_and_gradient`).  What depends on e1 alone
     (gamma, its sine and cosine) is computed once per e1 point; every other
     value is the expression of one point, the same operations in the same
-    order, so the sums equal those of a loop over single points bit for bit
-    (issue 11: the loop's calls and tuples were a third of the T-S model's
-    time).  Summation order: e1 fastest.
+    order, so the sums equal those of a loop over single points bit for bit,
+    without a loop's calls and tuples.  Summation order: e1 fastest.
 
     Parameters
     ----------

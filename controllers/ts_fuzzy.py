@@ -233,7 +233,7 @@ def ts_model(fm: FastModel, e: tuple[float, float, float], y_fd: tuple[float, fl
     summed in one call of
     :func:`controllers.regular_form.weighted_drift_and_gradient` (the same
     operations in the same order as 9 calls of :func:`local_model`, without
-    their calls and tuples: issue 11).
+    their calls and tuples).
     """
     m1, m2, m3 = memberships
     w1 = normalized_grades(e[0], m1, "e1")
