@@ -70,6 +70,18 @@ def unzipped_fmus(built_fmus):
 
 
 @pytest.fixture(scope="module")
+def infos(built_fmus, request):
+    """The FMUs' model information (``prepare(scenario).infos``) that
+    ``campaigns.plan`` checks a campaign against, of the scenario that the test
+    module names in ``INFOS_SCENARIO`` (default: ``paper_square_wave``)."""
+    from study.runner import prepare
+    from study.scenario import load_scenario
+
+    return prepare(load_scenario(getattr(request.module, "INFOS_SCENARIO",
+                                         "paper_square_wave"))).infos
+
+
+@pytest.fixture(scope="module")
 def fmu_path(built_fmus, request):
     """The path of the built FMU that the test module names in ``FMU`` (a model name)."""
     name = getattr(request.module, "FMU", None)

@@ -121,3 +121,12 @@ def test_not_fmu_deselects_every_test_that_uses_built_fmus():
                           timeout=300)
     deselected = re.search(r"^no tests collected \((\d+) deselected\)", done.stdout, re.M)
     assert deselected and int(deselected[1]) > 0, done.stdout + done.stderr
+
+
+def test_the_suite_has_one_conftest():
+    """tests/conftest.py is the suite's only conftest: a second one (e.g.
+    tests/campaigns/conftest.py) is imported under the same module name
+    ``conftest``, and whichever pytest loads last is the ``conftest`` the
+    tests above import, so they would read the wrong file's FIXTURE_MARKERS."""
+    found = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "tests").rglob("conftest.py"))
+    assert found == ["tests/conftest.py"], found
