@@ -55,6 +55,24 @@ def scenario_refused(folder: Path, text: str, key: str, reason: str) -> Scenario
     return err
 
 
+def campaign_refused(folder: Path, text: str, old: str, new: str, key: str) -> ScenarioError:
+    """Write the campaign ``text`` with ``old`` replaced by ``new`` (``old`` must
+    be in it) as ``small.toml``, load it and expect the one-line refusal naming
+    the file and ``key``."""
+    import campaigns
+
+    assert old in text
+    path = folder / "small.toml"
+    path.write_text(text.replace(old, new, 1))
+    with pytest.raises(ScenarioError) as info:
+        campaigns.load_campaign(path)
+    err = info.value
+    assert err.key == key, str(err)
+    assert str(path) in str(err), str(err)
+    assert "\n" not in str(err), str(err)
+    return err
+
+
 def one_error_line(stderr: str) -> str:
     """The command's error output is one line, ``error: ...``, and no traceback: that line."""
     lines = [line for line in stderr.splitlines() if line.strip()]

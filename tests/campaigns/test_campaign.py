@@ -15,7 +15,8 @@ import campaigns as cmp
 from campaigns import report as report
 from study.scenario import ScenarioError
 
-from helpers import SMALL_CAMPAIGN, campaign_cli, campaign_file, rows_without_wall, write_campaign
+from helpers import (SMALL_CAMPAIGN, campaign_cli, campaign_file, campaign_refused, rows_without_wall,
+                     write_campaign)
 
 # Elevator effectiveness 7 % or more below nominal takes alpha out of the
 # fits' envelope in the first climb (measured: 0.9 ce stops at t = 1.34 s,
@@ -69,14 +70,7 @@ BAD = [
 
 @pytest.mark.parametrize("old,new,key", BAD, ids=[b[2] + ":" + b[1].strip()[:20] for b in BAD])
 def test_malformed_campaign_refused_naming_the_key(tmp_path, old, new, key):
-    text = SMALL_CAMPAIGN.format(name="small")
-    assert old in text
-    path = tmp_path / "small.toml"
-    path.write_text(text.replace(old, new, 1))
-    with pytest.raises(ScenarioError) as info:
-        cmp.load_campaign(path)
-    assert info.value.key == key, str(info.value)
-    assert "\n" not in str(info.value)
+    campaign_refused(tmp_path, SMALL_CAMPAIGN.format(name="small"), old, new, key)
 
 
 SWEEP = """\

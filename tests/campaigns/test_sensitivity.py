@@ -16,7 +16,7 @@ from campaigns import sensitivity as sens
 from campaigns import sensitivity_report
 from study.scenario import ScenarioError
 
-from helpers import campaign_cli, write_campaign
+from helpers import campaign_cli, campaign_refused, write_campaign
 
 MORRIS = """\
 name = "{name}"
@@ -244,15 +244,7 @@ BAD = [
 
 @pytest.mark.parametrize("old,new,key", BAD, ids=[f"{b[2]}:{b[1].strip()[:24]}" for b in BAD])
 def test_malformed_sensitivity_section_refused_naming_the_key(tmp_path, old, new, key):
-    text = MORRIS.format(name="small")
-    assert old in text
-    path = tmp_path / "small.toml"
-    path.write_text(text.replace(old, new, 1))
-    with pytest.raises(ScenarioError) as info:
-        cmp.load_campaign(path)
-    assert info.value.key == key, str(info.value)
-    assert "\n" not in str(info.value)
-    assert str(path) in str(info.value)
+    campaign_refused(tmp_path, MORRIS.format(name="small"), old, new, key)
 
 
 def test_outputs_and_ranges_checked_against_the_fmus(tmp_path, infos):
