@@ -300,34 +300,10 @@ class CommandState(NamedTuple):
     V_d_dot: float
 
 
-class CommandOutputs(NamedTuple):
-    """The command at one time: raw h_c, V_c and the filtered signals.
-
-    The field names are the ``CommandGenerator`` FMU's output names, in its
-    table's order (``controllers/hsv_command_fmu.py``, checked by
-    ``tests/fmus/test_command_fmu.py``): the adapter copies them in one statement.
-    """
-
-    h_c: float
-    h_d: float
-    h_d_dot: float
-    h_d_ddot: float
-    h_d_dddot: float
-    V_c: float
-    V_d: float
-    V_d_dot: float
-
-
 def initial_state(t0: float, p: CommandParameters) -> CommandState:
     """Filters at rest at t0: h_d = h_c(t0) (or h_d0), V_d = V_c(t0), derivatives 0."""
     h0 = altitude_command(t0, p) if p.filter_starts_at_command else p.h_d0
     return CommandState(h0, 0.0, 0.0, velocity_command(t0, p), 0.0)
-
-
-def outputs(state: CommandState, t: float, p: CommandParameters) -> CommandOutputs:
-    """The command at time ``t`` from the filter state at ``t`` (:func:`sample`)."""
-    y = sample(t, state, _NO_INPUTS, p)
-    return CommandOutputs(y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7])
 
 
 # ---------------------------------------------------------------------------
@@ -342,8 +318,13 @@ _NO_INPUTS: Final = Inputs()
 
 
 class Outputs(NamedTuple):
-    """The CommandGenerator FMU's outputs: :class:`CommandOutputs` and the time
-    at which they hold (``command_time``, t after doStep(t, dt))."""
+    """The CommandGenerator FMU's outputs: the command at one time (raw h_c,
+    V_c and the filtered signals) and the time at which it holds
+    (``command_time``, t after doStep(t, dt)).
+
+    The field names are the FMU's output names, in its table's order
+    (``controllers/hsv_command_fmu.py``, checked by
+    ``tests/fmus/test_command_fmu.py``)."""
 
     h_c: float
     h_d: float
@@ -375,6 +356,12 @@ def sample(t: float, x: CommandState, u: Inputs, p: CommandParameters) -> Output
         V_c if p.tau_V == 0.0 else x.V_d,
         0.0 if p.tau_V == 0.0 else x.V_d_dot,
         t))
+
+
+def outputs(state: CommandState, t: float, p: CommandParameters) -> Outputs:
+    """The command at time ``t`` from the filter state at ``t`` (:func:`sample`,
+    for callers without the model shape's inputs)."""
+    return sample(t, state, _NO_INPUTS, p)
 
 
 def update(t: float, dt: float, x: CommandState, u: Inputs,

@@ -124,8 +124,12 @@ def test_unfiltered_velocity_step_is_logged(fmu_path):
 
 def test_the_output_tuple_is_named_as_the_fmu_outputs():
     """The model's Outputs are the FMU's outputs, in its table's order (the
-    adapter's held outputs, fmu_common.adapter); CommandOutputs are the same
-    without the time."""
+    adapter's held outputs, fmu_common.adapter); ``outputs`` is ``sample``
+    without the model shape's inputs, the time as ``command_time``."""
     from controllers import hsv_command_fmu
     assert cmd.Outputs._fields == tuple(name for name, _, _ in hsv_command_fmu._OUTPUTS)
-    assert cmd.CommandOutputs._fields + ("command_time",) == cmd.Outputs._fields
+    p = cmd.CommandParameters()
+    state = cmd.advance(cmd.initial_state(0.0, p), 0.0, 12.3, p)
+    out = cmd.outputs(state, 12.3, p)
+    assert type(out) is cmd.Outputs and out == cmd.sample(12.3, state, cmd.Inputs(), p)
+    assert out.command_time == 12.3

@@ -16,7 +16,7 @@ import pytest
 from controllers import command, inner_loop, outer_loop, regular_form, smc, ts_fuzzy
 from plant import model
 
-NAMED_TUPLES = (command.CommandState, command.CommandOutputs, outer_loop.Measurement,
+NAMED_TUPLES = (command.CommandState, command.Outputs, outer_loop.Measurement,
                 outer_loop.Reference, outer_loop.Integrators, outer_loop.OuterLoopOutputs,
                 inner_loop.InnerLoopOutputs, model.Forces)
 PLAIN = (regular_form.FastModel, ts_fuzzy.BlendedModel, smc.SlidingModeControl)
