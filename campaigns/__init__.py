@@ -103,7 +103,6 @@ from campaigns.plan import (  # noqa: F401
     run_seed)
 from campaigns.run import (  # noqa: F401
     RUNTIME_FMU,
-    _COMPILED_RECORD,
     _HASH_CACHE,
     _LOADED_BUILD,
     _failure_time,

@@ -20,6 +20,7 @@ from study import system
 from cosim.timing import base_step
 from study.signals import TRAJECTORY_SIGNALS
 from campaigns.plan import RunSpec
+from study.runner import COMPILED_RECORD, runtime_of_process
 
 
 # The build (hash of the FMU files) whose Python code this process has loaded:
@@ -192,22 +193,9 @@ def run_one(spec: RunSpec, fmu_dir: Optional[Path] = None, direct: bool = False,
     return record
 
 
-def runtime_of_process() -> Optional[str]:
-    """``compiled`` when this process's ``plant.model`` is the compiled extension,
-    ``python`` when it is the interpreted source, None before any run imported it."""
-    import importlib.machinery
-
-    module = sys.modules.get("plant.model")
-    if module is None:
-        return None
-    return ("compiled" if str(getattr(module, "__file__", "")).endswith(
-        tuple(importlib.machinery.EXTENSION_SUFFIXES)) else "python")
-
-
 # The FMU whose resources supply the direct loop's runtime in a worker (every
 # FMU bundles the whole runtime, compiled or not, the same files).
 RUNTIME_FMU = "HypersonicVehicle.fmu"
-_COMPILED_RECORD = "resources/compiled_runtime.json"   # tooling.build.COMPILED_RECORD
 
 
 def attach_direct_runtime(fmu_dir: Path) -> Optional[Path]:
@@ -236,7 +224,7 @@ def attach_direct_runtime(fmu_dir: Path) -> Optional[Path]:
     fmu_dir = Path(fmu_dir)
     with zipfile.ZipFile(fmu_dir / RUNTIME_FMU) as zf:
         names = zf.namelist()
-        if _COMPILED_RECORD not in names:
+        if f"resources/{COMPILED_RECORD}" not in names:
             return None
         folder = fmu_dir / "runtime"
         if not (folder / "compiled_runtime.json").is_file():
@@ -248,7 +236,7 @@ def attach_direct_runtime(fmu_dir: Path) -> Optional[Path]:
                     continue
                 if parts[1] in ("plant", "controllers") or (
                         len(parts) == 2 and parts[1].startswith("hsv_runtime_")) or \
-                        name == _COMPILED_RECORD:
+                        name == f"resources/{COMPILED_RECORD}":
                     target = staging.joinpath(*parts[1:])
                     target.parent.mkdir(parents=True, exist_ok=True)
                     target.write_bytes(zf.read(name))

@@ -124,6 +124,9 @@ class SimulationResult:
     events : list of dict
         The scenario's events (``name``, ``time``, ``until`` [s], ``what``),
         for marking results and figures (:mod:`study.events`).
+    runtime : str or None
+        Which runtime the FMUs' mathematics ran, when the caller knows it
+        (``compiled`` or ``python``: :func:`study.runner.run` says).
     """
 
     data: np.ndarray
@@ -141,6 +144,7 @@ class SimulationResult:
     stop_time: float
     notes: list[str] = field(default_factory=list)
     events: list[dict] = field(default_factory=list)
+    runtime: Optional[str] = None
 
     @property
     def simulated_time(self) -> float:

@@ -10,12 +10,19 @@ adapter over the pure model functions: it declares its variables with
 :meth:`FmuBase.initialize` and :meth:`FmuBase.step`.
 """
 
-from fmu_common.base import (ALLOWED_STATES, BEFORE_INITIALIZATION_END, PHASE_ERROR,
-                             PHASE_FATAL, PHASE_INITIALIZATION, PHASE_INSTANTIATED,
-                             PHASE_SET_UP, PHASE_STEPPING, PHASE_TERMINATED, SETTABLE_STATES,
-                             FmuBase, FmuError, VariableInfo)
-
+# The names of fmu_common.base, imported when first asked for (PEP 562): a host
+# that needs only the bundle check (``from fmu_common import bundle``, the
+# build) loads no stepping code, so an FMU loaded next brings its compiled
+# step kernel (native/bootstrap.py: CLASS_FREE).
 __all__ = ["ALLOWED_STATES", "BEFORE_INITIALIZATION_END", "FmuBase", "FmuError",
            "PHASE_ERROR", "PHASE_FATAL", "PHASE_INITIALIZATION", "PHASE_INSTANTIATED",
            "PHASE_SET_UP", "PHASE_STEPPING", "PHASE_TERMINATED", "SETTABLE_STATES",
            "VariableInfo"]
+
+
+def __getattr__(name):
+    if name in __all__:
+        from fmu_common import base
+
+        return getattr(base, name)
+    raise AttributeError(f"module 'fmu_common' has no attribute {name!r}")

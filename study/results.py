@@ -279,6 +279,7 @@ def metrics(scenario: Scenario, result: SimulationResult, verdicts: list[Verdict
         "wall_time_s": result.wall_time,
         "real_time_factor": simulated / result.wall_time if result.wall_time > 0 else None,
         "algorithm": result.algorithm,
+        "runtime": result.runtime,
         "base_step_s": result.base_step,
         "components": {name: {"step_s": result.ratios[name] * result.base_step,
                               "ratio_to_base": result.ratios[name],

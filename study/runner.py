@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
@@ -16,6 +18,10 @@ from study.scenario import (Scenario, ScenarioError, check_against_models, model
 
 ROOT = Path(__file__).resolve().parent.parent
 FMU_DIR = ROOT / "fmus"
+# What a compiled build writes into every FMU's resources/ (the compiled
+# runtime's BUILD.json, tooling.build): its presence says the FMU bundles
+# the compiled runtime's extension modules.
+COMPILED_RECORD = "compiled_runtime.json"
 
 
 @dataclass
@@ -90,4 +96,36 @@ def run(setup: RunSetup, algorithm: Optional[str] = None,
                       progress=progress, progress_every=progress_every, log=log,
                       events=s.events, loop=loop)
     result.notes[:0] = setup.notes
+    result.runtime = runtime_of_process()
+    built = {runtime_kind(c.path) for c in setup.components}
+    if built == {"compiled"} and result.runtime == "python":
+        result.notes.append(
+            "the FMUs bundle the compiled runtime but ran its Python sources (several times "
+            "slower, the same results): this process had imported plant or controllers from "
+            f"{_origin_of_runtime()} before loading them")
     return result
+
+
+def runtime_kind(fmu: Path) -> str:
+    """``compiled`` when ``fmu`` bundles the compiled runtime's extension modules, else ``python``."""
+    with zipfile.ZipFile(fmu) as zf:
+        return "compiled" if f"resources/{COMPILED_RECORD}" in zf.namelist() else "python"
+
+
+def runtime_of_process() -> Optional[str]:
+    """Which runtime the FMUs' mathematics run in this process: ``compiled`` when
+    its ``plant.model`` is the compiled extension, ``python`` when it is the
+    interpreted source, None before anything imported it (an FMU loaded in
+    this process brings it: ``fmu_common/native/bootstrap.py``)."""
+    import importlib.machinery
+
+    module = sys.modules.get("plant.model")
+    if module is None:
+        return None
+    return ("compiled" if str(getattr(module, "__file__", "")).endswith(
+        tuple(importlib.machinery.EXTENSION_SUFFIXES)) else "python")
+
+
+def _origin_of_runtime() -> str:
+    module = sys.modules.get("plant.model")
+    return str(Path(getattr(module, "__file__", "?")).parent.parent)

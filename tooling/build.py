@@ -31,9 +31,10 @@ import json
 import os
 import re
 import sys
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+
+from study.runner import COMPILED_RECORD, runtime_kind  # noqa: F401  (build.runtime_kind ...)
 
 ROOT = Path(__file__).resolve().parent.parent
 FMU_DIR = ROOT / "fmus"
@@ -178,9 +179,6 @@ def build_fmu(source: FmuSource, compiled_tree: Path | None = None) -> Path:
                                 resources=resources)
 
 
-COMPILED_RECORD = "compiled_runtime.json"
-
-
 def _extensions(tree: Path, packages) -> dict[str, bytes]:
     """A compiled tree's extension modules as ``resources/`` entries beside the sources.
 
@@ -200,12 +198,6 @@ def _extensions(tree: Path, packages) -> dict[str, bytes]:
                if len(relative.parts) == 1 or relative.parts[0] in packages}
     entries[f"resources/{COMPILED_RECORD}"] = (tree / "BUILD.json").read_bytes()
     return entries
-
-
-def runtime_kind(fmu: Path) -> str:
-    """``compiled`` when ``fmu`` bundles the compiled runtime's extension modules, else ``python``."""
-    with zipfile.ZipFile(fmu) as zf:
-        return "compiled" if f"resources/{COMPILED_RECORD}" in zf.namelist() else "python"
 
 
 def build_hash(source: FmuSource, runtime: str = "python") -> str:

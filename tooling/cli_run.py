@@ -199,7 +199,10 @@ def cmd_run(args) -> int:
         rtf = result.simulated_time / result.wall_time if result.wall_time else float("nan")
         state = "complete" if result.complete else "INCOMPLETE"
         print(f"  {state}: {result.simulated_time:g} s of {s.duration:g} s simulated in "
-              f"{result.wall_time:.2f} s wall ({rtf:.0f}x real time), {result.algorithm}")
+              f"{result.wall_time:.2f} s wall ({rtf:.0f}x real time), {result.algorithm}"
+              + (f", {result.runtime} runtime" if result.runtime else ""))
+        for note in result.notes:
+            print(f"  note: {note}")
         if interrupted:
             print(f"  {result.error}; partial results: {shown(folder)}/")
             return EXIT_INTERRUPTED

@@ -21,8 +21,15 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from plant import model
+if TYPE_CHECKING:
+    from plant import model
+
+# The runtime (plant) is imported by the functions that use it, never when
+# the CLI builds its parser: a runtime package the CLI process imported from
+# the source tree would make every FMU it loads later run interpreted
+# (fmu_common/native/bootstrap.py), `python build.py run` included.
 
 FMU_NAME = "HypersonicVehicle"
 
@@ -48,6 +55,8 @@ def fmu_jacobian(fmu: Path, trim: model.Trim):
     import numpy as np
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Model
+
+    from plant import model
 
     md = read_model_description(str(fmu))
     if md.modelExchange is None:
@@ -87,6 +96,8 @@ def mode_name(vector) -> str:
     scaled by its nominal (:data:`plant.model.STATE_NOMINALS`): the engine
     (beta, beta_dot), the short period (alpha, q), else the phugoid (an
     oscillatory pair in V, gamma, h) or the height mode (a real root)."""
+    from plant import model
+
     size = [abs(c) / n for c, n in zip(vector, model.STATE_NOMINALS)]
     largest = max(range(len(size)), key=size.__getitem__)
     if largest in (model.BETA, model.BETA_DOT):
@@ -99,6 +110,8 @@ def mode_name(vector) -> str:
 def modes(A) -> list[Mode]:
     """The modes of A (python-control's damping and natural frequency), ordered
     short period, phugoid, height mode, engine."""
+    from plant import model
+
     import control
     import numpy as np
 
@@ -116,6 +129,8 @@ def modes(A) -> list[Mode]:
 
 def report(V: float, h: float, fmu: Path) -> str:
     """The printout of ``build.py linearize``."""
+    from plant import model
+
     trim = model.trim(V, h, model.VehicleParameters())
     A, _ = fmu_jacobian(fmu, trim)
     lines = [f"trim at V = {V:g} ft/s, h = {h:g} ft: alpha = {math.degrees(trim.alpha):.4f} deg, "
@@ -135,10 +150,10 @@ def report(V: float, h: float, fmu: Path) -> str:
 def add_linearize_parser(sub) -> None:
     p = sub.add_parser("linearize", help="trim the vehicle and print its modes, from the Model "
                                          "Exchange FMU's directional derivatives")
-    p.add_argument("--V", type=float, default=model.CRUISE_V, help="trim airspeed [ft/s] "
-                   f"(default: the cruise point, {model.CRUISE_V:g})")
-    p.add_argument("--h", type=float, default=model.CRUISE_H, help="trim altitude [ft] "
-                   f"(default: the cruise point, {model.CRUISE_H:g})")
+    p.add_argument("--V", type=float, help="trim airspeed [ft/s] (default: the cruise point's, "
+                   "plant.model.CRUISE_V)")
+    p.add_argument("--h", type=float, help="trim altitude [ft] (default: the cruise point's, "
+                   "plant.model.CRUISE_H)")
     p.set_defaults(func=cmd_linearize)
 
 
@@ -146,9 +161,13 @@ def cmd_linearize(args) -> int:
     from tooling.build import FMU_DIR, build_all
     from tooling.cli_common import EXIT_OK, EXIT_USAGE, err
 
+    from plant import model
+
     build_all(log=lambda *_: None)
+    V = model.CRUISE_V if args.V is None else args.V
+    h = model.CRUISE_H if args.h is None else args.h
     try:
-        print(report(args.V, args.h, FMU_DIR / f"{FMU_NAME}.fmu"))
+        print(report(V, h, FMU_DIR / f"{FMU_NAME}.fmu"))
     except ValueError as exc:          # no trim there: one line
         err(str(exc), prefix="linearize")
         return EXIT_USAGE

@@ -253,7 +253,8 @@ def _attach_runtime(resources, manifest):
     # import the others: all of them are on the path while it runs),
     # compiled or interpreted as _runtime_mode decides for the whole process.
     fresh = [package for package in manifest if package not in sys.modules]
-    if _runtime_mode(resources, manifest, fresh) == "python":
+    mode = _runtime_mode(resources, manifest, fresh)
+    if mode == "python":
         _sources_only(resources, manifest)
     with _OnPath(resources):
         for package in fresh:
@@ -283,6 +284,42 @@ def _attach_runtime(resources, manifest):
         # imported stays in charge), then this FMU's live copy; deleted
         # extraction folders are dropped.
         module.__path__[:] = paths + ([folder] if folder not in paths else [])
+    if mode == "compiled":
+        _class_free_compiled(resources, manifest)
+
+
+def _class_free_compiled(resources, manifest):
+    """The :data:`CLASS_FREE` modules not loaded yet, from this FMU's extensions.
+
+    A package the host imported from elsewhere (a source tree) finds its
+    submodules there first: ``fmu_common.step_kernel`` would be its ``.py``,
+    and every FMU step of the process would run the kernel interpreted
+    beside the compiled models.  A class-free module mixes with either kind,
+    so in a compiled process it is loaded from this FMU's extension module
+    when this interpreter loads it; else it is imported as any other.
+    """
+    import importlib.machinery as machinery
+    import importlib.util
+
+    extensions, _ = _bundled_extensions(resources, manifest)
+    for name in sorted(CLASS_FREE & extensions):
+        parent_name, _, leaf = name.rpartition(".")
+        parent = sys.modules.get(parent_name)
+        if name in sys.modules or parent is None:
+            continue
+        spec = machinery.PathFinder.find_spec(
+            name, [os.path.join(resources, *parent_name.split("."))])
+        if spec is None or not isinstance(spec.loader, machinery.ExtensionFileLoader):
+            continue
+        with _OnPath(resources):     # mypyc's shared library beside the packages
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            try:
+                spec.loader.exec_module(module)
+            except BaseException:
+                del sys.modules[name]
+                raise
+        setattr(parent, leaf, module)
 
 
 def _load_class(resources):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from tooling.cli import main, make_parser
-from helpers import ROOT, build_py
+from helpers import ROOT, build_py, python_json
 
 VERBS = ("build", "check", "run", "list", "plot", "ssp", "osp-scenario", "convergence", "docs",
          "figures")
@@ -103,6 +103,37 @@ def test_ctrl_c_stops_everything_keeps_the_results_and_exits_130(tmp_path, built
     rows = (folder / "results.csv").read_text().splitlines()
     assert 2 < len(rows) < 40002                      # what was computed, not the whole run
     assert not json.loads((folder / "metrics.json").read_text())["complete"]
+
+
+_PARSER_IMPORTS = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from tooling import cli
+cli.make_parser()
+print(json.dumps(sorted(m for m in sys.modules
+                        if m.split(".")[0] in ("plant", "controllers", "fmu_common"))))
+"""
+
+
+def test_building_the_parser_imports_no_runtime_package():
+    """A runtime package the CLI process imports from the source tree makes every FMU it
+    loads afterwards run its Python sources (fmu_common/native/bootstrap.py): the
+    linearize verb's parser importing plant.model made `python build.py run`
+    interpreted, five times slower."""
+    assert python_json(_PARSER_IMPORTS, str(ROOT)) == []
+
+
+def test_run_says_which_runtime_ran_and_it_is_the_fmus_own(tmp_path, built_fmus):
+    from study.runner import runtime_kind
+
+    expected = runtime_kind(built_fmus["HypersonicVehicle"])
+    out = build_py("run", str(short_scenario(tmp_path)), "--no-build", "--no-figures",
+                   "--results", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    assert f"gauss-seidel, {expected} runtime\n" in out.stdout, out.stdout
+    assert "note:" not in out.stdout, out.stdout
+    metrics = json.loads((tmp_path / "short" / "metrics.json").read_text())
+    assert metrics["runtime"] == expected and metrics["notes"] == []
 
 
 def test_plot_draws_our_results_and_any_csv(tmp_path, built_fmus, capsys):
