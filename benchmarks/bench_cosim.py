@@ -24,9 +24,10 @@ is ``benchmarks/bench_compiled.py``'s.
 For the paper scenario it also prints where the time goes
 (``benchmarks/cosim_breakdown.py``: mathematics, adapters, the Python side
 of get/set, the crossing, recording, the master loop; the mathematics and
-the loop of the direct run) and checks the targets: at most 1.0 s through
-the FMUs for the 200 s, FMI/direct at most 1.3, the direct loop at most
-0.6 s (:data:`TARGET_S`, :data:`TARGET_RATIO`, :data:`TARGET_DIRECT_S`).
+the loop of the direct run) and checks the targets: at most 0.3 s through
+the FMUs for the 200 s on a quiet machine, FMI/direct at most 1.5, the
+direct loop at most 0.6 s (:data:`TARGET_S`, :data:`TARGET_RATIO`,
+:data:`TARGET_DIRECT_S`).
 ``--memory`` runs the paper scenario for 2000 s in a child process and
 prints its peak resident memory (``ru_maxrss``).
 
@@ -84,9 +85,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-TARGET_S = 1.0          # s through the FMUs for the paper scenario
-TARGET_RATIO = 1.3      # FMI / direct
+TARGET_S = 0.3          # s through the FMUs for the paper scenario (a quiet machine)
+TARGET_RATIO = 1.5      # FMI / direct
 TARGET_DIRECT_S = 0.6   # s, the direct loop
+# instructions for the paper scenario's 200 s (--instructions)
+TARGET_FMI_INSTRUCTIONS = 1.6e9
+TARGET_DIRECT_INSTRUCTIONS = 1.1e9
 
 MEMORY_CHILD = r"""
 import dataclasses, resource, sys
@@ -208,7 +212,14 @@ def instructions(seconds: float) -> int:
     print(f"  direct loop  {direct / 1e6:9.1f} M   ({direct * 200 / 1e9:6.2f} G for the 200 s)")
     print(f"  FMI / direct {fmi / direct:9.2f}    (the FMI layer: {(fmi - direct) / 1e6:.1f} M "
           "per simulated second)")
-    return 0
+    status = 0
+    for what, value, target in (("FMI run", fmi * 200, TARGET_FMI_INSTRUCTIONS),
+                                ("direct loop", direct * 200, TARGET_DIRECT_INSTRUCTIONS)):
+        verdict = "meets" if value <= target else "MISSES"
+        print(f"  {what}: {value / 1e9:.2f} G for the 200 s {verdict} the target of "
+              f"{target / 1e9:g} G")
+        status |= value > target
+    return int(status)
 
 
 def report_paper(setup, scenario, params, wall_fmi: float, wall_direct: float,

@@ -14,7 +14,12 @@ python-control's ``updfcn``/``outfcn``:
   held (what initialization publishes);
 * ``update(t, dt, x, u, p)``: ``(x, y)``, the state at ``t + dt`` and the
   outputs held after doStep(t, dt) (a sampled-data controller's are those at
-  ``t``, the plant's those of the new state).
+  ``t``, the plant's those of the new state);
+* optionally ``Feedthrough`` and ``feedthrough(t, x, u, p)``: the names and
+  the values (a tuple in the fields' order) of outputs computed from the
+  inputs (direct feedthrough; the FMU registers them with a getter computing
+  the same), which the binary answers from the last plain step's values
+  until an input is set.
 
 :class:`ModelFmu` registers nothing itself (each FMU's table does, every
 name written once) but keeps the inputs, the state, the held outputs, the
@@ -114,6 +119,8 @@ class ModelFmu(FmuBase):
         cls = type(self)
         if not any(getattr(cls, name) is not getattr(ModelFmu, name) for name in _PROTOCOL):
             self.binary_step = self.kernel.step     # the binary's call: compiled
+            # the outputs computed from the inputs, with each plain step
+            self.kernel.feed = getattr(model, "feedthrough", None)
 
     # ------------------------------------------------------------------ the kernel's truth
     @property
@@ -165,6 +172,17 @@ class ModelFmu(FmuBase):
         booleans = tuple(n for n in self.model.Outputs._fields
                          if self.variable_info[n].type == "Boolean")
         return tuple(n for n in self.model.Outputs._fields if n not in booleans), booleans
+
+    def binary_feedthrough_outputs(self) -> tuple[tuple, tuple]:
+        """The model's ``Feedthrough`` fields (Real, then Boolean) when the compiled
+        kernel steps with its ``feedthrough`` (:class:`~fmu_common.step_kernel.StepKernel`)."""
+        if self.kernel.feed is None or not any(self.binary_held_outputs()):
+            return (), ()
+        by_name = {v.name: vr for vr, v in self.vars.items()}
+        fields = self.model.Feedthrough._fields
+        booleans = tuple(n for n in fields if self.variable_info[n].type == "Boolean")
+        return (tuple(by_name[n] for n in fields if n not in booleans),
+                tuple(by_name[n] for n in booleans))
 
     def binary_inputs(self, vrs) -> tuple | None:
         if not any(self.binary_held_outputs()):

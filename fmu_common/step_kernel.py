@@ -86,7 +86,9 @@ class StepKernel:
     stepping with nothing pending; the times pass :func:`step_accepted`; the
     model returns finite outputs whose ``watch`` fields did not change) it
     stores the inputs, steps the model and returns the held outputs, all
-    compiled.  Anything else (a refusal to word, a message to log, an
+    compiled; with ``feed`` (the model's ``feedthrough``) it appends the
+    tuple of the feedthrough outputs when they are finite, which the binary
+    answers reads of until an input is set.  Anything else (a refusal to word, a message to log, an
     exception) goes to ``slow``, the adapter's interpreted ``binary_step``,
     before anything here changed: it computes the same, from the same numbers,
     and words or logs what happened.
@@ -106,6 +108,9 @@ class StepKernel:
         self.update = update
         self.watch = watch              # indices of y whose change the adapter reports
         self.slow: Callable = _no_slow_path
+        # The model's feedthrough(t, x, u, p): the outputs computed from the
+        # inputs (held by the binary until an input is set), or None.
+        self.feed: Optional[Callable] = None
         # The inputs as the plain tuple of values (not an Inputs): for a model
         # compiled by mypyc, which reads a named tuple's field by its index.
         self.plain = False
@@ -154,6 +159,14 @@ class StepKernel:
         self.x = result[0]
         self.y = y
         self.time = t + dt
+        feed = self.feed
+        if feed is not None:
+            try:
+                f: tuple = feed(self.time, self.x, u, self.p)
+            except Exception:           # their reads go to the getters, which word it
+                return y
+            if all_finite(f):
+                return y + (f,)
         return y
 
     def changed(self, y: tuple) -> bool:

@@ -142,6 +142,13 @@ class SteppingProtocol:
         by_name = {v.name: vr for vr, v in self.vars.items()}
         return tuple(by_name[n] for n in names), tuple(by_name[n] for n in booleans)
 
+    def binary_feedthrough_outputs(self) -> tuple[tuple, tuple]:
+        """Value references of the Real and Boolean outputs computed from the
+        inputs whose values :meth:`binary_step` may append to the held ones (a
+        tuple after them): the binary answers their reads until an input is
+        set.  None here: they are read through the getters."""
+        return (), ()
+
     def binary_outputs(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
         """The names of the held Real and Boolean outputs, in the order of the
         values :meth:`binary_step` returns (:meth:`_held_output_getter`)."""

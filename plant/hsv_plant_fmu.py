@@ -69,12 +69,14 @@ _FLAG_OUTPUTS = (
                          "(the applied command is the limit)", ("beta_c",)),
 )
 # Index of each computed output in HypersonicVehicle._computed(); from
-# _FIRST_APPLIED on, those of _applied() (no forces needed).
+# _FIRST_APPLIED on, those of _applied() (no forces needed): the model's
+# feedthrough outputs, which the binary also holds after each plain step
+# until an input is set (fmu_common.adapter).
 _COMPUTED_INDEX = {name: i for i, name in enumerate(
     [o[0] for o in _COMPUTED_OUTPUTS] + [f[0] for f in _FLAG_OUTPUTS])}
 _FIRST_APPLIED = _COMPUTED_INDEX["delta_e_applied"]
-assert [n for n, i in sorted(_COMPUTED_INDEX.items(), key=lambda kv: kv[1])][_FIRST_APPLIED:] == [
-    "delta_e_applied", "beta_c_applied", "elevator_limited", "throttle_limited"]
+assert tuple(n for n, i in sorted(_COMPUTED_INDEX.items(), key=lambda kv: kv[1]))[
+    _FIRST_APPLIED:] == integration.Feedthrough._fields
 # The unit of each state's derivative (Model Exchange: der(V) ...).
 _RATE_UNITS = ("ft/s2", "ft/s", "rad/s", "rad/s", "rad/s2", "1/s", "1/s2")
 # Model Exchange: the Jacobian's unknowns (the derivatives, then the Real
@@ -241,8 +243,8 @@ class HypersonicVehicle(ModelExchangeFmu, ModelFmu):
         (a recorder's) computes no forces.  Cached on the inputs."""
         key = (self.delta_e, self.beta_c)
         if key != self._applied_key:
-            u, elevator_limited, throttle_limited = model.apply_actuator_limits(key, self.params)
-            self._applied_values = (u[0], u[1], elevator_limited, throttle_limited)
+            k = self.kernel
+            self._applied_values = tuple(integration.feedthrough(self.time, k.x, k.u, k.p))
             self._applied_key = key
         return self._applied_values
 

@@ -151,6 +151,17 @@ class Outputs(NamedTuple):
     theta: float
 
 
+class Feedthrough(NamedTuple):
+    """The plant FMU's outputs computed from its inputs (direct feedthrough):
+    the elevator deflection [rad] and throttle command [1] applied after the
+    actuator limits, and whether each is on a limit."""
+
+    delta_e_applied: float
+    beta_c_applied: float
+    elevator_limited: bool
+    throttle_limited: bool
+
+
 class StepSettings(NamedTuple):
     """The plant's ``p``: the vehicle and the largest internal RK4 step [s]."""
 
@@ -161,6 +172,16 @@ class StepSettings(NamedTuple):
 def sample(t: float, x: State, u: Inputs, p: StepSettings) -> Outputs:
     """The outputs of the state ``x`` (functions of the state alone)."""
     return _outputs(x)
+
+
+def feedthrough(t: float, x: State, u: Inputs, p: StepSettings) -> tuple[float, float, bool, bool]:
+    """The inputs ``u`` within the actuator limits and the limit flags
+    (:func:`apply_actuator_limits`), functions of the inputs alone: the values
+    of :class:`Feedthrough`'s fields, as a plain tuple (the binary reads them
+    by position; building the named tuple costs compiled code a method call)."""
+    delta_e_in, beta_c_in = u.delta_e, u.beta_c
+    delta_e, beta_c = _limited(delta_e_in, beta_c_in, p.vehicle)     # compiled: no object
+    return delta_e, beta_c, delta_e != delta_e_in, beta_c != beta_c_in
 
 
 def _outputs(x: tuple) -> Outputs:

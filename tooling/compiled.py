@@ -48,6 +48,8 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
+from cosim.native import first_error
+
 
 ROOT = Path(__file__).resolve().parent.parent
 TREE_DIR = ROOT / "fmus" / ".compiled"
@@ -193,15 +195,6 @@ def _copy_sources(dest: Path) -> None:
             shutil.copy2(path, target)
 
 
-def _first_error(output: str) -> str:
-    lines = [line.strip() for line in output.splitlines() if line.strip()]
-    errors = [line for line in lines if ": error:" in line or "error:" in line.lower()]
-    if errors:
-        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-        return errors[0] + more
-    return lines[-1] if lines else "(no output)"
-
-
 def extension_files(tree: Path) -> list[Path]:
     """The extension modules of a compiled tree, relative to it (the shared library first)."""
     tree = Path(tree)
@@ -255,7 +248,7 @@ def compiled_tree(log=print) -> Path:
         done = subprocess.run([sys.executable, "-c", _COMPILE, arguments], cwd=tree, env=env,
                               capture_output=True, text=True)
         if done.returncode != 0:
-            raise CompileUnavailable(f"mypyc failed: {_first_error(done.stdout + done.stderr)}")
+            raise CompileUnavailable(f"mypyc failed: {first_error(done.stdout + done.stderr)}")
         missing = [m for m in COMPILED_MODULES
                    if not (tree / (m[:-3] + EXTENSION_SUFFIX)).is_file()]
         if missing:

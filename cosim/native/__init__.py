@@ -103,6 +103,17 @@ def compile_ticks(dest_dir: Path = BUILD_DIR) -> Path:
                       "compiling cosim/native/ticks.c")
 
 
+def first_error(output: str) -> str:
+    """A compiler's first error line (gcc's ``file:line:col: error: ...``, mypyc's
+    ``file:line: error: ...``) and how many more; else its last line."""
+    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    errors = [line for line in lines if "error:" in line.lower()]
+    if errors:
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        return errors[0] + more
+    return lines[-1] if lines else "(no output)"
+
+
 def compile_to(target: Path, command: Sequence[str], what: str, after: Sequence[str] = (),
                check: Optional[Callable[[Path], None]] = None) -> Path:
     """Run ``command -o TMP after`` and move TMP to ``target`` (atomic: a
@@ -111,14 +122,14 @@ def compile_to(target: Path, command: Sequence[str], what: str, after: Sequence[
     Raises
     ------
     NativeBuildError
-        ``"{what} failed: "`` and the compiler's first line, or what ``check`` raised.
+        ``"{what} failed: "`` and the compiler's first error (:func:`first_error`),
+        or what ``check`` raised.
     """
     tmp = target.parent / f".{target.name}.{os.getpid()}"
     done = subprocess.run([*command, "-o", str(tmp), *after], capture_output=True, text=True)
     if done.returncode != 0:
         tmp.unlink(missing_ok=True)
-        first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
-        raise NativeBuildError(f"{what} failed: {first}")
+        raise NativeBuildError(f"{what} failed: {first_error(done.stdout + done.stderr)}")
     if check is not None:
         try:
             check(tmp)

@@ -41,10 +41,12 @@ void free_fast_path_memory(Instance *in) {
     free(in->held);
     free(in->cache);
     free(in->held_vrs);
+    free(in->feed_vrs);
     in->held = NULL;
     in->cache = NULL;
     in->held_vrs = NULL;
-    in->n_held = 0;
+    in->feed_vrs = NULL;
+    in->n_held = in->n_feed = 0;
     stop_stepping(in);
 }
 
@@ -64,42 +66,37 @@ void release_fast_path(Instance *in) {
     in->m_fast_step = in->m_fast_inputs = NULL;
 }
 
-/* After the slave was created: its held outputs (slave.binary_held_outputs():
- * the value references of the Real ones, then of the Boolean ones).  A slave
- * without the method (not an FmuBase) or with no held output gets no fast
- * path.  GIL held; 0 on an error (logged or a Python exception set). */
-int setup_fast_path(Instance *in) {
-    PyObject *method = p_PyObject_GetAttrString(in->slave, "binary_held_outputs");
+/* The value references slave.<name>() returns, (Real ones, Boolean ones),
+ * marked `mark` in in->held and listed in a new array *vrs of *n.
+ * `optional`: a slave without the method has none.  GIL held; 0 on an error
+ * (logged or a Python exception set). */
+static int learn_outputs(Instance *in, const char *name, int optional, unsigned char mark,
+                         fmi2ValueReference **vrs, size_t *n) {
+    PyObject *method = p_PyObject_GetAttrString(in->slave, name);
     PyObject *answer, *pair = NULL, *groups[2] = {NULL, NULL};
-    Py_ssize_t i, n = 0;
+    Py_ssize_t i, total = 0;
     int ok = 0, g;
-    in->pending = -1;
-    if (!method) { /* not an FmuBase: the FMI methods only */
+    if (!method) {
+        if (!optional) return 0;
         p_PyErr_Clear();
         return 1;
     }
     answer = call(method, NULL, 0);
     p_Py_DecRef(method);
-    pair = answer ? p_PySequence_Fast(answer, "binary_held_outputs() must return (Real, Boolean) references") : NULL;
+    pair = answer ? p_PySequence_Fast(answer, "the outputs must be (Real, Boolean) references") : NULL;
     if (answer) p_Py_DecRef(answer);
     if (!pair) return 0;
     if (PySequence_Fast_GET_SIZE(pair) != 2) {
-        log_text(in, fmi2Error, "logStatusError", "fmi2Instantiate: binary_held_outputs() must return two sequences");
+        log_message(in, fmi2Error, "logStatusError", "fmi2Instantiate: %s() must return two sequences", name);
         goto done;
     }
     for (g = 0; g < 2; ++g) {
-        groups[g] = p_PySequence_Fast(PySequence_Fast_ITEMS(pair)[g], "held outputs must be a sequence");
+        groups[g] = p_PySequence_Fast(PySequence_Fast_ITEMS(pair)[g], "the outputs must be a sequence");
         if (!groups[g]) goto done;
-        n += PySequence_Fast_GET_SIZE(groups[g]);
+        total += PySequence_Fast_GET_SIZE(groups[g]);
     }
-    if (n == 0) {
-        ok = 1;
-        goto done;
-    }
-    in->held = calloc(in->n_vars, 1);
-    in->cache = calloc(in->n_vars, sizeof *in->cache);
-    in->held_vrs = malloc((size_t)n * sizeof *in->held_vrs);
-    if (!in->held || !in->cache || !in->held_vrs) {
+    *vrs = malloc((size_t)(total ? total : 1) * sizeof **vrs);
+    if (!*vrs) {
         log_text(in, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
         goto done;
     }
@@ -107,23 +104,57 @@ int setup_fast_path(Instance *in) {
         for (i = 0; i < PySequence_Fast_GET_SIZE(groups[g]); ++i) {
             long vr = p_PyLong_AsLong(PySequence_Fast_ITEMS(groups[g])[i]);
             if (p_PyErr_Occurred()) goto done;
-            if (vr < 0 || (size_t)vr >= in->n_vars || in->types[vr] != (g == 0 ? TYPE_REAL : TYPE_BOOLEAN)) {
+            if (vr < 0 || (size_t)vr >= in->n_vars || in->types[vr] != (g == 0 ? TYPE_REAL : TYPE_BOOLEAN)
+                || in->held[vr]) {
                 log_message(in, fmi2Error, "logStatusError",
-                            "fmi2Instantiate: binary_held_outputs() names value reference %ld, not a %s variable",
-                            vr, g == 0 ? "Real" : "Boolean");
+                            "fmi2Instantiate: %s() names value reference %ld, not a %s variable "
+                            "(or twice)", name, vr, g == 0 ? "Real" : "Boolean");
                 goto done;
             }
-            in->held_vrs[in->n_held++] = (fmi2ValueReference)vr;
-            in->held[vr] = 1;
+            (*vrs)[(*n)++] = (fmi2ValueReference)vr;
+            in->held[vr] = mark;
         }
     }
-    in->m_fast_step = p_PyObject_GetAttrString(in->slave, "binary_step");
-    in->m_fast_inputs = in->m_fast_step ? p_PyObject_GetAttrString(in->slave, "binary_inputs") : NULL;
-    ok = in->m_fast_step && in->m_fast_inputs;
+    ok = 1;
 done:
     for (g = 0; g < 2; ++g)
         if (groups[g]) p_Py_DecRef(groups[g]);
     p_Py_DecRef(pair);
+    return ok;
+}
+
+/* After the slave was created: its held outputs (slave.binary_held_outputs():
+ * the value references of the Real ones, then of the Boolean ones) and its
+ * feedthrough outputs (slave.binary_feedthrough_outputs(), the same shape;
+ * optional).  A slave without binary_held_outputs (not an FmuBase) or with no
+ * held output gets no fast path.  GIL held; 0 on an error (logged or a
+ * Python exception set). */
+int setup_fast_path(Instance *in) {
+    PyObject *probe = p_PyObject_GetAttrString(in->slave, "binary_held_outputs");
+    int ok = 0;
+    in->pending = -1;
+    if (!probe) { /* not an FmuBase: the FMI methods only */
+        p_PyErr_Clear();
+        return 1;
+    }
+    p_Py_DecRef(probe);
+    in->held = calloc(in->n_vars ? in->n_vars : 1, 1);
+    in->cache = calloc(in->n_vars ? in->n_vars : 1, sizeof *in->cache);
+    if (!in->held || !in->cache) {
+        log_text(in, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
+        goto done;
+    }
+    if (!learn_outputs(in, "binary_held_outputs", 0, HELD, &in->held_vrs, &in->n_held)) goto done;
+    if (in->n_held == 0) { /* nothing held: the FMI methods only */
+        release_fast_path(in);
+        return 1;
+    }
+    if (!learn_outputs(in, "binary_feedthrough_outputs", 1, FEEDTHROUGH, &in->feed_vrs, &in->n_feed))
+        goto done;
+    in->m_fast_step = p_PyObject_GetAttrString(in->slave, "binary_step");
+    in->m_fast_inputs = in->m_fast_step ? p_PyObject_GetAttrString(in->slave, "binary_inputs") : NULL;
+    ok = in->m_fast_step && in->m_fast_inputs;
+done:
     if (!ok) release_fast_path(in);
     return ok;
 }
@@ -225,9 +256,39 @@ int flush_inputs(Instance *in) {
 
 /* ------------------------------------------------------------------ stepping
  * (reads and writes while stepping: fast_get, fast_set in fmi2_python.h) */
+/* The feedthrough outputs' values binary_step appended to the held ones: a
+ * tuple of exactly n_feed (Real ones, then Boolean ones) kept in cache[]
+ * (feed_valid) when each converts; anything else (the time the interpreted
+ * step appends, a value that does not convert) leaves them to Python. */
+static void take_feedthrough(Instance *in, PyObject *values) {
+    PyObject *fast = p_PySequence_Fast(values, "feedthrough outputs");
+    size_t i;
+    int truth = 0;
+    if (!fast) { /* not a sequence (the time): Python answers their reads */
+        p_PyErr_Clear();
+        return;
+    }
+    if ((size_t)PySequence_Fast_GET_SIZE(fast) == in->n_feed) {
+        PyObject **items = PySequence_Fast_ITEMS(fast);
+        for (i = 0; i < in->n_feed && truth >= 0; ++i) {
+            fmi2ValueReference vr = in->feed_vrs[i];
+            if (in->types[vr] == TYPE_REAL) {
+                in->cache[vr] = p_PyFloat_AsDouble(items[i]);
+            } else {
+                truth = p_PyObject_IsTrue(items[i]);
+                in->cache[vr] = truth > 0 ? 1.0 : 0.0;
+            }
+        }
+        if (truth < 0 || p_PyErr_Occurred()) p_PyErr_Clear();
+        else in->feed_valid = 1;
+    }
+    p_Py_DecRef(fast);
+}
+
 /* doStep through the fast path: one Python call, binary_step(t, h, names,
  * values), with the buffered inputs (or None, None); it returns the held
- * outputs (then the time), kept in cache[], or None: declined (fmi2Discard). */
+ * outputs (then the time, or the tuple of the feedthrough outputs), kept in
+ * cache[], or None: declined (fmi2Discard). */
 void fast_step(Call *k, fmi2Real t, fmi2Real h) {
     Instance *in = k->in;
     PyObject *args[4], *result = NULL, *fast = NULL, *values = NULL;
@@ -280,7 +341,11 @@ void fast_step(Call *k, fmi2Real t, fmi2Real h) {
             }
         }
         if (truth < 0 || p_PyErr_Occurred()) failed(k);
-        else in->stepping = STEPPING;
+        else {
+            in->stepping = STEPPING;
+            if (in->n_feed && (size_t)PySequence_Fast_GET_SIZE(fast) == in->n_held + 1)
+                take_feedthrough(in, items[in->n_held]);
+        }
     }
     p_Py_DecRef(fast);
 }

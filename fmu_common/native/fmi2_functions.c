@@ -219,6 +219,7 @@ static fmi2Status set_values(fmi2Component c, const fmi2ValueReference vr[], siz
     Call k;
     size_t i;
     CHECK_INSTANCE(c, function)
+    in->feed_valid = 0; /* the feedthrough outputs may change with any value set */
     if (!check_references(in, vr, nvr, type, function)) return fmi2Error;
     if (nvr == 0) return fmi2OK;
     if (!values) {

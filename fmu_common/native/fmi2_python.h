@@ -118,6 +118,8 @@ typedef struct {
  * (stop_stepping); meanwhile reads of held outputs and accepted inputs need
  * no Python call.  NOT_STEPPING: every call is a Python call. */
 typedef enum { NOT_STEPPING = 0, STEPPING = 1 } Stepping;
+/* Instance.held[vr]: a held output, or a feedthrough one (valid while feed_valid). */
+enum { HELD = 1, FEEDTHROUGH = 2 };
 
 /* The first word of every Instance and State: see "known pointers" below. */
 typedef struct Slot {
@@ -152,7 +154,13 @@ typedef struct {
     PyObject *m_fast_step, *m_fast_inputs;   /* slave.binary_step, slave.binary_inputs */
     fmi2ValueReference *held_vrs;    /* the held Real outputs, in binary_step's order */
     size_t n_held;
-    unsigned char *held;             /* per value reference: 1 for a held Real output */
+    /* The feedthrough outputs (slave.binary_feedthrough_outputs(): computed
+     * from the inputs, so held only until an input is set), in the order of
+     * the tuple binary_step may append to the held outputs. */
+    fmi2ValueReference *feed_vrs;
+    size_t n_feed;
+    int feed_valid;                  /* cache[] holds them: the last doStep's, no set since */
+    unsigned char *held;             /* per value reference: HELD or FEEDTHROUGH, else 0 */
     fmi2Real *cache;                 /* per value reference: its value after the last doStep */
     Stepping stepping;               /* STEPPING: cache[] holds the held outputs (fast_path.c) */
     InputTuple tuples[MAX_INPUT_TUPLES];
@@ -353,7 +361,10 @@ int setup_fast_path(Instance *in);
 void release_fast_path(Instance *in);
 void free_fast_path_memory(Instance *in);
 /* Leave STEPPING: the next call may change the outputs or the state. */
-static inline void stop_stepping(Instance *in) { in->stepping = NOT_STEPPING; }
+static inline void stop_stepping(Instance *in) {
+    in->stepping = NOT_STEPPING;
+    in->feed_valid = 0;
+}
 /* Hand the buffered inputs to set_real: GIL held; 0 on a Python error. */
 int flush_inputs(Instance *in);
 /* The learnt tuple of exactly these references, or -1. */
@@ -371,8 +382,9 @@ static inline int find_tuple(const Instance *in, const fmi2ValueReference vr[], 
 static inline int fast_get(Instance *in, const fmi2ValueReference vr[], size_t nvr, void *values, VarType type) {
     size_t i;
     if (in->stepping != STEPPING || (type != TYPE_REAL && type != TYPE_BOOLEAN)) return 0;
-    /* held outputs only are the values the last doStep returned */
-    for (i = 0; i < nvr && in->held[vr[i]]; ++i) {
+    /* held outputs only are the values the last doStep returned; a
+     * feedthrough output's too while no input was set since */
+    for (i = 0; i < nvr && (in->held[vr[i]] == HELD || (in->held[vr[i]] == FEEDTHROUGH && in->feed_valid)); ++i) {
     }
     if (i < nvr) return 0;
     if (type == TYPE_REAL)

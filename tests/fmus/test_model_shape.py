@@ -56,11 +56,19 @@ def test_the_fields_are_the_fmus_variables_in_registration_order(cls, model, dt)
 def test_the_compiled_step_equals_the_interpreted_step_bit_for_bit(cls, model, dt):
     fast, slow = _stepping(cls, "fast"), _interpreted(_stepping(cls, "slow"))
     assert fast.binary_step == fast.kernel.step
+    n = len(model.Outputs._fields)
+    real, boolean = fast.binary_feedthrough_outputs()
     for i in range(40):
         a = fast.binary_step(i * dt, dt, None, None)
         b = slow.binary_step(i * dt, dt, None, None)
-        assert tuple(a) == tuple(b[:len(a)])
-        assert [repr(v) for v in a] == [repr(v) for v in b[:len(a)]]
+        assert tuple(a[:n]) == tuple(b[:n])
+        assert [repr(v) for v in a[:n]] == [repr(v) for v in b[:n]]
+        if real or boolean:     # then the feedthrough outputs, as the getters compute them
+            assert len(a) == n + 1
+            read = tuple(slow.get_real(real)) + tuple(slow.get_boolean(boolean))
+            assert [repr(v) for v in a[n]] == [repr(v) for v in read]
+        else:
+            assert len(a) == n
     assert fast._snapshot() == slow._snapshot()
 
 

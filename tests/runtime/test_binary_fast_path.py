@@ -219,6 +219,56 @@ def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
     assert calls == ["set_real", "kernel", "set_real"] + ["kernel"] * 9
 
 
+def test_the_feedthrough_outputs_come_from_c_until_an_input_is_set(plant, monkeypatch):
+    """The plant's outputs computed from its inputs (plant.integration.feedthrough:
+    the applied elevator and throttle, the limit flags) are kept by the binary
+    after each plain step and read without Python while no input is set; after
+    a set (buffered in C, or through Python) Python computes them from the new
+    inputs.  The values are the Python class's, bit for bit."""
+    import math
+
+    from fmu_common import base
+
+    calls = []
+    for name in ("get_real", "get_boolean", "set_real"):
+        original = getattr(base.FmuBase, name)
+
+        def counted(self, *args, _original=original, _name=name):
+            if getattr(self, "_fmi2_native", False):       # the FMU's slave, not the reference
+                calls.append(_name)
+            return _original(self, *args)
+        monkeypatch.setattr(base.FmuBase, name, counted)
+    plant.check("fmi2Reset", plant.call("fmi2Reset"))    # a new slave, with the counters
+    plant.setup_experiment(0.0)
+    plant.enter_initialization()
+    plant.exit_initialization(0.0)
+    python = _python_plant("plant")
+    fast = _fast(plant)
+    t = _steps(fast, python, 3)
+    feed = ["delta_e_applied", "beta_c_applied", "elevator_limited", "throttle_limited"]
+    reals, flags = _vrs(python, feed[:2]), _vrs(python, feed[2:])
+
+    def expected():
+        return [float(v) for v in python.get_real(reals) + python.get_boolean(flags)]
+    calls.clear()
+    assert plant.get_values(feed) == expected()
+    assert calls == []                               # from C: held since the step
+    fast.inputs[0] = 1.0                             # beyond the elevator's limit
+    fast.set_inputs(t)                               # buffered in C
+    python.set_real(_vrs(python, PLANT_INPUTS), list(fast.inputs))
+    got = plant.get_values(feed)
+    assert got == expected() and got[0] == math.radians(20.0) and got[2] == 1.0
+    assert "get_real" in calls and "get_boolean" in calls       # Python, with the new input
+    fast.do_step(t, 0.01)
+    python.do_step(t, 0.01)
+    calls.clear()
+    assert plant.get_values(feed) == expected()
+    assert calls == []                               # the new step's, from C again
+    plant.set_values({"beta_c": 0.5})                # a set through fmpy's own call
+    python.set_real(_vrs(python, ["beta_c"]), [0.5])
+    assert plant.get_values(feed) == expected() and "get_real" in calls
+
+
 def test_the_masters_step_with_wrapped_fmi_functions_equals_its_own_calls(built_fmus, monkeypatch):
     """The master's Python step calls FastPath's ``set_call``/``step_call``/``get_call``
     functions; the timed breakdown wraps them: the same table, bit for bit."""

@@ -21,6 +21,7 @@ import pytest
 
 from study.direct import COLUMNS, run_direct
 from study.scenario import load_scenario
+from cosim.native import first_error
 from tooling import build, compiled
 from helpers import ROOT, python_json
 
@@ -425,8 +426,13 @@ def test_first_error_line_of_a_failed_compile():
     out = ("controllers/smc.py:12: error: Incompatible types in assignment  [assignment]\n"
            "controllers/smc.py:40: error: Name \"y\" is not defined  [name-defined]\n"
            "Found 2 errors in 1 file (checked 7 source files)\n")
-    assert compiled._first_error(out) == ("controllers/smc.py:12: error: Incompatible types in "
-                                          "assignment  [assignment] (and 1 more)")
+    assert first_error(out) == ("controllers/smc.py:12: error: Incompatible types in "
+                                "assignment  [assignment] (and 1 more)")
+    gcc = ("fmu_common/native/fast_path.c: In function 'learn_outputs':\n"
+           "fmu_common/native/fast_path.c:90:9: error: too many arguments to function "
+           "'log_text'\n   90 |         log_text(in, ...);\n")
+    assert first_error(gcc) == ("fmu_common/native/fast_path.c:90:9: error: too many "
+                                "arguments to function 'log_text'")
 
 
 _KERNEL = r"""

@@ -161,8 +161,16 @@ def test_every_fmu_steps_through_its_compiled_kernel():
         fmu.exit_initialization_mode()
         assert fmu.binary_step == fmu.kernel.step, cls
         held = fmu.binary_step(0.0, 0.01 if cls is not OuterLoop else 0.02, None, None)
-        assert held is fmu.kernel.y
-        assert held == fmu._output_values(fmu)[:len(held)]
+        y = fmu.kernel.y
+        if cls is HypersonicVehicle:      # then the feedthrough outputs, as the getters read them
+            assert held[:-1] == y and all(a is b for a, b in zip(held, y))
+            real, boolean = fmu.binary_feedthrough_outputs()
+            assert [fmu.vars[vr].name for vr in real + boolean] == list(fmu.model.Feedthrough._fields)
+            assert held[-1] == tuple(fmu.get_real(real)) + tuple(fmu.get_boolean(boolean))
+        else:
+            assert held is y
+            assert fmu.binary_feedthrough_outputs() == ((), ())
+        assert y == fmu._output_values(fmu)[:len(y)]
 
 
 def test_step_accepted_is_the_step_check():
