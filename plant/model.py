@@ -67,7 +67,7 @@ from plant.equations import (air_density, air_density_slope, derivatives, drag_c
                              thrust_coefficient, thrust_coefficient_affine)  # noqa: F401
 from plant.linearization import (forces_linearization, jacobian, linearization, RATE_DEPENDENCIES,
                                  Rows)  # noqa: F401
-from plant.integration import (apply_actuator_limits, Inputs, integrate, Outputs, rk4_step,
-                               rk4_step_scalar, sample, StepSettings, substeps,
-                               update)  # noqa: F401
+from plant.integration import (apply_actuator_limits, Feedthrough, feedthrough, Inputs,
+                               integrate, Outputs, rk4_step, rk4_step_scalar, sample,
+                               StepSettings, substeps, update)  # noqa: F401
 from plant.trim import (cruise_trim, fma, solve_3x3, Trim, trim)  # noqa: F401
