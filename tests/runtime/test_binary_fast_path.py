@@ -180,20 +180,30 @@ def test_after_terminate_and_reset_the_values_are_pythons(plant):
     assert t == pytest.approx(0.04)
 
 
-def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
-    """The master's set/step/get of a step enters Python once: the kernel's
-    compiled step (binary_step, an attribute of the instance)."""
-    from fmu_common import adapter, base
+def _count_slave_calls(monkeypatch, names) -> list:
+    """The list that each call of one of the FmuBase methods ``names`` by an FMU's
+    slave (not by the reference class called directly) appends its name to; the
+    binary binds the slave's methods when it creates it, so reset the FMU after."""
+    from fmu_common import base
 
     calls = []
-    for name in ("get_real", "set_real", "binary_step", "do_step"):
+    for name in names:
         original = getattr(base.FmuBase, name)
 
         def counted(self, *args, _original=original, _name=name):
-            if getattr(self, "_fmi2_native", False):       # the FMU's slave, not the reference
+            if getattr(self, "_fmi2_native", False):
                 calls.append(_name)
             return _original(self, *args)
         monkeypatch.setattr(base.FmuBase, name, counted)
+    return calls
+
+
+def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
+    """The master's set/step/get of a step enters Python once: the kernel's
+    compiled step (binary_step, an attribute of the instance)."""
+    from fmu_common import adapter
+
+    calls = _count_slave_calls(monkeypatch, ("get_real", "set_real", "binary_step", "do_step"))
     init = adapter.ModelFmu.__init__
 
     def counting_init(self, **kwargs):
@@ -227,17 +237,7 @@ def test_the_feedthrough_outputs_come_from_c_until_an_input_is_set(plant, monkey
     inputs.  The values are the Python class's, bit for bit."""
     import math
 
-    from fmu_common import base
-
-    calls = []
-    for name in ("get_real", "get_boolean", "set_real"):
-        original = getattr(base.FmuBase, name)
-
-        def counted(self, *args, _original=original, _name=name):
-            if getattr(self, "_fmi2_native", False):       # the FMU's slave, not the reference
-                calls.append(_name)
-            return _original(self, *args)
-        monkeypatch.setattr(base.FmuBase, name, counted)
+    calls = _count_slave_calls(monkeypatch, ("get_real", "get_boolean", "set_real"))
     plant.check("fmi2Reset", plant.call("fmi2Reset"))    # a new slave, with the counters
     plant.setup_experiment(0.0)
     plant.enter_initialization()
