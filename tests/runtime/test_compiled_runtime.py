@@ -67,7 +67,7 @@ result = run(prepare(scenario))
 np.save(sys.argv[4], result.data)
 files = {m: sys.modules[m].__file__ for m in sys.argv[6:]}
 print(json.dumps({"complete": result.complete, "error": str(result.error), "files": files,
-                  "preloaded": preloaded}))
+                  "preloaded": preloaded, "runtime": result.runtime, "notes": result.notes}))
 """
 
 
@@ -130,6 +130,12 @@ def test_fmus_run_whatever_runtime_module_the_host_imported_first(built_fmus, tm
         from_source = module in child["preloaded"]      # fmu_common's: imported with it
         assert file.endswith(SUFFIX if can_compile and not from_source else ".py"), (
             first, module, file)
+    # the run says which runtime ran, and why when it is not the FMUs' own
+    assert child["runtime"] == ("compiled" if can_compile else "python"), child
+    why = [n for n in child["notes"] if "ran its Python sources" in n]
+    assert len(why) == (0 if can_compile else 1), child["notes"]
+    if why:
+        assert f"imported plant or controllers from {ROOT}" in why[0], why
     fmi = np.load(out)
     assert len(fmi) == len(direct_paper_2s)
     for column in ("time",) + COLUMNS:
