@@ -213,8 +213,9 @@ class Run:
     schedule, the clock, the recorder and the progress report.
 
     :meth:`advance` steps base ticks through the C loop
-    (``cosim/native/ticks.c``) when ``native`` is its module and every FMU
-    is FMI 2.0, else through the Python loop (:meth:`_python_ticks`, the
+    (``cosim/native/ticks.c``) when ``native`` is its module and every FMU's
+    fast path has a C form (``FastPath.native``: FMI 2.0 and 3.0), else
+    through the Python loop (:meth:`_python_ticks`, the
     oracle the C loop is tested against).  The C loop hands the ticks at
     which an FMU with event actions on its inputs is due back to the Python
     loop, lets Python sample one row every :data:`ROWS_PER_CALL` (a new

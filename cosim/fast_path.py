@@ -52,12 +52,14 @@ class FastPath:
         timing tool may replace ``function`` by a wrapper.
     names : ``(set, step, get)``
         The FMI functions' names, for :meth:`FmuInstance.fail`.
-    native : tuple or None
-        ``(component, fmi2SetReal, fmi2DoStep, fmi2GetReal, input
-        references, inputs, input count, output references, outputs,
-        output count)`` as addresses and counts: what the master's C loop
-        (``cosim/native/ticks.c``) calls; valid while this object and its
-        instance live.  None for FMI 3.0.
+    native : tuple
+        ``(component, set, step, get, input references, inputs, input
+        count, output references, outputs, output count, FMI version)`` as
+        addresses, counts and 2: what the master's C loop
+        (``cosim/native/ticks.c``) calls, set, step and get being
+        ``fmi2SetReal``, ``fmi2DoStep`` and ``fmi2GetReal`` (FMI version 3,
+        :class:`FastPath3`: ``fmi3SetFloat64``, ``fmi3DoStep`` and
+        ``fmi3GetFloat64``); valid while this object and its instance live.
 
     The functions are the library's function pointers called without
     ctypes argument conversion: no ``argtypes``, every argument an object
@@ -82,10 +84,7 @@ class FastPath:
         self.get_call = (get_real, (component, out_vrs, n_out_c, self.outputs))
         self._do_step = do_step_f
         self.names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
-        self.native = (instance.component,
-                       *(ctypes.cast(f, ctypes.c_void_p).value for f in functions),
-                       ctypes.addressof(in_vrs), ctypes.addressof(self.inputs), n_in,
-                       ctypes.addressof(out_vrs), ctypes.addressof(self.outputs), n_out)
+        self.native = _native(self, instance.component, functions, in_vrs, out_vrs, 2)
         _closures(self, n_in, n_out, instance.fail)
 
     def step_call(self, h: float) -> tuple:
@@ -93,6 +92,14 @@ class FastPath:
         ``function(*arguments)`` after ``t.value`` is set to the step's start."""
         t_c = ctypes.c_double()
         return self._do_step, (self._component, t_c, ctypes.c_double(h), ctypes.c_int(1)), t_c
+
+
+def _native(path, component: int, functions, in_vrs, out_vrs, version: int) -> tuple:
+    """A fast path's ``native`` (:class:`FastPath`) from its component, its
+    ``(set, step, get)`` ctypes functions and its buffers."""
+    return (component, *(ctypes.cast(f, ctypes.c_void_p).value for f in functions),
+            ctypes.addressof(in_vrs), ctypes.addressof(path.inputs), len(path.inputs),
+            ctypes.addressof(out_vrs), ctypes.addressof(path.outputs), len(path.outputs), version)
 
 
 def _closures(path, n_in: int, n_out: int, fail) -> None:
@@ -130,8 +137,11 @@ def _closures(path, n_in: int, n_out: int, fail) -> None:
 
 class FastPath3:
     """:class:`FastPath` for a :class:`Fmu3Instance`: ``fmi3SetFloat64`` /
-    ``fmi3DoStep`` / ``fmi3GetFloat64`` over pre-built buffers (``native``
-    None: the master's Python loop steps FMI 3.0 FMUs)."""
+    ``fmi3DoStep`` / ``fmi3GetFloat64`` over pre-built buffers (``nValues``
+    the count: no variable is an array).  ``fmi3DoStep``'s four results
+    (``eventHandlingNeeded``, ``terminateSimulation``, ``earlyReturn``,
+    ``lastSuccessfulTime``) are written into objects nobody reads: the
+    master acts on the status only, in either loop."""
 
     __slots__ = FastPath.__slots__ + ("_flags",)
 
@@ -148,7 +158,9 @@ class FastPath3:
         self._flags = (ctypes.byref(event), ctypes.byref(terminate), ctypes.byref(early),
                        ctypes.byref(last))
         self.names = ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
-        self.native = None
+        self.native = _native(self, instance.component,
+                              (instance._set_real, instance._do_step, instance._get_real),
+                              in_vrs, out_vrs, 3)
         _closures(self, n_in, n_out, instance.fail)
 
     def step_call(self, h: float) -> tuple:

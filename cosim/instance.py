@@ -76,8 +76,10 @@ class LibraryFunctions:
         return getattr(self._dll, name)
 
 
-# The getters of the read kinds of cosim/native/ticks.c (READ_REAL, READ_INTEGER, READ_BOOLEAN).
-READ_GETTERS = ("fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean")
+# The getters of the read kinds of cosim/native/ticks.c (READ_REAL, READ_INTEGER, READ_BOOLEAN,
+# READ_FLOAT64, READ_INT32, READ_BOOLEAN3).
+READ_GETTERS = ("fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean",
+                "fmi3GetFloat64", "fmi3GetInt32", "fmi3GetBoolean")
 _READ_KINDS = {getter: kind for kind, getter in enumerate(READ_GETTERS)}
 
 _CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean,
@@ -214,6 +216,9 @@ class FmuInstance:
                     *[self.info.variables[names[i]].value_reference for i in idx]), idx))
         return groups
 
+    # the get functions take nValues after the values (FMI 3.0)
+    _n_values = False
+
     def _getters(self) -> tuple:
         """``(variable type, get function, C type)`` per type :meth:`reader` reads."""
         return (("Real", "fmi2GetReal", fmi2Real), ("Integer", "fmi2GetInteger", fmi2Integer),
@@ -259,12 +264,15 @@ class FmuInstance:
         not value by value (Integer and Boolean values, few, one by one).
         The stored values are those
         :meth:`reader` returns: ``float`` of each buffer element, exactly.
+        FMI 3.0 (:class:`Fmu3Instance`): the getters take ``nValues`` too.
         """
         import numpy as np
 
         groups, native = [], []
+        component = ctypes.c_void_p(self.component)
         for getter, ctype, vrs, idx in self._typed_groups(names):
             buffer = (ctype * len(idx))()
+            n = ctypes.c_size_t(len(idx))
             native.append((_READ_KINDS[getter], ctypes.cast(self._functions[getter], ctypes.c_void_p).value,
                            self.component, ctypes.addressof(vrs), ctypes.addressof(buffer),
                            tuple(positions[i] for i in idx)))
@@ -276,14 +284,13 @@ class FmuInstance:
                          np.ctypeslib.as_array(buffer), ())
             else:
                 store = (None, None, tuple((positions[i], j) for j, i in enumerate(idx)))
-            groups.append((unconverted(self._functions[getter]), vrs,
-                           ctypes.c_size_t(len(idx)), buffer, *store, getter))
-        component = ctypes.c_void_p(self.component)
+            arguments = (component, vrs, n, buffer) + ((n,) if self._n_values else ())
+            groups.append((unconverted(self._functions[getter]), arguments, buffer, *store, getter))
         check, warning = self.check, FMI2_WARNING
 
         def read_into(row) -> None:
-            for function, vrs, n, buffer, where, values, pairs, getter in groups:
-                status = function(component, vrs, n, buffer)
+            for function, arguments, buffer, where, values, pairs, getter in groups:
+                status = function(*arguments)
                 if status > warning:
                     check(getter, status)
                 if where is not None:
@@ -366,7 +373,8 @@ class Fmu3Instance(FmuInstance):
     no variable here is an array), ``fmi3DoStep`` four result pointers, and
     ``fmi3EnterInitializationMode`` the experiment that FMI 2.0 sets with
     ``fmi2SetupExperiment`` (kept by :meth:`setup_experiment` until then).
-    The master steps FMI 3.0 FMUs in its Python loop through :class:`FastPath3`.
+    The master steps FMI 3.0 FMUs through :class:`FastPath3`, in its C loop
+    as FMI 2.0 ones.
     """
 
     def __init__(self, name: str, path: str | Path, log: Callable | None = None,
@@ -436,19 +444,10 @@ class Fmu3Instance(FmuInstance):
                      (("Real", "fmi3GetFloat64"), ("Integer", "fmi3GetInt32"),
                       ("Boolean", "fmi3GetBoolean")))
 
+    _n_values = True
+
     def _get_arguments(self, vrs, n: int, buffer) -> tuple:
         return (self.component, vrs, n, buffer, n)      # fmi3Get*: nValues too
-
-    def row_reader(self, names: Sequence[str], positions: Sequence[int]):
-        """As :meth:`FmuInstance.row_reader` (the same floats), through :meth:`reader`."""
-        read = self.reader(names)
-        positions = list(positions)
-
-        def read_into(row) -> None:
-            for i, value in zip(positions, read()):
-                row[i] = value
-        read_into.native = None      # FMI 3.0: the master's Python loop reads it
-        return read_into
 
     def fast_path(self, inputs: Sequence[str], outputs: Sequence[str]) -> "FastPath3":
         return FastPath3(self, inputs, outputs)

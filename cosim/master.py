@@ -39,10 +39,10 @@ Algorithm (``docs/cosimulation.md`` has the reasoning and the measurements):
   FMU's own logged messages.
 
 The hot loop calls the shared libraries' ``fmi2SetReal`` / ``fmi2DoStep`` /
-``fmi2GetReal`` on pre-built buffers (:mod:`cosim.fast_path`): in C
+``fmi2GetReal`` (FMI 3.0: ``fmi3SetFloat64`` / ``fmi3DoStep`` /
+``fmi3GetFloat64``) on pre-built buffers (:mod:`cosim.fast_path`): in C
 (``cosim/native/ticks.c``, :class:`cosim.execution.Run`) when the extension
-builds and every FMU is FMI 2.0, else in Python through ctypes; the results
-are the same bit for bit.
+builds, else in Python through ctypes; the results are the same bit for bit.
 
 This module holds the set-up (validation, initialization order,
 initialization) and :func:`simulate`; the stepping is :mod:`cosim.execution`'s,
@@ -361,7 +361,7 @@ def simulate(components: Sequence[ComponentSetup], links: Sequence[Connection], 
         Rows the result table grows by (:class:`Recorder`).
     loop : {"auto", "c", "python"}
         The hot loop: ``"auto"`` the C loop (``cosim/native/ticks.c``)
-        where it builds and every FMU is FMI 2.0, else the Python loop (a
+        where it builds (FMI 2.0 and 3.0 FMUs alike), else the Python loop (a
         note says why); ``"c"`` refuses to run without the C loop;
         ``"python"`` the Python loop.  The results are the same, bit for
         bit.  ``COSIM_LOOP=python`` in the environment makes ``"auto"``

@@ -91,8 +91,9 @@ class Recorder:
         """What :meth:`sample` does (without ``through_fmi``) for the C loop:
         ``(copies, reads, origins)`` with ``copies`` as ``(column, component,
         output index)``, ``reads`` as ``cosim/native/ticks.c`` takes them and
-        ``origins`` ``(component, getter)`` per read; None when a read has no
-        C form (FMI 3.0).  Valid until :meth:`read_through_fmi`."""
+        ``origins`` ``(component, getter)`` per read (FMI 2.0 and 3.0 getters);
+        None when a reader has no C form (no ``native``).  Valid until
+        :meth:`read_through_fmi`."""
         reads, origins = [], []
         for reader in self._held_readers:
             if getattr(reader, "native", None) is None:      # a reader without a C form

@@ -2,7 +2,7 @@
 
 The extension is a build output, never committed: compiled on first use
 with the machine's C compiler against the running interpreter's headers
-(``sysconfig``) and fmpy's FMI 2.0 headers, warning-free with ``-Wall
+(``sysconfig``) and fmpy's FMI 2.0 and 3.0 headers, warning-free with ``-Wall
 -Wextra -Werror``, into ``fmus/.native/`` under a name that carries the
 hash of its source, flags and interpreter (a new source or interpreter
 builds a new file; an existing one is reused).  ``python build.py build``
@@ -66,12 +66,22 @@ def python_include() -> Path:
 
 
 def fmi2_include() -> Path:
-    """fmpy's copy of the standard FMI 2.0 headers (``fmi2Functions.h`` ...)."""
+    """fmpy's copy of the standard FMI 2.0 headers (``fmi2Functions.h`` ...), and
+    of the FMI 3.0 ones beside them (:func:`fmi3_include`)."""
     import fmpy
 
     folder = Path(fmpy.__file__).parent / "c-code"
     if not (folder / "fmi2Functions.h").is_file():
         raise NativeBuildError(f"no FMI 2.0 headers: {folder / 'fmi2Functions.h'} is missing "
+                               "(reinstall fmpy)")
+    return folder
+
+
+def fmi3_include() -> Path:
+    """The folder of fmpy's FMI 3.0 headers (``fmi3FunctionTypes.h`` ...): :func:`fmi2_include`'s."""
+    folder = fmi2_include()
+    if not (folder / "fmi3FunctionTypes.h").is_file():
+        raise NativeBuildError(f"no FMI 3.0 headers: {folder / 'fmi3FunctionTypes.h'} is missing "
                                "(reinstall fmpy)")
     return folder
 
@@ -97,7 +107,7 @@ def compile_ticks(dest_dir: Path = BUILD_DIR) -> Path:
     target = ticks_target(dest_dir)
     if target.exists():
         return target
-    cc, include, fmi = compiler(), python_include(), fmi2_include()
+    cc, include, fmi = compiler(), python_include(), fmi3_include()
     target.parent.mkdir(parents=True, exist_ok=True)
     return compile_to(target, [cc, *CFLAGS, f"-I{fmi}", f"-I{include}", str(SOURCE)],
                       "compiling cosim/native/ticks.c")

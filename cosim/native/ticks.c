@@ -1,4 +1,5 @@
-/* The master's hot loop in C: step FMI 2.0 FMUs base tick after base tick.
+/* The master's hot loop in C: step FMI 2.0 and FMI 3.0 co-simulation FMUs
+ * base tick after base tick.
  *
  * cosim.master builds one Stepper per run segment from its own records (the
  * FMUs' function pointers, component pointers, value-reference arrays and
@@ -10,7 +11,9 @@
  *   Gauss-Seidel: for each FMU due (k % ratio == 0), in stepping order:
  *       copy the connected outputs into its input buffer, fmi2SetReal (when
  *       it has connected inputs), fmi2DoStep(t, h), fmi2GetReal (when it has
- *       outputs read).
+ *       outputs read); for an FMI 3.0 FMU fmi3SetFloat64, fmi3DoStep and
+ *       fmi3GetFloat64 (nValues = the count: no variable is an array), and
+ *       fmi3DoStep's four results ignored, as the Python loop ignores them.
  *   Jacobi: every FMU due copies, sets and steps; then every FMU due reads.
  *   At the end of a tick whose k + 1 is a multiple of record_every: one row
  *   of the recorder's chunk (time, copies of held outputs, FMI reads).
@@ -18,7 +21,8 @@
  * It hands control back (the returned tuple names why) before a tick at
  * which an FMU with event actions on its inputs is due (Python steps it),
  * at a sample when the row limit is reached (Python samples that row), on a
- * status worse than fmi2Warning (Python raises the error), and on a pending
+ * status worse than fmi2Warning (Python raises the error; fmi3Status has
+ * fmi2Status's values 0..4), and on a pending
  * signal (the exception propagates; Stepper.k says where), checked before
  * each tick and after a refused call (a Ctrl-C inside an FMU's Python comes
  * back as a refusal with the interrupt pending: the interrupt wins, as in
@@ -33,16 +37,26 @@
 #include <structmember.h>
 #include <string.h>
 #include "fmi2FunctionTypes.h"
+#include "fmi3FunctionTypes.h"
 
 enum { DONE = 0, PYTHON_TICK = 1, SAMPLE = 2, STEP_FAILED = 3, READ_FAILED = 4 };
 enum { CALL_SET = 0, CALL_STEP = 1, CALL_GET = 2 };
-enum { READ_REAL = 0, READ_INTEGER = 1, READ_BOOLEAN = 2 };
+/* the getters of the read kinds: cosim.instance.READ_GETTERS */
+enum { READ_REAL = 0, READ_INTEGER = 1, READ_BOOLEAN = 2, READ_FLOAT64 = 3, READ_INT32 = 4,
+       READ_BOOLEAN3 = 5 };
+
+typedef char fmi3_status_is_fmi2_status[fmi3OK == (int)fmi2OK && fmi3Warning == (int)fmi2Warning
+                                        && fmi3Discard == (int)fmi2Discard ? 1 : -1];
+typedef char fmi3_references_are_fmi2_references[
+    sizeof(fmi3ValueReference) == sizeof(fmi2ValueReference) ? 1 : -1];
+typedef char fmi3_int32_is_fmi2_integer[sizeof(fmi3Int32) == sizeof(fmi2Integer) ? 1 : -1];
 
 typedef struct {
-    fmi2Component component;
-    fmi2SetRealTYPE *set_real;
-    fmi2DoStepTYPE *do_step;
-    fmi2GetRealTYPE *get_real;
+    void *component;            /* fmi2Component or fmi3Instance */
+    int fmi3;                   /* FMI 3.0: fmi3SetFloat64, fmi3DoStep, fmi3GetFloat64 */
+    void *set_real;
+    void *do_step;
+    void *get_real;
     const fmi2ValueReference *in_vrs;
     fmi2Real *inputs;
     size_t n_in;
@@ -69,7 +83,7 @@ typedef struct {                /* row[col] = src[i] */
 typedef struct {                /* one FMI read of a sample into row[positions] */
     int kind;
     void *function;
-    fmi2Component component;
+    void *component;            /* fmi2Component or fmi3Instance */
     const fmi2ValueReference *vrs;
     size_t n;
     void *buffer;
@@ -140,9 +154,12 @@ static PyObject *tuple_of(PyObject *seq, Py_ssize_t n, const char *what) {
     return seq;
 }
 
-/* fmus: tuple of (component, fmi2SetReal, fmi2DoStep, fmi2GetReal, input vrs,
- *       inputs, n_in, output vrs, outputs, n_out, h, ratio, python, copies)
- *       with copies a tuple of (source FMU index, output index, input index);
+/* fmus: tuple of (component, set, step, get, input vrs, inputs, n_in, output
+ *       vrs, outputs, n_out, fmi_version, h, ratio, python, copies): the first
+ *       eleven cosim.fast_path.FastPath.native (set, step, get: fmi2SetReal,
+ *       fmi2DoStep, fmi2GetReal for fmi_version 2; fmi3SetFloat64, fmi3DoStep,
+ *       fmi3GetFloat64 for 3), copies a tuple of (source FMU index, output
+ *       index, input index);
  * row_copies: tuple of (column, FMU index, output index);
  * reads: tuple of (kind, getter, component, vrs, buffer, positions);
  * width: time + recorded columns; keep: the objects owning the memory. */
@@ -177,14 +194,14 @@ static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds) {
     self->n_row_copy = PyTuple_GET_SIZE(row_copies);
     self->n_read = PyTuple_GET_SIZE(reads);
     for (i = 0; i < self->n_fmu; i++) {
-        PyObject *f = tuple_of(PyTuple_GET_ITEM(fmus, i), 14, "an FMU record");
+        PyObject *f = tuple_of(PyTuple_GET_ITEM(fmus, i), 15, "an FMU record");
         if (f == NULL)
             return -1;
-        if (!PyTuple_Check(PyTuple_GET_ITEM(f, 13))) {
+        if (!PyTuple_Check(PyTuple_GET_ITEM(f, 14))) {
             PyErr_SetString(PyExc_TypeError, "Stepper: an FMU's copies must be a tuple");
             return -1;
         }
-        n_copy += PyTuple_GET_SIZE(PyTuple_GET_ITEM(f, 13));
+        n_copy += PyTuple_GET_SIZE(PyTuple_GET_ITEM(f, 14));
     }
     for (i = 0; i < self->n_read; i++) {
         PyObject *r = tuple_of(PyTuple_GET_ITEM(reads, i), 6, "a read");
@@ -215,21 +232,24 @@ static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds) {
         Fmu *m = &self->fmus[i];
         Py_ssize_t n_in = PyLong_AsSsize_t(PyTuple_GET_ITEM(f, 6));
         Py_ssize_t n_out = PyLong_AsSsize_t(PyTuple_GET_ITEM(f, 9));
-        long long ratio = PyLong_AsLongLong(PyTuple_GET_ITEM(f, 11));
-        int python = PyObject_IsTrue(PyTuple_GET_ITEM(f, 12));
-        if (PyErr_Occurred() || python < 0)
+        long long ratio = PyLong_AsLongLong(PyTuple_GET_ITEM(f, 12));
+        int python = PyObject_IsTrue(PyTuple_GET_ITEM(f, 13));
+        Py_ssize_t version;
+        if (PyErr_Occurred() || python < 0
+            || index_in(f, 10, 2, 4, "an FMU's FMI version", &version) < 0)
             return -1;
         if (n_in < 0 || n_out < 0 || ratio <= 0) {
             PyErr_SetString(PyExc_ValueError, "Stepper: counts must be >= 0 and ratios > 0");
             return -1;
         }
-        m->h = PyFloat_AsDouble(PyTuple_GET_ITEM(f, 10));
+        m->h = PyFloat_AsDouble(PyTuple_GET_ITEM(f, 11));
         if (m->h == -1.0 && PyErr_Occurred())
             return -1;
+        m->fmi3 = version == 3;
         if (!(m->component = address(PyTuple_GET_ITEM(f, 0), "component"))
-            || !(m->set_real = (fmi2SetRealTYPE *)address(PyTuple_GET_ITEM(f, 1), "fmi2SetReal"))
-            || !(m->do_step = (fmi2DoStepTYPE *)address(PyTuple_GET_ITEM(f, 2), "fmi2DoStep"))
-            || !(m->get_real = (fmi2GetRealTYPE *)address(PyTuple_GET_ITEM(f, 3), "fmi2GetReal"))
+            || !(m->set_real = address(PyTuple_GET_ITEM(f, 1), "the set function"))
+            || !(m->do_step = address(PyTuple_GET_ITEM(f, 2), "the step function"))
+            || !(m->get_real = address(PyTuple_GET_ITEM(f, 3), "the get function"))
             || !(m->in_vrs = address(PyTuple_GET_ITEM(f, 4), "input value references"))
             || !(m->inputs = address(PyTuple_GET_ITEM(f, 5), "inputs"))
             || !(m->out_vrs = address(PyTuple_GET_ITEM(f, 7), "output value references"))
@@ -241,7 +261,7 @@ static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds) {
         m->python = python;
     }
     for (i = 0, c = 0; i < self->n_fmu; i++) {
-        PyObject *copies = PyTuple_GET_ITEM(PyTuple_GET_ITEM(fmus, i), 13);
+        PyObject *copies = PyTuple_GET_ITEM(PyTuple_GET_ITEM(fmus, i), 14);
         Fmu *m = &self->fmus[i];
         Py_ssize_t j;
         m->copy0 = c;
@@ -279,7 +299,7 @@ static int Stepper_init(Stepper *self, PyObject *args, PyObject *kwds) {
         PyObject *positions = PyTuple_GET_ITEM(r, 5);
         Read *d = &self->reads[i];
         Py_ssize_t j, kind;
-        if (index_in(r, 0, READ_REAL, READ_BOOLEAN + 1, "read kind", &kind) < 0
+        if (index_in(r, 0, READ_REAL, READ_BOOLEAN3 + 1, "read kind", &kind) < 0
             || !(d->function = address(PyTuple_GET_ITEM(r, 1), "getter"))
             || !(d->component = address(PyTuple_GET_ITEM(r, 2), "component"))
             || !(d->vrs = address(PyTuple_GET_ITEM(r, 3), "read value references"))
@@ -302,18 +322,39 @@ static PyObject *stopped(int reason, long long k, Py_ssize_t row, Py_ssize_t whi
     return Py_BuildValue("(iLnnii)", reason, k, row, which, call, status);
 }
 
-/* One FMU's step at time t: hand-over, fmi2SetReal, fmi2DoStep and (read)
- * fmi2GetReal; the failing call (CALL_*) and its status, or -1. */
+/* The FMU's outputs into its output buffer (fmi2GetReal, fmi3GetFloat64): the status. */
+static int get_outputs(const Fmu *m) {
+    if (m->fmi3)
+        return ((fmi3GetFloat64TYPE *)m->get_real)(m->component, m->out_vrs, m->n_out, m->outputs,
+                                                   m->n_out);
+    return ((fmi2GetRealTYPE *)m->get_real)(m->component, m->out_vrs, m->n_out, m->outputs);
+}
+
+/* One FMU's step at time t: hand-over, set, doStep and (read) get; the
+ * failing call (CALL_*) and its status, or -1.  fmi3DoStep's results
+ * (eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime)
+ * go to locals nobody reads: the Python loop ignores them too. */
 static int step_fmu(const Stepper *self, const Fmu *m, double t, int read, int *status) {
     Py_ssize_t c;
     for (c = m->copy0; c < m->copy0 + m->n_copy; c++)
         m->inputs[self->copies[c].j] = self->copies[c].src[self->copies[c].i];
-    if (m->sets && (*status = m->set_real(m->component, m->in_vrs, m->n_in, m->inputs)) > fmi2Warning)
-        return CALL_SET;
-    if ((*status = m->do_step(m->component, t, m->h, fmi2True)) > fmi2Warning)
-        return CALL_STEP;
-    if (read && m->n_out
-        && (*status = m->get_real(m->component, m->out_vrs, m->n_out, m->outputs)) > fmi2Warning)
+    if (m->fmi3) {
+        fmi3Boolean event = fmi3False, terminate = fmi3False, early = fmi3False;
+        fmi3Float64 last = t;
+        if (m->sets && (*status = ((fmi3SetFloat64TYPE *)m->set_real)(
+                            m->component, m->in_vrs, m->n_in, m->inputs, m->n_in)) > fmi3Warning)
+            return CALL_SET;
+        if ((*status = ((fmi3DoStepTYPE *)m->do_step)(m->component, t, m->h, fmi3True, &event,
+                                                      &terminate, &early, &last)) > fmi3Warning)
+            return CALL_STEP;
+    } else {
+        if (m->sets && (*status = ((fmi2SetRealTYPE *)m->set_real)(
+                            m->component, m->in_vrs, m->n_in, m->inputs)) > fmi2Warning)
+            return CALL_SET;
+        if ((*status = ((fmi2DoStepTYPE *)m->do_step)(m->component, t, m->h, fmi2True)) > fmi2Warning)
+            return CALL_STEP;
+    }
+    if (read && m->n_out && (*status = get_outputs(m)) > fmi2Warning)
         return CALL_GET;
     return -1;
 }
@@ -328,18 +369,31 @@ static Py_ssize_t sample(const Stepper *self, double *row, double t, int *status
     for (i = 0; i < self->n_read; i++) {
         const Read *d = &self->reads[i];
         const Py_ssize_t *pos = self->positions + d->pos0;
-        if (d->kind == READ_REAL) {
-            fmi2Real *b = d->buffer;
-            *status = ((fmi2GetRealTYPE *)d->function)(d->component, d->vrs, d->n, b);
+        if (d->kind == READ_REAL || d->kind == READ_FLOAT64) {
+            fmi2Real *b = d->buffer;      /* fmi3Float64 is a double as well */
+            *status = d->kind == READ_REAL
+                ? ((fmi2GetRealTYPE *)d->function)(d->component, d->vrs, d->n, b)
+                : ((fmi3GetFloat64TYPE *)d->function)(d->component, d->vrs, d->n, b, d->n);
             if (*status > fmi2Warning)
                 return i;
             for (j = 0; j < d->n; j++)
                 row[pos[j]] = b[j];
+        } else if (d->kind == READ_BOOLEAN3) {
+            fmi3Boolean *b = d->buffer;   /* a C bool each: 1.0 or 0.0, as Python's float() */
+            *status = ((fmi3GetBooleanTYPE *)d->function)(d->component, d->vrs, d->n, b, d->n);
+            if (*status > fmi2Warning)
+                return i;
+            for (j = 0; j < d->n; j++)
+                row[pos[j]] = b[j] ? 1.0 : 0.0;
         } else {
-            fmi2Integer *b = d->buffer;   /* fmi2Boolean is an int as well */
-            *status = d->kind == READ_INTEGER
-                ? ((fmi2GetIntegerTYPE *)d->function)(d->component, d->vrs, d->n, b)
-                : ((fmi2GetBooleanTYPE *)d->function)(d->component, d->vrs, d->n, (fmi2Boolean *)b);
+            fmi2Integer *b = d->buffer;   /* fmi2Boolean and fmi3Int32 are ints as well */
+            if (d->kind == READ_INT32)
+                *status = ((fmi3GetInt32TYPE *)d->function)(d->component, d->vrs, d->n, b, d->n);
+            else if (d->kind == READ_INTEGER)
+                *status = ((fmi2GetIntegerTYPE *)d->function)(d->component, d->vrs, d->n, b);
+            else
+                *status = ((fmi2GetBooleanTYPE *)d->function)(d->component, d->vrs, d->n,
+                                                              (fmi2Boolean *)b);
             if (*status > fmi2Warning)
                 return i;
             for (j = 0; j < d->n; j++)
@@ -412,8 +466,7 @@ static PyObject *Stepper_run(Stepper *self, PyObject *args) {
         if (self->jacobi) {
             for (i = 0; i < n_due; i++) {
                 const Fmu *m = &self->fmus[self->due[i]];
-                if (m->n_out && (status = m->get_real(m->component, m->out_vrs, m->n_out,
-                                                      m->outputs)) > fmi2Warning) {
+                if (m->n_out && (status = get_outputs(m)) > fmi2Warning) {
                     if (PyErr_CheckSignals() < 0)
                         goto out;
                     result = stopped(STEP_FAILED, k, row, self->due[i], CALL_GET, status);
@@ -462,7 +515,7 @@ static PyTypeObject StepperType = {
     .tp_basicsize = sizeof(Stepper),
     .tp_dealloc = (destructor)Stepper_dealloc,
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "The master's base ticks over FMI 2.0 function pointers (cosim.master).",
+    .tp_doc = "The master's base ticks over FMI 2.0 and 3.0 function pointers (cosim.master).",
     .tp_methods = Stepper_methods,
     .tp_members = Stepper_members,
     .tp_init = (initproc)Stepper_init,

@@ -365,7 +365,7 @@ def test_cosim_loop_python_in_the_environment_selects_the_python_loop(monkeypatc
 
 def test_the_stepper_refuses_bad_records_without_crashing():
     module = _c_loop()
-    good_fmu = (1, 2, 3, 4, 5, 6, 1, 7, 8, 1, 0.1, 1, False, ((0, 0, 0),))
+    good_fmu = (1, 2, 3, 4, 5, 6, 1, 7, 8, 1, 2, 0.1, 1, False, ((0, 0, 0),))
 
     def make(fmus=(good_fmu,), row_copies=(), reads=(), width=2):
         return module.Stepper(fmus, row_copies, reads, False, 0.0, 0.1, 1, width, None)
@@ -373,13 +373,14 @@ def test_the_stepper_refuses_bad_records_without_crashing():
     make()                                                         # well formed (never run)
     for fmus, row_copies, reads, message in [
             ((), (), (), "fmus not empty"),
-            (((1, 2),), (), (), "a tuple of 14 items"),
+            (((1, 2),), (), (), "a tuple of 15 items"),
             (((0, *good_fmu[1:]),), (), (), "component is a null address"),
-            (((*good_fmu[:13], ((1, 0, 0),)),), (), (), r"copy source = 1 is outside \[0, 1\)"),
-            (((*good_fmu[:13], ((0, 1, 0),)),), (), (), "copy output = 1"),
+            (((*good_fmu[:10], 4, *good_fmu[11:]),), (), (), r"FMI version = 4 is outside \[2, 4\)"),
+            (((*good_fmu[:14], ((1, 0, 0),)),), (), (), r"copy source = 1 is outside \[0, 1\)"),
+            (((*good_fmu[:14], ((0, 1, 0),)),), (), (), "copy output = 1"),
             (((*good_fmu[:6], 0, *good_fmu[7:]),), (), (), "copies into an FMU without inputs"),
             ((good_fmu,), ((2, 0, 0),), (), r"row copy column = 2 is outside \[1, 2\)"),
-            ((good_fmu,), (), ((3, 1, 1, 1, 1, (1,)),), "read kind = 3"),
+            ((good_fmu,), (), ((6, 1, 1, 1, 1, (1,)),), "read kind = 6"),
             ((good_fmu,), (), ((0, 1, 1, 1, 1, ()),), "non-empty tuple"),
             ((good_fmu,), (), ((0, 1, 1, 1, 1, (5,)),), "read position = 5")]:
         with pytest.raises((TypeError, ValueError), match=message):
@@ -443,7 +444,7 @@ def test_the_stepper_on_fake_fmus_steps_copies_records_and_stops_as_documented()
     def fmu(component, inputs, outputs, ratio, python, copies):
         return (component, address(set_real), address(do_step), address(get_real),
                 ctypes.addressof(vrs), ctypes.addressof(buffers[inputs]), 1,
-                ctypes.addressof(vrs), ctypes.addressof(buffers[outputs]), 1,
+                ctypes.addressof(vrs), ctypes.addressof(buffers[outputs]), 1, 2,
                 0.5 * ratio, ratio, python, copies)
 
     def stepper(b_python=False, jacobi=False):
