@@ -285,7 +285,7 @@ def main(argv=None) -> int:
     print(runtime_line)
     from cosim.native import stepper_module
     module, why_not = stepper_module() if args.loop != "python" else (None, "--loop python")
-    print("master: " + ("the C loop (cosim/native/ticks.c) for FMI 2.0 FMUs" if module is not None
+    print("master: " + ("the C loop (cosim/native/ticks.c), FMI 2.0 and 3.0 FMUs" if module is not None
                         else f"the Python loop ({why_not})"))
     print(f"{'scenario':<20} {'sim [s]':>7} {'FMI [s]':>8} {'RTF':>6} {'direct [s]':>10} "
           f"{'RTF':>6} {'FMI/direct':>10} {'max |dh| [ft]':>13}")

@@ -329,6 +329,87 @@ def test_the_c_loop_fails_as_the_python_loop(ticker, algorithm):
     _same(python, c)
 
 
+@pytest.fixture(scope="module")
+def ticker3(ticker, tmp_path_factory):
+    """The Ticker test FMU's FMI 3.0 version (as ``python build.py build`` derives fmus/fmi3/)."""
+    from tooling import native
+
+    return native.derive_fmi3(ticker, native.compile_binary(fmi_version=3),
+                              tmp_path_factory.mktemp("ticker3") / "Ticker.fmu")
+
+
+@pytest.fixture
+def loops_ran(monkeypatch):
+    """``{"c": calls of the C loop, "python": base ticks handed to the Python loop}`` of
+    the runs made while the test runs (cosim.execution.Run)."""
+    from cosim.execution import Run
+
+    ran = {"c": 0, "python": 0}
+    native_ticks, python_ticks = Run._native_ticks, Run._python_ticks
+
+    def counted_native(self, stepper, k_from, k_to):
+        ran["c"] += 1
+        return native_ticks(self, stepper, k_from, k_to)
+
+    def counted_python(self, k_from, k_to):
+        ran["python"] += k_to - k_from
+        return python_ticks(self, k_from, k_to)
+    monkeypatch.setattr(Run, "_native_ticks", counted_native)
+    monkeypatch.setattr(Run, "_python_ticks", counted_python)
+    return ran
+
+
+@pytest.mark.parametrize("name, algorithm, stop", [
+    ("paper_square_wave", "gauss-seidel", 40.0),
+    ("paper_square_wave", "jacobi", 40.0),
+    ("density_step", "jacobi", 60.0),                   # a parameter event between steps
+    ("stuck_elevator", None, 60.0),                     # an action on a connection
+])
+def test_the_c_loop_steps_fmi3_fmus_as_the_python_loop_bit_for_bit(built_fmus, loops_ran, name,
+                                                                  algorithm, stop):
+    """fmi3SetFloat64 / fmi3DoStep / fmi3GetFloat64 and the recorder's fmi3GetFloat64 and
+    fmi3GetBoolean reads in C: the Python loop's table; the C loop stepped the run."""
+    import dataclasses
+
+    from cosim.instance import model_info
+    from study.runner import prepare, run
+    from study.scenario import load_scenario
+    from tooling.build import FMI3_DIR
+
+    scenario = load_scenario(name)
+    setup = prepare(dataclasses.replace(scenario, stop_time=min(scenario.stop_time, stop)), FMI3_DIR)
+    assert {model_info(c.path).fmi_version for c in setup.components} == {"3.0"}
+    python = run(setup, algorithm=algorithm, loop="python")
+    ticks = loops_ran["python"]
+    assert loops_ran["c"] == 0 and ticks == round(python.simulated_time / python.base_step)
+    c = run(setup, algorithm=algorithm, loop="c")
+    assert c.complete, c.error
+    _same(python, c)
+    assert loops_ran["c"] > 0
+    if name != "stuck_elevator":    # there the plant, stepped at every tick, has an action on its input
+        assert loops_ran["python"] == ticks             # no tick of the C run handed to Python
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_the_c_loop_fails_on_fmi3_fmus_as_the_python_loop(ticker3, loops_ran, algorithm):
+    """A refusal mid-run of an FMI 3.0 FMU (B's fmi3DoStep at 2.5 s) in the C loop: the
+    Python loop's message, rows and step counts; the recorder's fmi3GetInt32 read in C too."""
+    components = [ComponentSetup("A", ticker3, 0.01, {}, True),
+                  ComponentSetup("B", ticker3, 0.1, {"fail_at": 2.5})]
+    _c_loop()
+    runs = {}
+    for loop in ("python", "c"):
+        handed = loops_ran["python"]
+        runs[loop] = simulate(components, TICKER_LINKS, ["A", "B"], 2.0, 3.0, 0.01, TICKER_RECORD,
+                              algorithm=algorithm, loop=loop)
+    python, c = runs["python"], runs["c"]
+    assert not c.complete and len(c.data) == 51
+    assert "'B'" in c.error and "fmi3DoStep" in c.error and "t = 2.5 s" in c.error
+    assert "requested failure" in c.error
+    _same(python, c)
+    assert loops_ran["c"] == 1 and loops_ran["python"] == handed     # the C run: C only
+
+
 @pytest.mark.parametrize("chunk_rows", [1, 7, 4096])
 def test_the_c_loop_fills_chunks_as_the_recorder(ticker, chunk_rows):
     components = [ComponentSetup("A", ticker, 0.01, {}, True), ComponentSetup("B", ticker, 0.1)]
@@ -475,3 +556,73 @@ def test_the_stepper_on_fake_fmus_steps_copies_records_and_stops_as_documented()
     assert stepper().run(0, 3, chunk, 0, 8) == (module.STEP_FAILED, 2, 2, 1, 1, 3)
     status["read"] = 4
     assert stepper().run(0, 3, chunk, 0, 8) == (module.READ_FAILED, 0, 0, 0, 0, 4)
+
+
+def test_the_stepper_calls_fmi3_functions_with_nvalues_and_the_four_step_results():
+    """ticks.c on ctypes callbacks standing in for an FMI 3.0 FMU: fmi3SetFloat64 and
+    fmi3GetFloat64 with nValues = the count, fmi3DoStep with noSetFMUStatePriorToCurrentPoint
+    true and four writable results (ignored), the recorder's fmi3GetInt32 and fmi3GetBoolean
+    reads (a C bool each: 1.0 and 0.0)."""
+    import ctypes
+
+    module = _c_loop()
+    calls = []
+    uint_p, double_p = ctypes.POINTER(ctypes.c_uint), ctypes.POINTER(ctypes.c_double)
+    SET = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, uint_p, ctypes.c_size_t, double_p,
+                           ctypes.c_size_t)
+    STEP = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                            ctypes.c_bool, ctypes.POINTER(ctypes.c_bool), ctypes.POINTER(ctypes.c_bool),
+                            ctypes.POINTER(ctypes.c_bool), double_p)
+    GETI = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, uint_p, ctypes.c_size_t,
+                            ctypes.POINTER(ctypes.c_int32), ctypes.c_size_t)
+    GETB = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, uint_p, ctypes.c_size_t,
+                            ctypes.POINTER(ctypes.c_bool), ctypes.c_size_t)
+
+    @SET
+    def set_float64(c, vrs, n, v, n_values):
+        calls.append(("set", n, n_values, v[0], v[1]))
+        return 0
+
+    @STEP
+    def do_step(c, t, h, no_set_prior, event, terminate, early, last):
+        calls.append(("step", t, h, no_set_prior))
+        event[0] = terminate[0] = early[0] = True       # ignored, as by the Python loop
+        last[0] = t + h
+        return 1                                        # fmi3Warning: not a refusal
+
+    @SET
+    def get_float64(c, vrs, n, v, n_values):
+        calls.append(("get", n, n_values))
+        v[0], v[1] = 1.5, 2.5
+        return 0
+
+    @GETI
+    def get_int32(c, vrs, n, v, n_values):
+        calls.append(("int32", n, n_values))
+        v[0] = -7
+        return 0
+
+    @GETB
+    def get_boolean(c, vrs, n, v, n_values):
+        calls.append(("boolean", n, n_values))
+        v[0], v[1] = True, False
+        return 0
+
+    address = lambda x: ctypes.cast(x, ctypes.c_void_p).value      # noqa: E731
+    vrs = (ctypes.c_uint * 2)(0, 1)
+    inputs, outputs = (ctypes.c_double * 2)(), (ctypes.c_double * 2)()
+    ints, flags = (ctypes.c_int32 * 1)(), (ctypes.c_bool * 2)()
+    fmu = (1, address(set_float64), address(do_step), address(get_float64), ctypes.addressof(vrs),
+           ctypes.addressof(inputs), 2, ctypes.addressof(vrs), ctypes.addressof(outputs), 2, 3,
+           0.5, 1, False, ((0, 1, 0), (0, 0, 1)))
+    reads = ((4, address(get_int32), 1, ctypes.addressof(vrs), ctypes.addressof(ints), (3,)),
+             (5, address(get_boolean), 1, ctypes.addressof(vrs), ctypes.addressof(flags), (4, 2)))
+    stepper = module.Stepper((fmu,), ((1, 0, 0),), reads, False, 10.0, 0.5, 1, 5,
+                             (vrs, inputs, outputs, ints, flags))
+    chunk = np.full((4, 5), np.nan)
+    assert stepper.run(0, 2, chunk, 0, 4) == (module.DONE, 2, 2, 0, 0, 0)
+    assert calls == [("set", 2, 2, 0.0, 0.0), ("step", 10.0, 0.5, True), ("get", 2, 2),
+                     ("int32", 1, 1), ("boolean", 2, 2),
+                     ("set", 2, 2, 2.5, 1.5), ("step", 10.5, 0.5, True), ("get", 2, 2),
+                     ("int32", 1, 1), ("boolean", 2, 2)]
+    np.testing.assert_array_equal(chunk[:2], [[10.5, 1.5, 0.0, -7.0, 1.0], [11.0, 1.5, 0.0, -7.0, 1.0]])
