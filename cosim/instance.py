@@ -224,9 +224,10 @@ class FmuInstance:
         return (("Real", "fmi2GetReal", fmi2Real), ("Integer", "fmi2GetInteger", fmi2Integer),
                 ("Boolean", "fmi2GetBoolean", fmi2Boolean))
 
-    def _get_arguments(self, vrs, n: int, buffer) -> tuple:
-        """The arguments of a get function reading ``n`` values of ``vrs`` into ``buffer``."""
-        return (self.component, vrs, n, buffer)
+    def _get_arguments(self, component, vrs, n, buffer) -> tuple:
+        """The arguments of a get function reading ``n`` values of ``vrs`` into
+        ``buffer`` (FMI 3.0: ``nValues`` after them, :attr:`_n_values`)."""
+        return (component, vrs, n, buffer) + ((n,) if self._n_values else ())
 
     def reader(self, names: Sequence[str]) -> Callable[[], list[float]]:
         """A function that reads ``names`` (any numeric type) as a list of floats.
@@ -238,7 +239,8 @@ class FmuInstance:
         groups = []
         for getter, ctype, vrs, idx in self._typed_groups(names):
             buffer = (ctype * len(idx))()
-            groups.append((self._functions[getter], self._get_arguments(vrs, len(idx), buffer),
+            groups.append((self._functions[getter],
+                           self._get_arguments(self.component, vrs, len(idx), buffer),
                            buffer, idx, getter))
         out = [0.0] * len(names)
         check = self.check
@@ -284,8 +286,8 @@ class FmuInstance:
                          np.ctypeslib.as_array(buffer), ())
             else:
                 store = (None, None, tuple((positions[i], j) for j, i in enumerate(idx)))
-            arguments = (component, vrs, n, buffer) + ((n,) if self._n_values else ())
-            groups.append((unconverted(self._functions[getter]), arguments, buffer, *store, getter))
+            groups.append((unconverted(self._functions[getter]),
+                           self._get_arguments(component, vrs, n, buffer), buffer, *store, getter))
         check, warning = self.check, FMI2_WARNING
 
         def read_into(row) -> None:
@@ -444,10 +446,7 @@ class Fmu3Instance(FmuInstance):
                      (("Real", "fmi3GetFloat64"), ("Integer", "fmi3GetInt32"),
                       ("Boolean", "fmi3GetBoolean")))
 
-    _n_values = True
-
-    def _get_arguments(self, vrs, n: int, buffer) -> tuple:
-        return (self.component, vrs, n, buffer, n)      # fmi3Get*: nValues too
+    _n_values = True          # fmi3Get*: nValues after the values
 
     def fast_path(self, inputs: Sequence[str], outputs: Sequence[str]) -> "FastPath3":
         return FastPath3(self, inputs, outputs)
