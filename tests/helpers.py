@@ -152,6 +152,19 @@ def rows_without_wall(path: Path) -> list[dict]:
 
 # ---------------------------------------------------------------- child processes
 
+def stepping_fmu(cls, name: str = "stepping", **during_initialization):
+    """An instance of the FMU class ``cls`` called directly (no binary), out of
+    initialization at t = 0 and stepping; ``during_initialization`` set as its
+    attributes in Initialization Mode (a controller's V and h, ...)."""
+    fmu = cls(instance_name=name)
+    fmu.setup_experiment(0.0)
+    fmu.enter_initialization_mode()
+    for key, value in during_initialization.items():
+        setattr(fmu, key, value)
+    fmu.exit_initialization_mode()
+    return fmu
+
+
 def build_py(*args: str, cwd: Path | None = None, env: dict | None = None, timeout: float = 300,
              root: Path = ROOT, python: str = sys.executable) -> subprocess.CompletedProcess:
     """``python <root>/build.py ARGS`` in ``cwd`` (default: ``root``), its output

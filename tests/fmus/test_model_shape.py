@@ -13,6 +13,7 @@ from controllers.hsv_command_fmu import CommandGenerator
 from controllers.hsv_inner_loop_fmu import InnerLoop
 from controllers.hsv_outer_loop_fmu import OuterLoop
 from fmu_common.base import FmuError
+from helpers import stepping_fmu
 from plant import integration
 from plant.hsv_plant_fmu import HypersonicVehicle
 
@@ -22,13 +23,9 @@ IDS = [cls.__name__ for cls, _, _ in FMUS]
 
 
 def _stepping(cls, name="shape"):
-    fmu = cls(instance_name=name)
-    fmu.setup_experiment(0.0)
-    fmu.enter_initialization_mode()
-    if cls in (InnerLoop, OuterLoop):
-        fmu.V, fmu.h = 15060.0, 110000.0
-    fmu.exit_initialization_mode()
-    return fmu
+    """``cls`` stepping, the controllers measuring the cruise point."""
+    cruise = {"V": 15060.0, "h": 110000.0} if cls in (InnerLoop, OuterLoop) else {}
+    return stepping_fmu(cls, name, **cruise)
 
 
 def _interpreted(fmu):

@@ -11,20 +11,12 @@ import math
 
 import pytest
 
+from helpers import stepping_fmu
+from plant.hsv_plant_fmu import HypersonicVehicle
 from portable_host import run_host
 
 PLANT_INPUTS = {"delta_e": -0.012, "beta_c": 0.21}
 PLANT_HELD = ("V", "h", "alpha", "theta", "beta_dot")
-
-
-def _python_plant(name="host"):
-    from plant.hsv_plant_fmu import HypersonicVehicle
-
-    fmu = HypersonicVehicle(instance_name=name)
-    fmu.setup_experiment(0.0)
-    fmu.enter_initialization_mode()
-    fmu.exit_initialization_mode()
-    return fmu
 
 
 def _vrs(fmu, names):
@@ -34,7 +26,7 @@ def _vrs(fmu, names):
 
 def _python_trace(outputs, steps=20, step=0.01):
     """The host's sequence (tests/c_host/host.c --inputs) on the Python class."""
-    fmu = _python_plant()
+    fmu = stepping_fmu(HypersonicVehicle, "host")
     inputs = _vrs(fmu, PLANT_INPUTS)
     trace = []
     for i in range(steps):
@@ -110,7 +102,7 @@ def _steps(fast, python, n, t0=0.0, step=0.01, scale=1.0):
 
 
 def test_a_read_after_a_buffered_set_sees_the_new_inputs(plant):
-    python = _python_plant("plant")
+    python = stepping_fmu(HypersonicVehicle, "plant")
     fast = _fast(plant)
     t = _steps(fast, python, 3)               # the tuple is buffered from the 2nd set on
     fast.inputs[0], fast.inputs[1] = 0.01, 0.3
@@ -130,7 +122,7 @@ def test_an_fmu_state_taken_after_a_buffered_set_holds_the_inputs(plant):
     from fmpy.fmi2 import fmi2FMUstate
     import ctypes
 
-    python = _python_plant("plant")
+    python = stepping_fmu(HypersonicVehicle, "plant")
     fast = _fast(plant)
     t = _steps(fast, python, 3)
     fast.inputs[0], fast.inputs[1] = 0.02, 0.25
@@ -153,7 +145,7 @@ def test_an_fmu_state_taken_after_a_buffered_set_holds_the_inputs(plant):
 def test_a_value_the_fmu_refuses_is_refused_by_python_with_its_message(plant):
     from cosim.instance import FmuCallError
 
-    python = _python_plant("plant")
+    python = stepping_fmu(HypersonicVehicle, "plant")
     fast = _fast(plant)
     t = _steps(fast, python, 3)
     fast.inputs[0], fast.inputs[1] = 0.0, math.inf
@@ -164,7 +156,7 @@ def test_a_value_the_fmu_refuses_is_refused_by_python_with_its_message(plant):
 
 
 def test_after_terminate_and_reset_the_values_are_pythons(plant):
-    python = _python_plant("plant")
+    python = stepping_fmu(HypersonicVehicle, "plant")
     fast = _fast(plant)
     t = _steps(fast, python, 4)
     plant.check("fmi2Terminate", plant.call("fmi2Terminate"))
@@ -173,7 +165,7 @@ def test_after_terminate_and_reset_the_values_are_pythons(plant):
     plant.setup_experiment(0.0)
     plant.enter_initialization()
     plant.exit_initialization(0.0)
-    fresh = _python_plant("plant")
+    fresh = stepping_fmu(HypersonicVehicle, "plant")
     _steps(fast, fresh, 5)                  # a new slave: the tuple is learnt again
     fast.get_outputs(0.05)
     assert list(fast.outputs) == fresh.get_real(_vrs(fresh, PLANT_HELD))
@@ -222,7 +214,7 @@ def test_one_python_call_per_step_while_stepping(plant, monkeypatch):
     plant.enter_initialization()
     plant.exit_initialization(0.0)
     fast = _fast(plant)
-    _steps(fast, _python_plant("plant"), 10)
+    _steps(fast, stepping_fmu(HypersonicVehicle, "plant"), 10)
     # set_real: the first step's inputs (not known to be stepping yet) and the
     # second's (the tuple is learnt); then every set is buffered, every read
     # of the held outputs answered from C, every step the kernel's alone
@@ -235,14 +227,12 @@ def test_the_feedthrough_outputs_come_from_c_until_an_input_is_set(plant, monkey
     after each plain step and read without Python while no input is set; after
     a set (buffered in C, or through Python) Python computes them from the new
     inputs.  The values are the Python class's, bit for bit."""
-    import math
-
     calls = _count_slave_calls(monkeypatch, ("get_real", "get_boolean", "set_real"))
     plant.check("fmi2Reset", plant.call("fmi2Reset"))    # a new slave, with the counters
     plant.setup_experiment(0.0)
     plant.enter_initialization()
     plant.exit_initialization(0.0)
-    python = _python_plant("plant")
+    python = stepping_fmu(HypersonicVehicle, "plant")
     fast = _fast(plant)
     t = _steps(fast, python, 3)
     feed = ["delta_e_applied", "beta_c_applied", "elevator_limited", "throttle_limited"]
@@ -313,7 +303,7 @@ def test_a_class_that_changes_how_values_are_read_gets_no_fast_path():
         def get_real(self, vrs):
             return super().get_real(vrs)
 
-    plain, reading = _python_plant(), Reading(instance_name="r")
+    plain, reading = stepping_fmu(HypersonicVehicle, "host"), Reading(instance_name="r")
     real, boolean = plain.binary_held_outputs()
     assert [plain.vars[vr].name for vr in real][:8] == ["V", "h", "gamma", "alpha", "q", "beta",
                                                         "beta_dot", "theta"]

@@ -3,20 +3,15 @@ refuse exactly what the generic path refuses, with the same messages, and
 return the same values."""
 
 import math
+from functools import partial
 
 import pytest
 
 from fmu_common.base import FmuError
+from helpers import stepping_fmu
+from plant.hsv_plant_fmu import HypersonicVehicle
 
-
-def _stepping(name="fast"):
-    from plant.hsv_plant_fmu import HypersonicVehicle
-
-    fmu = HypersonicVehicle(instance_name=name)
-    fmu.setup_experiment(0.0)
-    fmu.enter_initialization_mode()
-    fmu.exit_initialization_mode()
-    return fmu
+_plant = partial(stepping_fmu, HypersonicVehicle, "fast")   # the plant, stepping
 
 
 def _vr(fmu, name):
@@ -36,7 +31,7 @@ def _refusal(call):
     ("ce", math.nan),                             # a tunable parameter
 ])
 def test_set_real_refuses_as_the_variable_setter(name, value):
-    fast, generic = _stepping(), _stepping()
+    fast, generic = _plant(), _plant()
     vrs = (_vr(fast, "delta_e"), _vr(fast, name))      # the first value is fine
     message = _refusal(lambda: fast.set_real(vrs, (0.01, value)))
     assert message == _refusal(lambda: generic.vars[vrs[1]].setter(value))
@@ -47,7 +42,7 @@ def test_set_real_refuses_as_the_variable_setter(name, value):
 def test_set_and_get_real_by_tuple_and_list_equal_the_generic_path():
     from pythonfmu.fmi2slave import Fmi2Slave
 
-    fast, generic = _stepping(), _stepping()
+    fast, generic = _plant(), _plant()
     inputs = tuple(_vr(fast, n) for n in ("delta_e", "beta_c", "ce"))
     values = (0.02, 0.3, 0.0290)
     fast.set_real(inputs, values)
@@ -63,33 +58,33 @@ def test_set_and_get_real_by_tuple_and_list_equal_the_generic_path():
 
 
 def test_unknown_or_mistyped_references_take_the_generic_refusal():
-    fast, generic = _stepping(), _stepping()
+    fast, generic = _plant(), _plant()
     boolean = _vr(fast, "elevator_limited")
     for vrs in ((10_000,), (boolean,)):
         assert _refusal(lambda: fast.get_real(vrs)) == _refusal(lambda: generic._read(
             "fmi2GetReal", super(type(generic), generic).get_real, vrs))
-        fast, generic = _stepping(), _stepping()
+        fast, generic = _plant(), _plant()
         assert _refusal(lambda: fast.set_real(vrs, (0.0,))).startswith(
             "HypersonicVehicle 'fast' at t = 0 s: fmi2SetReal: ")
 
 
 def test_a_non_finite_output_read_while_stepping_is_refused_with_its_name():
-    fmu = _stepping()
+    fmu = _plant()
     fmu.V = math.nan
     vrs = (_vr(fmu, "h"), _vr(fmu, "V"))
     assert "fmi2GetReal: V = nan is not finite" in _refusal(lambda: fmu.get_real(vrs))
-    fmu = _stepping()
+    fmu = _plant()
     fmu.h, fmu.V = math.inf, -math.inf        # a sum of NaN: still refused, both named
     assert "h = inf, V = -inf is not finite" in _refusal(lambda: fmu.get_real(vrs))
 
 
 def test_bad_references_in_a_tuple_are_refused_as_before():
-    fast, generic = _stepping(), _stepping()
+    fast, generic = _plant(), _plant()
     vrs = ([1],)
     assert _refusal(lambda: fast.get_real(vrs)) == _refusal(lambda: generic._read(
         "fmi2GetReal", super(type(generic), generic).get_real, vrs))
     assert fast.phase == "error"
-    fast = _stepping()
+    fast = _plant()
     assert _refusal(lambda: fast.set_real(vrs, (0.0,))).startswith(
         "HypersonicVehicle 'fast' at t = 0 s: fmi2SetReal: ")
 
@@ -97,7 +92,7 @@ def test_bad_references_in_a_tuple_are_refused_as_before():
 def test_get_boolean_by_tuple_and_list_equals_the_generic_path():
     from pythonfmu.fmi2slave import Fmi2Slave
 
-    fast, generic = _stepping(), _stepping()
+    fast, generic = _plant(), _plant()
     inputs = tuple(_vr(fast, n) for n in ("delta_e", "beta_c"))
     for fmu in (fast, generic):
         fmu.set_real(inputs, (1.0, -0.5))          # both outside their limits: flags true
@@ -215,7 +210,7 @@ def test_a_class_that_checks_its_outputs_itself_is_asked_every_step():
 
 
 def test_a_non_finite_output_after_a_step_is_refused_with_its_name():
-    fmu = _stepping()
+    fmu = _plant()
     fmu.do_step(0.0, 0.01)                         # the held-output getter is built
     fmu.step = lambda t, dt: setattr(fmu, "h", math.inf)
     del fmu.binary_step                            # the interpreted step, which calls it
